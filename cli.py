@@ -1,0 +1,144 @@
+"""The ``shbake`` command line: a thin shell over the :mod:`shbake` API.
+
+Exit status: 0 success; 2 bad usage or bad input (one line on stderr naming the file and the
+problem, no traceback unless ``--debug``, no output file left behind); 3 the backend cannot
+run here (e.g. an unsupported libLLVM); 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+
+EXIT_USAGE = 2
+EXIT_BACKEND = 3
+EXIT_INTERRUPT = 130
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a usage error in one line."""
+
+    def error(self, message):
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _lmax(text: str) -> int:
+    from shbake.conventions import L_MAX_LIMIT
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--lmax must be an integer in [0, {L_MAX_LIMIT}], got {text!r}") from None
+    if not 0 <= value <= L_MAX_LIMIT:
+        raise argparse.ArgumentTypeError(f"--lmax must be in [0, {L_MAX_LIMIT}], got {value}")
+    return value
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--size must be WIDTHxHEIGHT, e.g. 256x128, got {text!r}") from None
+    if w < 1 or h < 2 or w * h > 1 << 26:
+        raise argparse.ArgumentTypeError(f"--size must be at least 1x2 and at most 2^26 pixels, got {text!r}")
+    return w, h
+
+
+def _check_output(path: str | None) -> None:
+    """Fail before any work if an output cannot be written (missing folder, no permission)."""
+    from shbake.errors import OutputError
+
+    if path is None:
+        return
+    folder = os.path.dirname(os.path.abspath(path)) or "."
+    if os.path.isdir(path):
+        raise OutputError(f"{path}: cannot write (is a directory)")
+    if not os.path.isdir(folder):
+        raise OutputError(f"{path}: cannot write (folder {folder} does not exist)")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise OutputError(f"{path}: cannot write (no write permission in {folder})")
+
+
+def cmd_bake(args) -> int:
+    import shbake
+    from shbake import formats
+
+    for out in (args.output, args.irradiance_map):
+        _check_output(out)
+    sh = shbake.bake(args.input, l_max=args.lmax)
+    if args.irradiance_map:
+        w, h = args.size
+        shbake.write_exr(args.irradiance_map, sh.irradiance_map(w, h))
+    if args.output:
+        formats.write_json(sh, args.output)
+        if not args.quiet:
+            print(f"shbake: wrote {args.output} (l_max {sh.l_max}, {shbake.n_coeffs(sh.l_max)} "
+                  f"RGB coefficients)", file=sys.stderr)
+    else:
+        sys.stdout.write(formats.table(sh))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from shbake import __version__
+
+    p = _Parser(prog="shbake", description="Spherical-harmonic irradiance baking on Mitsuba 3.")
+    p.add_argument("--version", action="version", version=f"shbake {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    b = sub.add_parser("bake", help="project a lat-long EXR (or the default sky) onto SH",
+                       description="Project a lat-long EXR map, read as Mitsuba's envmap reads "
+                                   "it, onto real SH exactly. Without INPUT: the built-in "
+                                   "default sky (Mitsuba's sunsky).")
+    b.add_argument("input", nargs="?", help="lat-long EXR (2:1); omit for the default sky")
+    b.add_argument("-o", "--output", help="write the coefficients as JSON (shbake.sh/1) here; "
+                                          "without it, print a table")
+    b.add_argument("--lmax", type=_lmax, default=2, help="highest band (default 2: 9 coefficients)")
+    b.add_argument("--irradiance-map", metavar="EXR", help="also write E(n) as a lat-long EXR")
+    b.add_argument("--size", type=_size, default=(256, 128), metavar="WxH",
+                   help="size of --irradiance-map (default 256x128)")
+    b.set_defaults(func=cmd_bake)
+
+    for sp in (b,):
+        sp.add_argument("--variant", choices=("llvm_ad_rgb", "cuda_ad_rgb"),
+                        help="Dr.Jit/Mitsuba variant (default: $SHBAKE_VARIANT or llvm_ad_rgb)")
+        sp.add_argument("-q", "--quiet", action="store_true", help="print only errors")
+        sp.add_argument("--debug", action="store_true", help="show tracebacks")
+    return p
+
+
+def _sigterm(signum, frame):
+    raise KeyboardInterrupt
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    from shbake.backend import BackendError, set_variant
+    from shbake.errors import InputError, OutputError
+
+    signal.signal(signal.SIGTERM, _sigterm)
+    try:
+        if args.variant:
+            set_variant(args.variant)
+        return args.func(args)
+    except (InputError, OutputError) as e:
+        if args.debug:
+            raise
+        print(f"shbake {args.command}: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except BackendError as e:
+        if args.debug:
+            raise
+        print(f"shbake {args.command}: error: {e}", file=sys.stderr)
+        return EXIT_BACKEND
+    except KeyboardInterrupt:
+        print(f"shbake {args.command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPT
+
+
+if __name__ == "__main__":
+    sys.exit(main())

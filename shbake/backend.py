@@ -1,0 +1,121 @@
+"""Dr.Jit backend selection, the libLLVM guard, and the lock that serializes kernels.
+
+* Dr.Jit 1.5's LLVM backend aborts the whole process ("LLVM ERROR: Cannot select ... fmaximum")
+  with libLLVM 14, 15 and 16 (Debian 12's defaults).  libLLVM 19 works.  :func:`arrays` checks
+  ``drjit.detail.llvm_version()`` before shbake's first kernel and raises :class:`BackendError`
+  with what to install instead of letting the process abort.
+* The variant is ``llvm_ad_rgb`` unless ``SHBAKE_VARIANT`` or :func:`set_variant` says otherwise
+  (``cuda_ad_rgb`` where a GPU is present).  Nothing in shbake needs CUDA.
+* Dr.Jit gives wrong symbolic sums when several Python threads record kernels at once, so every
+  public entry point that runs kernels holds :data:`LOCK` (see :func:`serialized`).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import threading
+from types import SimpleNamespace
+
+#: Lowest libLLVM major version Dr.Jit 1.5 is known to work with here (14-16 abort).
+MIN_LLVM_MAJOR = 19
+DEFAULT_VARIANT = "llvm_ad_rgb"
+VARIANTS = ("llvm_ad_rgb", "cuda_ad_rgb")
+
+#: Serializes every call that records or launches Dr.Jit kernels.
+LOCK = threading.RLock()
+
+_variant: str | None = None
+_arrays: SimpleNamespace | None = None
+
+
+class BackendError(RuntimeError):
+    """The Dr.Jit backend cannot run here (missing or unsupported libLLVM, no CUDA)."""
+
+
+def serialized(fn):
+    """Decorator: run fn while holding :data:`LOCK`."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with LOCK:
+            return fn(*args, **kwargs)
+
+    return wrapper
+
+
+def variant() -> str:
+    """The Mitsuba/Dr.Jit variant shbake uses."""
+    global _variant
+    if _variant is None:
+        _variant = os.environ.get("SHBAKE_VARIANT", DEFAULT_VARIANT)
+        _check_variant_name(_variant)
+    return _variant
+
+
+def _check_variant_name(name: str) -> None:
+    if name not in VARIANTS:
+        raise ValueError(f"set_variant(): variant must be one of {', '.join(VARIANTS)}, got {name!r}")
+
+
+def set_variant(name: str) -> None:
+    """Choose the variant (``llvm_ad_rgb`` or ``cuda_ad_rgb``) before the first bake."""
+    global _variant, _arrays
+    _check_variant_name(name)
+    with LOCK:
+        if _arrays is not None and name != _variant:
+            raise BackendError(f"set_variant(): shbake already runs on {_variant}; "
+                               f"choose {name} before the first bake")
+        _variant = name
+
+
+def check_llvm() -> tuple:
+    """Raise :class:`BackendError` unless Dr.Jit's LLVM backend has a libLLVM that works."""
+    import drjit as dr
+
+    ver = tuple(dr.detail.llvm_version())
+    where = os.environ.get("DRJIT_LIBLLVM_PATH")
+    hint = ("install libLLVM 19 (Debian/Ubuntu: apt-get install libllvm19; Dr.Jit finds it by "
+            "itself) or point DRJIT_LIBLLVM_PATH at a libLLVM-19.so (or newer)")
+    if ver[0] < 0:
+        src = f"DRJIT_LIBLLVM_PATH={where}" if where else "the system library path"
+        raise BackendError(f"Dr.Jit could not load libLLVM from {src}: {hint}")
+    if ver[0] < MIN_LLVM_MAJOR:
+        raise BackendError(
+            f"Dr.Jit found libLLVM {'.'.join(map(str, ver))}, which makes Dr.Jit 1.5 abort the "
+            f"process (LLVM 14-16 cannot select 'fmaximum'); {hint}")
+    return ver
+
+
+def arrays() -> SimpleNamespace:
+    """The Dr.Jit array types of the chosen variant's backend, after the backend checks."""
+    global _arrays
+    if _arrays is not None:
+        return _arrays
+    with LOCK:
+        if _arrays is None:
+            import drjit as dr
+
+            name = variant()
+            if name.startswith("llvm"):
+                check_llvm()
+                import drjit.llvm.ad as mod
+            else:
+                if not dr.has_backend(dr.JitBackend.CUDA):
+                    raise BackendError(f"variant {name} needs a CUDA GPU and driver, and Dr.Jit "
+                                       f"found none; use llvm_ad_rgb")
+                import drjit.cuda.ad as mod
+            _arrays = SimpleNamespace(Float=mod.Float, Float64=mod.Float64, UInt32=mod.UInt32,
+                                      Int32=mod.Int32, Bool=mod.Bool, Array3f=mod.Array3f,
+                                      TensorXf=mod.TensorXf, module=mod)
+    return _arrays
+
+
+def mitsuba():
+    """Import Mitsuba with shbake's variant set (after the libLLVM check)."""
+    arrays()
+    import mitsuba as mi
+
+    if mi.variant() != variant():
+        mi.set_variant(variant())
+    return mi

@@ -1,0 +1,112 @@
+"""The real SH basis for any l_max, vectorized (Dr.Jit or numpy arrays alike).
+
+References
+----------
+[1] R. Green. Spherical Harmonic Lighting: The Gritty Details. GDC 2003.  Eq. (6): definition of
+    the real basis; the associated-Legendre recurrences P_m^m, P_{m+1}^m and the l-recurrence
+    (listed in its section "Evaluating the SH functions"); K_l^m.
+[2] P.-P. Sloan. Stupid Spherical Harmonics (SH) Tricks. GDC 2008.  Appendix: evaluating the
+    azimuthal factor from (x, y) without trigonometry, (x + i y)^m = sin^m θ e^{imφ}.
+[3] W. A. Heiskanen, H. Moritz. Physical Geodesy, 1967, §1-14: the fully normalized
+    recurrences (Green's recurrences with K_l^m folded in), which never form (2m-1)!! or
+    (l+m)! and so neither overflow nor underflow in float32 for l <= 32.
+
+Conventions (basis, phase, order, axes) are those of :mod:`shbake.conventions`.
+
+With ``Q_l^m(z) = K_l^m P_l^m(z) / (1 - z²)^{m/2}`` (a polynomial in z; m >= 0), Green's
+recurrences [1] with K folded in [3] become::
+
+    Q_0^0     = 1 / (2√π)
+    Q_m^m     = -√((2m+1) / (2m)) · Q_{m-1}^{m-1}                      (P_m^m = (-1)^m (2m-1)!! s^m)
+    Q_{m+1}^m = √(2m+3) · z · Q_m^m                                    (P_{m+1}^m = (2m+1) z P_m^m)
+    Q_l^m     = a_lm (z Q_{l-1}^m - b_lm Q_{l-2}^m)                    (the l-recurrence)
+    a_lm = √((4l²-1) / (l²-m²)),  b_lm = √(((l-1)²-m²) / (4(l-1)²-1))
+
+and ``Y_l^{±m} = √2 Q_l^m(z) · {Re, Im}(x + i y)^m`` (m > 0), ``Y_l^0 = Q_l^0(z)`` [2].
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+
+from .conventions import n_coeffs, sh_index
+
+SQRT2 = math.sqrt(2.0)
+
+
+def K(l: int, m: int) -> float:
+    """Normalization K_l^m = √((2l+1)/(4π) · (l-|m|)!/(l+|m|)!) by a stable product [1]."""
+    m = abs(m)
+    ratio = 1.0
+    for k in range(l - m + 1, l + m + 1):  # (l-m)!/(l+m)! = Π 1/k, never forming a factorial
+        ratio /= k
+    return math.sqrt((2 * l + 1) / (4 * math.pi) * ratio)
+
+
+@functools.lru_cache(maxsize=None)
+def _recurrence(l_max: int):
+    """Constants of the normalized recurrences: Q_m^m, √(2m+3), and (a_lm, b_lm)."""
+    qmm = [1.0 / (2.0 * math.sqrt(math.pi))]
+    for m in range(1, l_max + 1):
+        qmm.append(-math.sqrt((2 * m + 1) / (2 * m)) * qmm[-1])
+    ab = {}
+    for m in range(l_max + 1):
+        for l in range(m + 2, l_max + 1):
+            a = math.sqrt((4 * l * l - 1) / (l * l - m * m))
+            b = math.sqrt(((l - 1) ** 2 - m * m) / (4 * (l - 1) ** 2 - 1))
+            ab[l, m] = (a, b)
+    return qmm, ab
+
+
+def legendre_q(z, l_max: int) -> dict:
+    """``{(l, m): Q_l^m(z)}`` for 0 <= m <= l <= l_max (see the module docstring).
+
+    ``z`` is a numpy or Dr.Jit array; the results have its type.  Multiply by ``sin^m θ`` for
+    the normalized associated Legendre function ``K_l^m P_l^m(cos θ)``.
+    """
+    qmm, ab = _recurrence(l_max)
+    q = {}
+    zero = z * 0.0
+    for m in range(l_max + 1):
+        q[m, m] = zero + qmm[m]
+        if m + 1 <= l_max:
+            q[m + 1, m] = z * (math.sqrt(2 * m + 3) * qmm[m])
+        for l in range(m + 2, l_max + 1):
+            a, b = ab[l, m]
+            q[l, m] = a * (z * q[l - 1, m] - b * q[l - 2, m])
+    return q
+
+
+def azimuthal(x, y, l_max: int):
+    """``(C_m, S_m) = (Re, Im)(x + i y)^m`` for m = 0..l_max, by the angle-addition recurrence."""
+    c, s = [x * 0.0 + 1.0], [x * 0.0]
+    for m in range(1, l_max + 1):
+        c.append(x * c[-1] - y * s[-1])
+        s.append(x * s[-1] + y * c[-2])
+    return c, s
+
+
+def sh_eval(x, y, z, l_max: int) -> list:
+    """All (l_max+1)² basis functions at unit vectors (x, y, z), in flat order k = l(l+1)+m.
+
+    Works on numpy arrays (any float dtype) and on Dr.Jit arrays; returns a list of N arrays.
+    """
+    q = legendre_q(z, l_max)
+    c, s = azimuthal(x, y, l_max)
+    out = [None] * n_coeffs(l_max)
+    for l in range(l_max + 1):
+        out[sh_index(l, 0)] = q[l, 0]
+        for m in range(1, l + 1):
+            qs = q[l, m] * SQRT2
+            out[sh_index(l, m)] = qs * c[m]
+            out[sh_index(l, -m)] = qs * s[m]
+    return out
+
+
+def sh_eval_np(dirs, l_max: int) -> np.ndarray:
+    """numpy float64 convenience: basis at ``dirs`` of shape (..., 3) → array (..., N)."""
+    d = np.asarray(dirs, dtype=np.float64)
+    return np.stack(sh_eval(d[..., 0], d[..., 1], d[..., 2], l_max), axis=-1)

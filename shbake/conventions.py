@@ -1,0 +1,195 @@
+"""Every convention shbake uses, in one place.
+
+This module is the only implementation of the mappings below; every other module imports them.
+
+=====================  ==========================================================================
+What                   Convention
+=====================  ==========================================================================
+Basis                  Real orthonormal spherical harmonics with the Condon–Shortley phase,
+                       exactly the table of Green 2003 [2]:  ``Y_0^0 = ½√(1/π)``,
+                       ``Y_1^-1 = -½√(3/π) y``, ``Y_1^0 = ½√(3/π) z``, ``Y_1^1 = -½√(3/π) x``, …
+                       ``Y_l^m = √2 K_l^m cos(mφ) P_l^m(cos θ)`` (m > 0),
+                       ``Y_l^0 = K_l^0 P_l^0(cos θ)``,
+                       ``Y_l^m = √2 K_l^|m| sin(|m|φ) P_l^|m|(cos θ)`` (m < 0),
+                       with ``P_l^m`` including the factor (-1)^m and
+                       ``K_l^m = √((2l+1)/(4π) · (l-m)!/(l+m)!)``.  ∫ Y_k Y_k' dω = δ_kk'.
+Basis axes             The basis is evaluated on *world-frame* unit vectors (x, y, z); its polar
+                       axis is world +z (cos θ_SH = z, φ_SH = atan2(y, x)), as in Green's table
+                       and ``drjit.sh_eval``.
+Coefficient order      Flat index ``k = l(l+1) + m``, l = 0..l_max, m = -l..l;
+                       ``N = (l_max+1)²`` coefficients; arrays are ``(N, 3)`` (RGB last).
+World frame            Mitsuba 3's world frame, **y up** (``"mitsuba-world-y-up"``): the frame of a
+                       Mitsuba ``envmap`` emitter whose ``to_world`` is the identity.
+Lat-long image         Mitsuba's ``envmap`` (measured on Mitsuba 3.9.1, pinned by
+                       ``tests/test_conventions.py`` against ``emitter.eval``): a W×H image,
+                       row 0 at the top.
+  column i             ``u = (i + ½) / W``  (texel centres; wraps: column W ≡ column 0)
+  row j                ``v = j / (H - 1)``  (rows lie *on* the poles: row 0 at +y, row H-1 at -y)
+  angles               ``φ = 2π u``, ``θ = π v``
+  direction            ``d = (sin φ sin θ,  cos θ,  -cos φ sin θ)``
+  inverse              ``u = atan2(x, -z) / 2π  (mod 1)``,  ``v = acos(y) / π``
+  between texels       bilinear in (u, v): periodic in u, clamped in v.  The radiance function
+                       of an image is *that* interpolant; shbake integrates it exactly.
+Units                  ``radiance``: the map's values L (W m⁻² sr⁻¹ for a physical map; whatever the
+                       file holds otherwise), coefficients ``L_lm = ∫ L Y_lm dω``.
+                       ``irradiance``: ``E(n) = ∫ L(ω) max(0, n·ω) dω`` (W m⁻²), coefficients
+                       ``E_lm = Â_l L_lm`` [1].  A diffuse surface of albedo ρ has outgoing
+                       radiance ``ρ E / π``: "E/π" is the quantity some engines store.
+=====================  ==========================================================================
+
+The *native* frame of a lat-long image: the envmap's (θ, φ) are the polar and azimuthal angles
+about world **+y**, not +z.  In the coordinates ``(a, b, c) = (-z, x, y)`` the envmap direction is
+``(sin θ cos φ, sin θ sin φ, cos θ)``, so the SH basis of ``(a, b, c)`` separates into a function of
+θ times a function of φ with exactly the envmap's angles.  ``NATIVE_FROM_WORLD`` is that linear map
+(a reflection, det -1: the envmap's (θ, φ) run the other way round the axis).  The projection works
+in this frame and converts per band (``project.native_to_world``).
+
+References
+----------
+[1] R. Ramamoorthi, P. Hanrahan. An Efficient Representation for Irradiance Environment Maps.
+    SIGGRAPH 2001.
+[2] R. Green. Spherical Harmonic Lighting: The Gritty Details. GDC 2003.
+"""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+
+BASIS = "real-orthonormal-condon-shortley"
+ORDER = "l(l+1)+m"
+FRAME = "mitsuba-world-y-up"
+LATLONG = "mitsuba-envmap"
+FORMAT = "shbake.sh/1"
+
+#: Quantities a coefficient set can hold.
+RADIANCE = "radiance"
+IRRADIANCE = "irradiance"
+
+#: Largest l_max shbake accepts (float32 basis accuracy is tested up to here).
+L_MAX_LIMIT = 32
+
+#: (a, b, c) = NATIVE_FROM_WORLD @ (x, y, z) = (-z, x, y); see the module docstring.
+NATIVE_FROM_WORLD = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
+# ----------------------------------------------------------------------------------------------
+# Coefficient indexing
+# ----------------------------------------------------------------------------------------------
+def sh_index(l: int, m: int) -> int:
+    """Flat index k = l(l+1) + m of coefficient (l, m)."""
+    if not -l <= m <= l:
+        raise ValueError(f"sh_index(): m must be in [-{l}, {l}], got {m}")
+    return l * (l + 1) + m
+
+
+def sh_lm(k: int) -> tuple[int, int]:
+    """Inverse of :func:`sh_index`: (l, m) of flat index k."""
+    l = math.isqrt(k)
+    return l, k - l * (l + 1)
+
+
+def n_coeffs(l_max: int) -> int:
+    """Number of coefficients (l_max + 1)² of a band-limited set."""
+    return (l_max + 1) ** 2
+
+
+def band_of_index(l_max: int) -> np.ndarray:
+    """l of every flat index k < (l_max+1)², as an int array."""
+    return np.repeat(np.arange(l_max + 1), 2 * np.arange(l_max + 1) + 1)
+
+
+def check_l_max(l_max, where: str = "bake()") -> int:
+    """Validate l_max at an API boundary; the message echoes the input and the allowed range."""
+    if isinstance(l_max, bool) or not isinstance(l_max, (int, np.integer)):
+        raise TypeError(f"{where}: l_max must be an integer in [0, {L_MAX_LIMIT}], got {l_max!r}")
+    if not 0 <= l_max <= L_MAX_LIMIT:
+        raise ValueError(f"{where}: l_max must be in [0, {L_MAX_LIMIT}], got {l_max}")
+    return int(l_max)
+
+
+# ----------------------------------------------------------------------------------------------
+# Lat-long mapping (Mitsuba's envmap).  The functions take numpy arrays or Dr.Jit arrays.
+# ----------------------------------------------------------------------------------------------
+def _xp(x):
+    """The math functions that fit x: Dr.Jit's for Dr.Jit arrays, numpy's otherwise."""
+    if type(x).__module__.startswith("drjit"):
+        import drjit as dr
+
+        return SimpleNamespace(sin=dr.sin, cos=dr.cos, atan2=dr.atan2, acos=dr.safe_acos,
+                               floor=dr.floor, sincos=dr.sincos)
+    return SimpleNamespace(sin=np.sin, cos=np.cos, atan2=np.arctan2,
+                           acos=lambda t: np.arccos(np.clip(t, -1.0, 1.0)), floor=np.floor,
+                           sincos=lambda t: (np.sin(t), np.cos(t)))
+
+
+def texel_uv(i, j, width: int, height: int):
+    """(u, v) of the centre of column i, row j of a width×height lat-long image."""
+    if height < 2:
+        raise ValueError(f"texel_uv(): a lat-long map needs at least 2 rows, got {height}")
+    return (i + 0.5) / width, j / (height - 1)
+
+
+def uv_to_angles(u, v):
+    """(θ, φ) = (π v, 2π u)."""
+    return math.pi * v, 2.0 * math.pi * u
+
+
+def angles_to_dir(theta, phi):
+    """World direction (x, y, z) = (sin φ sin θ, cos θ, -cos φ sin θ)."""
+    xp = _xp(theta)
+    st, ct = xp.sincos(theta)
+    sp, cp = xp.sincos(phi)
+    return sp * st, ct, -cp * st
+
+
+def uv_to_dir(u, v):
+    """World direction of lat-long coordinates (u, v)."""
+    return angles_to_dir(*uv_to_angles(u, v))
+
+
+def dir_to_uv(x, y, z):
+    """Lat-long (u, v) in [0, 1)×[0, 1] of a unit world direction (x, y, z)."""
+    xp = _xp(x)
+    u = xp.atan2(x, -z) * (0.5 / math.pi)
+    u = u - xp.floor(u)
+    v = xp.acos(y) * (1.0 / math.pi)
+    return u, v
+
+
+def uv_to_pixel(u, v, width: int, height: int):
+    """Continuous pixel coordinates (column, row) of (u, v): integers at texel centres."""
+    return u * width - 0.5, v * (height - 1)
+
+
+def latlong_directions(width: int, height: int) -> np.ndarray:
+    """(H, W, 3) float64 array of the world direction of every texel centre."""
+    i, j = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
+    u, v = texel_uv(i, j, width, height)
+    return np.stack(uv_to_dir(u, v), axis=-1)
+
+
+def latlong_lookup(image: np.ndarray, x, y, z) -> np.ndarray:
+    """The radiance function of a lat-long image at unit directions (numpy, float64 result).
+
+    Bilinear in (u, v), periodic in u, clamped in v: the interpolant Mitsuba's envmap evaluates.
+    Used as the reference radiance function (tests, resampling), not in the projection itself.
+    """
+    img = np.asarray(image)
+    h, w = img.shape[:2]
+    u, v = dir_to_uv(np.asarray(x, np.float64), np.asarray(y, np.float64),
+                     np.asarray(z, np.float64))
+    col, row = uv_to_pixel(u, v, w, h)
+    c0 = np.floor(col)
+    fu = (col - c0)[..., None]
+    c0 = c0.astype(np.int64) % w
+    c1 = (c0 + 1) % w
+    row = np.clip(row, 0.0, h - 1)
+    r0 = np.clip(np.floor(row), 0, h - 2).astype(np.int64)
+    fv = (row - r0)[..., None]
+    r1 = r0 + 1
+    img = img.astype(np.float64)
+    return ((1 - fv) * ((1 - fu) * img[r0, c0] + fu * img[r0, c1])
+            + fv * ((1 - fu) * img[r1, c0] + fu * img[r1, c1]))

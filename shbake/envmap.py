@@ -1,0 +1,165 @@
+"""Lat-long environment maps: reading and writing EXR files, validation, Mitsuba hand-off.
+
+Reading follows what Mitsuba's ``envmap`` emitter does when it loads the same file, so that a
+file baked by shbake and rendered by Mitsuba describe the same lighting:
+
+* RGB or RGBA (alpha ignored), half or float32, any compression OpenEXR supports (ZSTD and
+  HTJ2K included, which ``mi.Bitmap`` cannot read), separate R/G/B channels, or luminance-only
+  ``Y`` (taken as grey).
+* A ``chromaticities`` attribute other than Rec.709/sRGB is converted to linear Rec.709 as
+  Mitsuba does: RGB_file → XYZ → RGB_709 with OpenEXR's RGBtoXYZ matrices and **no** chromatic
+  adaptation (checked against ``mi.Bitmap`` in ``tests/test_envmap.py``).
+* The file is decoded once; the same float32 array feeds the projection and, where a render
+  needs it, Mitsuba (:func:`to_bitmap`).
+
+Pitfall: the OpenEXR binding writes non-contiguous arrays (``img[..., :3]``) as garbage, so every
+array is made C-contiguous before it is written.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+
+import numpy as np
+
+from .atomic import atomic_path
+from .errors import InputError
+
+REC709 = (0.64, 0.33, 0.30, 0.60, 0.15, 0.06, 0.3127, 0.3290)
+
+
+@dataclasses.dataclass(frozen=True)
+class LatLong:
+    """A decoded lat-long map: ``image`` (H, W, 3) float32, C-contiguous, linear Rec.709."""
+
+    image: np.ndarray
+    source: dict
+
+    @property
+    def width(self) -> int:
+        return self.image.shape[1]
+
+    @property
+    def height(self) -> int:
+        return self.image.shape[0]
+
+
+def rgb_to_xyz(chroma) -> np.ndarray:
+    """OpenEXR's RGBtoXYZ(chromaticities, Y=1): primaries scaled so that white has Y = 1."""
+    xr, yr, xg, yg, xb, yb, xw, yw = (float(c) for c in chroma)
+    prim = np.array([[xr / yr, xg / yg, xb / yb], [1.0, 1.0, 1.0],
+                     [(1 - xr - yr) / yr, (1 - xg - yg) / yg, (1 - xb - yb) / yb]])
+    white = np.array([xw / yw, 1.0, (1 - xw - yw) / yw])
+    return prim * np.linalg.solve(prim, white)
+
+
+def chroma_to_rec709(chroma) -> np.ndarray:
+    """3×3 matrix taking linear RGB in ``chroma`` primaries to linear Rec.709 (no adaptation)."""
+    return np.linalg.solve(rgb_to_xyz(REC709), rgb_to_xyz(chroma))
+
+
+def _is_rec709(chroma) -> bool:
+    return bool(np.allclose(np.asarray(chroma, np.float64), REC709, atol=1e-4))
+
+
+def validate_image(image, where: str) -> np.ndarray:
+    """(H, W, 3) float32 C-contiguous copy-free view of a lat-long array, or InputError."""
+    arr = np.asarray(image)
+    if arr.ndim != 3 or arr.shape[2] not in (3, 4):
+        raise InputError(f"{where}: expected an (H, W, 3) array, got shape {arr.shape}")
+    if not np.issubdtype(arr.dtype, np.floating):
+        raise InputError(f"{where}: expected a float array, got dtype {arr.dtype}")
+    h, w = arr.shape[:2]
+    if h < 2 or w < 1:
+        raise InputError(f"{where}: a lat-long map needs at least 2 rows and 1 column, got {w}x{h}")
+    if w != 2 * h:
+        raise InputError(f"{where}: a lat-long map is 2:1 (width = 2 x height), got {w}x{h}; "
+                         f"shbake does not resample")
+    return np.ascontiguousarray(arr[..., :3], dtype=np.float32)
+
+
+def _channels_to_rgb(path: str, channels: dict) -> tuple[np.ndarray, str]:
+    names = sorted(channels)
+    for group in ("RGB", "RGBA"):
+        if group in channels:
+            return channels[group].pixels[..., :3], group
+    if all(c in channels for c in "RGB"):
+        return np.stack([channels[c].pixels for c in "RGB"], axis=-1), "R,G,B"
+    if "Y" in channels:
+        y = channels["Y"].pixels
+        return np.repeat(y[..., None], 3, axis=-1), "Y"
+    raise InputError(f"{path}: no R,G,B or Y channels (has {', '.join(names)})")
+
+
+def read_exr(path) -> LatLong:
+    """Decode a lat-long EXR (see the module docstring).  Bad input raises :class:`InputError`."""
+    import OpenEXR
+
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise InputError(f"{path}: no such file")
+    if os.path.isdir(path):
+        raise InputError(f"{path}: is a directory, not an EXR file")
+    try:
+        with open(path, "rb") as fh:
+            magic = fh.read(4)
+    except OSError as e:
+        raise InputError(f"{path}: cannot read ({e.strerror})") from None
+    if magic != b"\x76\x2f\x31\x01":
+        what = "empty file" if not magic else "not an OpenEXR file (bad magic number)"
+        raise InputError(f"{path}: {what}")
+    try:
+        exr = OpenEXR.File(path)
+        parts = exr.parts
+        if len(parts) != 1:
+            raise InputError(f"{path}: multi-part EXR ({len(parts)} parts); shbake reads "
+                             f"single-part lat-long files")
+        header = exr.header()
+        pixels, used = _channels_to_rgb(path, exr.channels())
+    except InputError:
+        raise
+    except Exception as e:  # the binding raises RuntimeError/ValueError with OpenEXR's text
+        msg = " ".join(str(e).split()) or type(e).__name__
+        raise InputError(f"{path}: cannot decode EXR ({msg})") from None
+    src = {"path": path, "channels": used, "pixel_type": str(pixels.dtype),
+           "compression": str(header.get("compression", "")).split(".")[-1]}
+    chroma = header.get("chromaticities")
+    image = validate_image(pixels, path)
+    if chroma is not None and not _is_rec709(chroma):
+        m = chroma_to_rec709(chroma).astype(np.float32)
+        image = np.ascontiguousarray(image @ m.T)
+        src["chromaticities"] = [round(float(c), 6) for c in chroma]
+        src["converted_to"] = "rec709"
+    src["width"], src["height"] = image.shape[1], image.shape[0]
+    return LatLong(image=image, source=src)
+
+
+def from_array(image, name: str = "array") -> LatLong:
+    """Wrap an (H, W, 3) float array already in shbake's lat-long mapping and Rec.709."""
+    img = validate_image(image, name)
+    return LatLong(image=img, source={"array": name, "width": img.shape[1],
+                                      "height": img.shape[0]})
+
+
+def write_exr(path, image: np.ndarray, compression: str = "ZIP", attributes: dict | None = None):
+    """Write an (H, W, 3) float32 EXR atomically (temporary file in the target folder, rename)."""
+    import OpenEXR
+
+    img = np.ascontiguousarray(np.asarray(image, dtype=np.float32))
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise ValueError(f"write_exr(): image must have shape (H, W, 3), got {img.shape}")
+    comp = getattr(OpenEXR, f"{compression.upper()}_COMPRESSION")
+    header = {"compression": comp, "type": OpenEXR.scanlineimage}
+    header.update(attributes or {})
+    with atomic_path(path, suffix=".exr") as tmp:
+        with OpenEXR.File(header, {"RGB": img}) as f:
+            f.write(tmp)
+
+
+def to_bitmap(image: np.ndarray):
+    """A ``mi.Bitmap`` of the same float32 array (for an ``envmap`` emitter's ``bitmap``)."""
+    from .backend import mitsuba
+
+    mi = mitsuba()
+    return mi.Bitmap(np.ascontiguousarray(image, dtype=np.float32))

@@ -1,0 +1,219 @@
+"""Exact SH projection of a lat-long map: C_lm = ∫ L(ω) Y_lm(ω) dω.
+
+``L`` is the radiance function Mitsuba's ``envmap`` defines for the image: bilinear in (u, v)
+between texel centres (:mod:`shbake.conventions`).  Written as a sum of texel values times
+separable "hat" functions, ``L(θ, φ) = Σ_ij T_ij h_j(θ) g_i(φ)``, where ``g_i`` is the periodic
+tent of half-width Δφ = 2π/W centred on column i and ``h_j`` the tent of half-width
+Δθ = π/(H-1) centred on row j (cut at the poles).  In the image's native frame
+(:data:`~shbake.conventions.NATIVE_FROM_WORLD`) the basis separates too,
+``Z_lm(θ, φ) = K_l^|m| P_l^|m|(cos θ) · {√2 cos mφ, 1, √2 sin |m|φ}``, so
+
+    C'_lm = Σ_j A_l|m|(j) · Φ_|m| · Σ_i T_ij {cos, 1, sin}(|m| φ_i)
+
+with
+
+* the φ integral in closed form: ∫ g_i(φ) e^{imφ} dφ = Δφ · sinc²(mΔφ/2) · e^{imφ_i}
+  (the Fourier transform of a triangle), so ``Φ_m = √2 Δφ sinc²(mΔφ/2)`` (Φ_0 = Δφ);
+* the θ integral ``A_lm(j) = ∫ h_j(θ) K P_l^m(cos θ) sin θ dθ`` by Gauss–Legendre on each
+  cell between two rows, with enough nodes to be exact to float64 rounding (the integrand is a
+  trigonometric polynomial of degree l+1 times a linear function);
+* the inner sums over columns (the only pass over all pixels) as one Dr.Jit kernel: a symbolic
+  loop per (row, chunk of columns) that accumulates in registers, with no atomics, so results
+  are deterministic; partial sums are added in float64.
+
+Finally each band is taken from the native to the world basis by an exact orthogonal matrix
+(:func:`native_to_world`).
+
+References
+----------
+[1] R. Green. Spherical Harmonic Lighting: The Gritty Details. GDC 2003 (the basis).
+[2] R. Ramamoorthi, P. Hanrahan. An Efficient Representation for Irradiance Environment Maps.
+    SIGGRAPH 2001, eq. (6): L_lm = ∫ L(θ, φ) Y_lm(θ, φ) sin θ dθ dφ.
+[3] G. H. Golub, J. H. Welsch. Calculation of Gauss Quadrature Rules. Math. Comp. 23, 1969.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+
+from . import backend
+from .basis import legendre_q, sh_eval_np
+from .conventions import NATIVE_FROM_WORLD, n_coeffs, sh_index
+
+#: Threads the column-sum kernel aims for (rows × column chunks).
+_TARGET_THREADS = 8192
+
+
+def _sinc(x: np.ndarray) -> np.ndarray:
+    return np.sinc(x / np.pi)  # numpy's sinc is sin(πx)/(πx)
+
+
+@functools.lru_cache(maxsize=16)
+def phi_factors(width: int, l_max: int) -> np.ndarray:
+    """Φ_m for m = 0..l_max: the closed-form φ integral of a column tent (module docstring)."""
+    dphi = 2.0 * math.pi / width
+    m = np.arange(l_max + 1, dtype=np.float64)
+    f = dphi * _sinc(m * dphi / 2.0) ** 2
+    f[1:] *= math.sqrt(2.0)
+    return f
+
+
+def gl_nodes_per_cell(height: int, l_max: int) -> int:
+    """Gauss–Legendre nodes per row cell: exact to float64 rounding (tested at twice as many)."""
+    dtheta = math.pi / (height - 1)
+    return int(min(48, 6 + math.ceil((l_max + 2) * dtheta)))
+
+
+@functools.lru_cache(maxsize=16)
+def theta_weights(height: int, l_max: int, nodes: int | None = None) -> np.ndarray:
+    """A[j, (l, m)]: ∫ h_j(θ) K_l^m P_l^m(cos θ) sin θ dθ, for m >= 0, as (H, n_lm) float64.
+
+    The (l, m) column order is that of :func:`lm_pairs`.
+    """
+    n = nodes or gl_nodes_per_cell(height, l_max)
+    t, w = np.polynomial.legendre.leggauss(n)
+    t, w = 0.5 * (t + 1.0), 0.5 * w  # on [0, 1]
+    dtheta = math.pi / (height - 1)
+    theta = (np.arange(height - 1)[:, None] + t[None, :]) * dtheta  # (cells, n)
+    z, s = np.cos(theta), np.sin(theta)
+    q = legendre_q(z, l_max)
+    pairs = lm_pairs(l_max)
+    f = np.stack([q[l, m] * s ** m for l, m in pairs], axis=-1) * s[..., None]  # (cells, n, n_lm)
+    lower = np.einsum("q,cqk->ck", w * (1.0 - t), f) * dtheta  # weight of the cell's top row j
+    upper = np.einsum("q,cqk->ck", w * t, f) * dtheta  # ... and of its bottom row j+1
+    a = np.zeros((height, len(pairs)))
+    a[:-1] += lower
+    a[1:] += upper
+    return a
+
+
+@functools.lru_cache(maxsize=None)
+def lm_pairs(l_max: int) -> tuple:
+    """(l, m) with 0 <= m <= l <= l_max, the column order of :func:`theta_weights`."""
+    return tuple((l, m) for l in range(l_max + 1) for m in range(l + 1))
+
+
+def column_sums(image: np.ndarray, l_max: int) -> np.ndarray:
+    """S[j, m + l_max, c] = Σ_i T[j, i, c] · {sin |m|φ_i (m<0), 1 (m=0), cos mφ_i (m>0)}.
+
+    One Dr.Jit kernel over all pixels (float32 products, float32 running sums over at most
+    ``ceil(W / chunks)`` columns, float64 sums of the chunks).  ``image``: (H, W, 3) float32,
+    C-contiguous.
+    """
+    t = backend.arrays()
+    import drjit as dr
+
+    h, w, _ = image.shape
+    chunks = max(1, min(w, -(-_TARGET_THREADS // h)))
+    per = -(-w // chunks)
+    pixels = t.Float(image.reshape(-1))
+
+    tid = dr.arange(t.UInt32, h * chunks)
+    n_chunks, width = dr.opaque(t.UInt32, chunks), dr.opaque(t.UInt32, w)
+    row = tid // n_chunks
+    col = (tid - row * n_chunks) * dr.opaque(t.UInt32, per)
+    end = dr.minimum(col + dr.opaque(t.UInt32, per), width)
+    dphi = dr.opaque(t.Float, 2.0 * math.pi / w)
+    n_m = 2 * l_max + 1
+    acc = [t.Float(0.0) for _ in range(3 * n_m)]
+
+    def cond(col, *acc):
+        return col < end
+
+    def body(col, *acc):
+        acc = list(acc)
+        s1, c1 = dr.sincos((t.Float(col) + 0.5) * dphi)
+        base = (row * width + col) * 3
+        rgb = [dr.gather(t.Float, pixels, base + c) for c in range(3)]
+        cm, sm = t.Float(1.0), t.Float(0.0)
+        for m in range(l_max + 1):
+            if m:
+                cm, sm = cm * c1 - sm * s1, sm * c1 + cm * s1
+            for c in range(3):
+                k = (l_max + m) * 3 + c
+                acc[k] = dr.fma(rgb[c], cm, acc[k])
+                if m:
+                    k = (l_max - m) * 3 + c
+                    acc[k] = dr.fma(rgb[c], sm, acc[k])
+        return (col + 1, *acc)
+
+    out = dr.while_loop((col, *acc), cond, body)
+    sums = out[1:]
+    dr.eval(*sums)
+    part = np.stack([np.asarray(s, dtype=np.float64) for s in sums], axis=-1)
+    del pixels
+    return part.reshape(h, chunks, n_m, 3).sum(axis=1)
+
+
+def project_native(image: np.ndarray, l_max: int) -> np.ndarray:
+    """Coefficients (N, 3) float64 of the image's radiance function in its native frame."""
+    h, w, _ = image.shape
+    s = column_sums(image, l_max)  # (H, 2L+1, 3)
+    a = theta_weights(h, l_max)  # (H, n_lm)
+    phi = phi_factors(w, l_max)
+    out = np.zeros((n_coeffs(l_max), 3))
+    for col, (l, m) in enumerate(lm_pairs(l_max)):
+        weights = a[:, col] * phi[m]
+        out[sh_index(l, m)] = weights @ s[:, l_max + m]
+        if m:
+            out[sh_index(l, -m)] = weights @ s[:, l_max - m]
+    return out
+
+
+@functools.lru_cache(maxsize=None)
+def _band_matrices(l_max: int, matrix_key: tuple) -> tuple:
+    """Cached worker of :func:`band_matrices` (the matrix as a hashable tuple)."""
+    mat = np.array(matrix_key).reshape(3, 3)
+    # Product Gauss rule exact for polynomials of degree 2·l_max on the sphere:
+    # Gauss–Legendre in z (l_max+1 nodes) × uniform φ (2·l_max+2 nodes).
+    zn, zw = np.polynomial.legendre.leggauss(l_max + 1)
+    nphi = 2 * l_max + 2
+    phi = (np.arange(nphi) + 0.5) * (2.0 * math.pi / nphi)
+    z = np.repeat(zn, nphi)
+    wq = np.repeat(zw, nphi) * (2.0 * math.pi / nphi)
+    r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
+    d = np.stack([r * np.tile(np.cos(phi), l_max + 1), r * np.tile(np.sin(phi), l_max + 1), z], -1)
+    y = sh_eval_np(d, l_max)  # (Q, N)
+    ym = sh_eval_np(d @ mat.T, l_max)  # Y(M d)
+    blocks = []
+    for l in range(l_max + 1):
+        sl = slice(l * l, (l + 1) ** 2)
+        blocks.append(np.einsum("q,qa,qb->ab", wq, ym[:, sl], y[:, sl]))
+    return tuple(blocks)
+
+
+def band_matrices(matrix: np.ndarray, l_max: int) -> list:
+    """Per-band matrices R_l with ``Y_l(M d) = R_l Y_l(d)`` for an orthogonal 3×3 M.
+
+    ``R_l[a, b] = ∫ Y_la(M d) Y_lb(d) dd``, by a product rule that is exact for the degree-2l
+    polynomial integrand, so R_l is exact to float64 rounding (and orthogonal).
+    """
+    key = tuple(np.asarray(matrix, dtype=np.float64).ravel().round(15))
+    return [b.copy() for b in _band_matrices(l_max, key)]
+
+
+def native_to_world(coeffs: np.ndarray, l_max: int) -> np.ndarray:
+    """World-frame coefficients from native-frame ones.
+
+    The native basis is Z_lm(d) = Y_lm(Q d) with Q = NATIVE_FROM_WORLD, so the native
+    coefficients are c' = R c with R_l from :func:`band_matrices`, and c = R_lᵀ c' per band.
+    """
+    out = np.empty_like(coeffs)
+    for l, r in enumerate(band_matrices(NATIVE_FROM_WORLD, l_max)):
+        sl = slice(l * l, (l + 1) ** 2)
+        out[sl] = r.T @ coeffs[sl]
+    return out
+
+
+@backend.serialized
+def project_latlong(image: np.ndarray, l_max: int) -> np.ndarray:
+    """World-frame radiance coefficients (N, 3) float64 of a lat-long (H, W, 3) float32 image."""
+    img = np.ascontiguousarray(image, dtype=np.float32)
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise ValueError(f"project_latlong(): image must have shape (H, W, 3), got {image.shape}")
+    if img.shape[0] < 2:
+        raise ValueError(f"project_latlong(): a lat-long map needs at least 2 rows, got {img.shape[0]}")
+    return native_to_world(project_native(img, l_max), l_max)

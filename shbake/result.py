@@ -1,0 +1,77 @@
+"""The frozen result of a bake: SH coefficients that carry their conventions."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+
+import numpy as np
+
+from . import conventions as cv
+from .irradiance import irradiance_coeffs
+from .reconstruct import as_directions, eval_sh
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=np.float64)
+    a.setflags(write=False)
+    return a
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SH:
+    """Radiance SH coefficients of one lighting environment, with their conventions.
+
+    ``radiance``: (N, 3) float64, N = (l_max+1)², ``L_lm = ∫ L Y_lm dω`` in the basis, order and
+    frame of :mod:`shbake.conventions` (recorded in ``basis``, ``order``, ``frame``).
+    ``irradiance``: ``E_lm = Â_l L_lm``.  ``source`` records where the lighting came from.
+    """
+
+    radiance: np.ndarray
+    frame: str = cv.FRAME
+    basis: str = cv.BASIS
+    order: str = cv.ORDER
+    source: types.MappingProxyType = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self):
+        rad = _frozen(self.radiance)
+        n = rad.shape[0] if rad.ndim == 2 else 0
+        if rad.ndim != 2 or rad.shape[1] != 3 or math.isqrt(n) ** 2 != n or n == 0:
+            raise ValueError(f"SH(): radiance must have shape ((l_max+1)**2, 3), got {rad.shape}")
+        object.__setattr__(self, "radiance", rad)
+        object.__setattr__(self, "source", types.MappingProxyType(dict(self.source)))
+
+    @property
+    def l_max(self) -> int:
+        return math.isqrt(self.radiance.shape[0]) - 1
+
+    @property
+    def irradiance(self) -> np.ndarray:
+        """E_lm = Â_l L_lm, (N, 3) float64 (read-only)."""
+        return _frozen(irradiance_coeffs(self.radiance))
+
+    def eval(self, dirs) -> np.ndarray:
+        """Reconstructed radiance Σ L_lm Y_lm(d) at directions (..., 3) → (..., 3) float32."""
+        return eval_sh(self.radiance, as_directions(dirs, "SH.eval()"))
+
+    def irradiance_at(self, normals) -> np.ndarray:
+        """Irradiance E(n) = Σ Â_l L_lm Y_lm(n) at normals (..., 3) → (..., 3) float32."""
+        return eval_sh(irradiance_coeffs(self.radiance), as_directions(normals, "SH.irradiance_at()"))
+
+    def irradiance_map(self, width: int, height: int) -> np.ndarray:
+        """E(n) at every texel direction of a width×height lat-long map → (H, W, 3) float32."""
+        if width < 1 or height < 2:
+            raise ValueError(f"SH.irradiance_map(): size must be at least 1x2, got {width}x{height}")
+        return self.irradiance_at(cv.latlong_directions(width, height))
+
+    def truncated(self, l_max: int) -> "SH":
+        """The same lighting band-limited to ``l_max`` (an exact prefix of the coefficients)."""
+        cv.check_l_max(l_max, "SH.truncated()")
+        if l_max > self.l_max:
+            raise ValueError(f"SH.truncated(): l_max must be in [0, {self.l_max}], got {l_max}")
+        return dataclasses.replace(self, radiance=self.radiance[: cv.n_coeffs(l_max)])
+
+    def __repr__(self) -> str:
+        return (f"SH(l_max={self.l_max}, frame={self.frame!r}, "
+                f"L00={np.array2string(self.radiance[0], precision=5)})")
