@@ -30,6 +30,8 @@ Lat-long image         Mitsuba's ``envmap`` (measured on Mitsuba 3.9.1, pinned b
   inverse              ``u = atan2(x, -z) / 2π  (mod 1)``,  ``v = acos(y) / π``
   between texels       bilinear in (u, v): periodic in u, clamped in v.  The radiance function
                        of an image is *that* interpolant; shbake integrates it exactly.
+  size                 H >= 3 (``MIN_ROWS``): Mitsuba 3.9.1 maps 2-row images differently (as if
+                       the rows sat at v = 0 and v = ½), so shbake refuses them.
 Units                  ``radiance``: the map's values L (W m⁻² sr⁻¹ for a physical map; whatever the
                        file holds otherwise), coefficients ``L_lm = ∫ L Y_lm dω``.
                        ``irradiance``: ``E(n) = ∫ L(ω) max(0, n·ω) dω`` (W m⁻²), coefficients
@@ -67,6 +69,9 @@ FORMAT = "shbake.sh/1"
 #: Quantities a coefficient set can hold.
 RADIANCE = "radiance"
 IRRADIANCE = "irradiance"
+
+#: Fewest rows of a lat-long map (see the table above).
+MIN_ROWS = 3
 
 #: Largest l_max shbake accepts (float32 basis accuracy is tested up to here).
 L_MAX_LIMIT = 32

@@ -24,6 +24,7 @@ import os
 import numpy as np
 
 from .atomic import atomic_path
+from .conventions import MIN_ROWS
 from .errors import InputError
 
 REC709 = (0.64, 0.33, 0.30, 0.60, 0.15, 0.06, 0.3127, 0.3290)
@@ -71,8 +72,9 @@ def validate_image(image, where: str) -> np.ndarray:
     if not np.issubdtype(arr.dtype, np.floating):
         raise InputError(f"{where}: expected a float array, got dtype {arr.dtype}")
     h, w = arr.shape[:2]
-    if h < 2 or w < 1:
-        raise InputError(f"{where}: a lat-long map needs at least 2 rows and 1 column, got {w}x{h}")
+    if h < MIN_ROWS or w < 1:
+        raise InputError(f"{where}: a lat-long map needs at least {MIN_ROWS} rows (Mitsuba maps "
+                         f"smaller images differently), got {w}x{h}")
     if w != 2 * h:
         raise InputError(f"{where}: a lat-long map is 2:1 (width = 2 x height), got {w}x{h}; "
                          f"shbake does not resample")

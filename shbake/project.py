@@ -41,7 +41,7 @@ import numpy as np
 
 from . import backend
 from .basis import legendre_q, sh_eval_np
-from .conventions import NATIVE_FROM_WORLD, n_coeffs, sh_index
+from .conventions import MIN_ROWS, NATIVE_FROM_WORLD, n_coeffs, sh_index
 
 #: Threads the column-sum kernel aims for (rows × column chunks).
 _TARGET_THREADS = 8192
@@ -214,6 +214,7 @@ def project_latlong(image: np.ndarray, l_max: int) -> np.ndarray:
     img = np.ascontiguousarray(image, dtype=np.float32)
     if img.ndim != 3 or img.shape[2] != 3:
         raise ValueError(f"project_latlong(): image must have shape (H, W, 3), got {image.shape}")
-    if img.shape[0] < 2:
-        raise ValueError(f"project_latlong(): a lat-long map needs at least 2 rows, got {img.shape[0]}")
+    if img.shape[0] < MIN_ROWS:
+        raise ValueError(f"project_latlong(): a lat-long map needs at least {MIN_ROWS} rows, "
+                         f"got {img.shape[0]}")
     return native_to_world(project_native(img, l_max), l_max)

@@ -1,7 +1,9 @@
 """Reconstruction: f(d) = Σ_k c_k Y_k(d) at many directions, in one Dr.Jit kernel.
 
 The coefficients enter the kernel as an array (gathered), not as literals, so one compiled
-kernel serves every coefficient set of the same l_max.
+kernel serves every coefficient set of the same l_max.  The recurrences run in float64: in
+float32 their error grows like l·ε (measured 8e-6 of the basis scale at l = 32, see
+``tests/test_basis.py``), in float64 it stays at rounding level for every l <= 32.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ def as_directions(dirs, where: str) -> np.ndarray:
 
 @backend.serialized
 def eval_sh(coeffs: np.ndarray, dirs: np.ndarray) -> np.ndarray:
-    """Σ_k coeffs[k] Y_k(d) for unit directions (..., 3) → (..., C) float32 (C channels)."""
+    """Σ_k coeffs[k] Y_k(d) for unit directions (..., 3) → (..., C) float64 (C channels)."""
     t = backend.arrays()
     import drjit as dr
 
@@ -40,18 +42,18 @@ def eval_sh(coeffs: np.ndarray, dirs: np.ndarray) -> np.ndarray:
         c = c[:, None]
     n, ch = c.shape
     l_max = math.isqrt(n) - 1
-    d = np.asarray(dirs, dtype=np.float32)
+    d = np.asarray(dirs, dtype=np.float64)
     shape = d.shape[:-1]
-    flat = np.ascontiguousarray(d.reshape(-1, 3))
+    flat = d.reshape(-1, 3)
     if flat.shape[0] == 0:
-        return np.zeros(shape + (ch,), np.float32)
-    x, y, z = (t.Float(np.ascontiguousarray(flat[:, i])) for i in range(3))
-    table = t.Float(np.ascontiguousarray(c, dtype=np.float32).reshape(-1))
+        return np.zeros(shape + (ch,))
+    x, y, z = (t.Float64(np.ascontiguousarray(flat[:, i])) for i in range(3))
+    table = t.Float64(np.ascontiguousarray(c).reshape(-1))
     basis = sh_eval(x, y, z, l_max)
-    out = [t.Float(0.0) for _ in range(ch)]
+    out = [t.Float64(0.0) for _ in range(ch)]
     for k, yk in enumerate(basis):
         for j in range(ch):
-            out[j] = dr.fma(yk, dr.gather(t.Float, table, t.UInt32(k * ch + j)), out[j])
+            out[j] = dr.fma(yk, dr.gather(t.Float64, table, t.UInt32(k * ch + j)), out[j])
     dr.eval(*out)
     res = np.stack([np.broadcast_to(np.asarray(o), (flat.shape[0],)) for o in out], axis=-1)
-    return res.reshape(shape + (ch,)).astype(np.float32)
+    return res.reshape(shape + (ch,))

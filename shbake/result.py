@@ -52,18 +52,19 @@ class SH:
         return _frozen(irradiance_coeffs(self.radiance))
 
     def eval(self, dirs) -> np.ndarray:
-        """Reconstructed radiance Σ L_lm Y_lm(d) at directions (..., 3) → (..., 3) float32."""
+        """Reconstructed radiance Σ L_lm Y_lm(d) at directions (..., 3) → (..., 3) float64."""
         return eval_sh(self.radiance, as_directions(dirs, "SH.eval()"))
 
     def irradiance_at(self, normals) -> np.ndarray:
-        """Irradiance E(n) = Σ Â_l L_lm Y_lm(n) at normals (..., 3) → (..., 3) float32."""
+        """Irradiance E(n) = Σ Â_l L_lm Y_lm(n) at normals (..., 3) → (..., 3) float64."""
         return eval_sh(irradiance_coeffs(self.radiance), as_directions(normals, "SH.irradiance_at()"))
 
     def irradiance_map(self, width: int, height: int) -> np.ndarray:
         """E(n) at every texel direction of a width×height lat-long map → (H, W, 3) float32."""
-        if width < 1 or height < 2:
-            raise ValueError(f"SH.irradiance_map(): size must be at least 1x2, got {width}x{height}")
-        return self.irradiance_at(cv.latlong_directions(width, height))
+        if width < 1 or height < cv.MIN_ROWS:
+            raise ValueError(f"SH.irradiance_map(): size must be at least 1x{cv.MIN_ROWS}, "
+                             f"got {width}x{height}")
+        return self.irradiance_at(cv.latlong_directions(width, height)).astype(np.float32)
 
     def truncated(self, l_max: int) -> "SH":
         """The same lighting band-limited to ``l_max`` (an exact prefix of the coefficients)."""

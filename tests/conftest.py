@@ -1,0 +1,53 @@
+"""Shared fixtures: fixed seeds, small EXR files written on the fly, Mitsuba."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(20261212)
+
+
+@pytest.fixture(scope="session")
+def mi():
+    from shbake.backend import mitsuba
+
+    return mitsuba()
+
+
+def write_exr(path, channels: dict, header: dict | None = None):
+    """Write an EXR with the OpenEXR binding (contiguous arrays; ZIP unless told otherwise)."""
+    import OpenEXR
+
+    h = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    h.update(header or {})
+    chans = {k: np.ascontiguousarray(v) for k, v in channels.items()}
+    with OpenEXR.File(h, chans) as f:
+        f.write(str(path))
+    return str(path)
+
+
+def run_cli(*args, env=None, cwd=None, timeout=300):
+    """Run the command line (cli.py) in a fresh process; returns CompletedProcess."""
+    e = dict(os.environ)
+    e.update(env or {})
+    return subprocess.run([sys.executable, os.path.join(ROOT, "cli.py"), *map(str, args)],
+                          capture_output=True, text=True, env=e, cwd=cwd, timeout=timeout)
+
+
+def emitter_eval(mi, image, dirs):
+    """Radiance of Mitsuba's own envmap emitter (to_world = identity) at unit directions (n, 3)."""
+    import drjit as dr
+
+    em = mi.load_dict({"type": "envmap", "bitmap": mi.Bitmap(np.ascontiguousarray(image, np.float32))})
+    d = np.asarray(dirs, np.float32)
+    si = dr.zeros(mi.SurfaceInteraction3f, d.shape[0])
+    si.wi = mi.Vector3f(-d[:, 0], -d[:, 1], -d[:, 2])  # eval() looks along -wi
+    return np.asarray(em.eval(si)).T.astype(np.float64)
