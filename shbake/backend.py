@@ -79,7 +79,8 @@ def check_llvm() -> tuple:
             "itself) or point DRJIT_LIBLLVM_PATH at a libLLVM-19.so (or newer)")
     if ver[0] < 0:
         src = f"DRJIT_LIBLLVM_PATH={where}" if where else "the system library path"
-        raise BackendError(f"Dr.Jit could not load libLLVM from {src}: {hint}")
+        raise BackendError(f"Dr.Jit could not load libLLVM from {src} (missing, or older than "
+                           f"15): {hint}")
     if ver[0] < MIN_LLVM_MAJOR:
         raise BackendError(
             f"Dr.Jit found libLLVM {'.'.join(map(str, ver))}, which makes Dr.Jit 1.5 abort the "

@@ -18,12 +18,16 @@ array is made C-contiguous before it is written.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
+import sys
+import tempfile
 
 import numpy as np
 
 from .atomic import atomic_path
+from .backend import LOCK
 from .conventions import MIN_ROWS
 from .errors import InputError
 
@@ -94,6 +98,39 @@ def _channels_to_rgb(path: str, channels: dict) -> tuple[np.ndarray, str]:
     raise InputError(f"{path}: no R,G,B or Y channels (has {', '.join(names)})")
 
 
+@contextlib.contextmanager
+def _captured_fds():
+    """Capture what C code prints on fds 1 and 2 (the binding reports corrupt files there).
+
+    Yields a list that receives the captured text once the block ends.  Process-global, so it
+    runs under the backend lock.
+    """
+    out = []
+    with LOCK, tempfile.TemporaryFile(mode="w+b") as tmp:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        saved = [os.dup(1), os.dup(2)]
+        try:
+            os.dup2(tmp.fileno(), 1)
+            os.dup2(tmp.fileno(), 2)
+            yield out
+        finally:
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            for fd in saved:
+                os.close(fd)
+            tmp.seek(0)
+            out.append(tmp.read().decode("utf-8", "replace"))
+
+
+def _reason(printed: str, exc: Exception) -> str:
+    """The most telling line: OpenEXR's own error code if it printed one, else the exception."""
+    for line in printed.splitlines():
+        if "EXR_ERR_" in line:
+            return " ".join(line.split(": ", 1)[-1].split())
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
 def read_exr(path) -> LatLong:
     """Decode a lat-long EXR (see the module docstring).  Bad input raises :class:`InputError`."""
     import OpenEXR
@@ -111,19 +148,22 @@ def read_exr(path) -> LatLong:
     if magic != b"\x76\x2f\x31\x01":
         what = "empty file" if not magic else "not an OpenEXR file (bad magic number)"
         raise InputError(f"{path}: {what}")
+    printed = []
     try:
-        exr = OpenEXR.File(path)
-        parts = exr.parts
-        if len(parts) != 1:
-            raise InputError(f"{path}: multi-part EXR ({len(parts)} parts); shbake reads "
-                             f"single-part lat-long files")
-        header = exr.header()
-        pixels, used = _channels_to_rgb(path, exr.channels())
-    except InputError:
-        raise
+        with _captured_fds() as printed:
+            exr = OpenEXR.File(path)
+            n_parts = len(exr.parts)
+            if n_parts == 1:
+                header = exr.header()
+                channels = exr.channels()
     except Exception as e:  # the binding raises RuntimeError/ValueError with OpenEXR's text
-        msg = " ".join(str(e).split()) or type(e).__name__
-        raise InputError(f"{path}: cannot decode EXR ({msg})") from None
+        raise InputError(f"{path}: cannot decode EXR ({_reason(''.join(printed), e)})") from None
+    if n_parts == 0:
+        raise InputError(f"{path}: cannot decode EXR (no readable part: truncated or corrupt)")
+    if n_parts > 1:
+        raise InputError(f"{path}: multi-part EXR ({n_parts} parts); shbake reads single-part "
+                         f"lat-long files")
+    pixels, used = _channels_to_rgb(path, channels)
     src = {"path": path, "channels": used, "pixel_type": str(pixels.dtype),
            "compression": str(header.get("compression", "")).split(".")[-1]}
     chroma = header.get("chromaticities")

@@ -202,9 +202,10 @@ def native_to_world(coeffs: np.ndarray, l_max: int) -> np.ndarray:
     coefficients are c' = R c with R_l from :func:`band_matrices`, and c = R_lᵀ c' per band.
     """
     out = np.empty_like(coeffs)
-    for l, r in enumerate(band_matrices(NATIVE_FROM_WORLD, l_max)):
-        sl = slice(l * l, (l + 1) ** 2)
-        out[sl] = r.T @ coeffs[sl]
+    with np.errstate(invalid="ignore"):  # NaN pixels are reported by bake(), not here
+        for l, r in enumerate(band_matrices(NATIVE_FROM_WORLD, l_max)):
+            sl = slice(l * l, (l + 1) ** 2)
+            out[sl] = r.T @ coeffs[sl]
     return out
 
 

@@ -34,7 +34,7 @@ def write_exr(path, channels: dict, header: dict | None = None):
     return str(path)
 
 
-def run_cli(*args, env=None, cwd=None, timeout=300):
+def run_cli(*args, env=None, cwd=None, timeout=120):
     """Run the command line (cli.py) in a fresh process; returns CompletedProcess."""
     e = dict(os.environ)
     e.update(env or {})

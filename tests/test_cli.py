@@ -1,0 +1,125 @@
+"""The command line end to end: default bake, JSON schema, irradiance map, exit codes, one-line
+errors, no partial output, the libLLVM guard, and the console script."""
+
+import glob
+import json
+import math
+import os
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+import shbake
+from shbake import conventions as cv
+from tests.conftest import run_cli, write_exr
+
+
+@pytest.fixture
+def env_exr(tmp_path, rng):
+    img = rng.uniform(0.0, 2.0, (16, 32, 3)).astype(np.float32)
+    img[4, 7] = 50.0
+    return write_exr(tmp_path / "env.exr", {"RGB": img}), img
+
+
+def test_default_bake_prints_nine_irradiance_coefficients():
+    r = run_cli("bake")
+    assert r.returncode == 0, r.stderr
+    rows = [ln.split() for ln in r.stdout.splitlines() if ln.split() and ln.split()[0].isdigit()]
+    assert [int(x[0]) for x in rows] == list(range(9))
+    sh = shbake.bake(None, l_max=2)  # same default sky in-process: same numbers
+    vals = np.array([[float(v) for v in x[3:6]] for x in rows])
+    assert np.allclose(vals, sh.irradiance, rtol=1e-5)
+    assert "default sky" in r.stdout
+
+
+def test_bake_json_schema_and_irradiance_map(tmp_path, env_exr):
+    path, img = env_exr
+    out, irr = tmp_path / "env.json", tmp_path / "irr.exr"
+    r = run_cli("bake", path, "-o", out, "--lmax", "4", "--irradiance-map", irr, "--size", "64x32")
+    assert r.returncode == 0, r.stderr
+    data = json.loads(out.read_text())
+    for key, want in [("format", "shbake.sh/1"), ("l_max", 4),
+                      ("basis", "real-orthonormal-condon-shortley"), ("order", "l(l+1)+m"),
+                      ("frame", "mitsuba-world-y-up")]:
+        assert data[key] == want
+    rad, e = np.array(data["radiance"]), np.array(data["irradiance"])
+    assert rad.shape == (25, 3) and e.shape == (25, 3)
+    assert np.array_equal(rad, shbake.bake(img, l_max=4).radiance)  # bit-identical to the API
+    assert np.allclose(e, shbake.irradiance_coeffs(rad), rtol=1e-15)
+    assert data["source"]["path"] == path and data["source"]["width"] == 32
+    emap = shbake.read_exr(irr).image
+    assert emap.shape == (32, 64, 3)
+    sh = shbake.read_json(out)
+    assert np.allclose(emap, sh.irradiance_at(cv.latlong_directions(64, 32)), rtol=1e-6)
+    assert sorted(os.listdir(tmp_path)) == ["env.exr", "env.json", "irr.exr"]  # no temp files
+
+
+def test_json_is_deterministic(tmp_path, env_exr):
+    path, _ = env_exr
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    assert run_cli("bake", path, "-o", a, "-q").returncode == 0
+    assert run_cli("bake", path, "-o", b, "-q").returncode == 0
+    assert a.read_bytes() == b.read_bytes()
+
+
+@pytest.mark.parametrize("args,pattern", [
+    (["bake", "--lmax", "-1"], r"--lmax must be in \[0, 32\], got -1"),
+    (["bake", "--lmax", "two"], r"--lmax must be an integer in \[0, 32\], got 'two'"),
+    (["bake", "--size", "big"], r"--size must be WIDTHxHEIGHT"),
+    (["frobnicate"], r"invalid choice: 'frobnicate'"),
+])
+def test_usage_errors_exit_2_one_line(args, pattern):
+    r = run_cli(*args)
+    assert r.returncode == 2
+    assert len(r.stderr.strip().splitlines()) == 1 and __import__("re").search(pattern, r.stderr)
+
+
+def test_input_errors_exit_2_and_write_nothing(tmp_path):
+    bad = tmp_path / "bad.exr"
+    bad.write_bytes(b"\x89PNG\r\n\x1a\n" + b"\0" * 64)
+    out = tmp_path / "out.json"
+    for src in (bad, tmp_path / "missing.exr"):
+        r = run_cli("bake", src, "-o", out)
+        assert r.returncode == 2
+        assert r.stderr.count("\n") == 1 and str(src) in r.stderr and "Traceback" not in r.stderr
+        assert not out.exists()
+    assert sorted(os.listdir(tmp_path)) == ["bad.exr"]
+
+
+def test_output_folder_missing_fails_before_work(tmp_path, env_exr):
+    path, _ = env_exr
+    r = run_cli("bake", path, "-o", tmp_path / "nope" / "x.json")
+    assert r.returncode == 2 and "does not exist" in r.stderr and r.stderr.count("\n") == 1
+
+
+def test_existing_output_survives_failure(tmp_path):
+    out = tmp_path / "keep.json"
+    out.write_text("precious")
+    r = run_cli("bake", tmp_path / "missing.exr", "-o", out)
+    assert r.returncode == 2 and out.read_text() == "precious"
+
+
+def _old_libllvm():
+    cands = sorted(glob.glob("/usr/lib/*/libLLVM-1[456].so*") + glob.glob("/usr/lib/libLLVM-1[456].so*"))
+    return cands[0] if cands else None
+
+
+@pytest.mark.skipif(_old_libllvm() is None, reason="no libLLVM 14-16 on this machine to try")
+def test_old_libllvm_gives_a_message_not_an_abort(tmp_path):
+    r = run_cli("bake", env={"DRJIT_LIBLLVM_PATH": _old_libllvm()})
+    assert r.returncode == 3, (r.returncode, r.stderr)  # an abort would be -6 / 134
+    assert "libllvm19" in r.stderr and "DRJIT_LIBLLVM_PATH" in r.stderr
+    assert "LLVM ERROR" not in r.stderr
+
+
+def test_missing_libllvm_gives_a_message(tmp_path):
+    r = run_cli("bake", env={"DRJIT_LIBLLVM_PATH": str(tmp_path / "libLLVM-none.so")})
+    assert r.returncode == 3 and "could not load libLLVM" in r.stderr
+
+
+@pytest.mark.skipif(shutil.which("shbake") is None, reason="package not installed (pip install -e .)")
+def test_console_script():
+    r = subprocess.run(["shbake", "--version"], capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout.strip() == f"shbake {shbake.__version__}"
