@@ -8,7 +8,8 @@ file baked by shbake and rendered by Mitsuba describe the same lighting:
   ``Y`` (taken as grey).
 * A ``chromaticities`` attribute other than Rec.709/sRGB is converted to linear Rec.709 as
   Mitsuba does: RGB_file → XYZ → RGB_709 with OpenEXR's RGBtoXYZ matrices and **no** chromatic
-  adaptation (checked against ``mi.Bitmap`` in ``tests/test_envmap.py``).
+  adaptation (checked against ``mi.Bitmap`` in ``tests/test_envmap.py``); a half file's
+  converted values are rounded to half again, as Mitsuba stores them.
 * The file is decoded once; the same float32 array feeds the projection and, where a render
   needs it, Mitsuba (:func:`to_bitmap`).
 
@@ -171,6 +172,8 @@ def read_exr(path) -> LatLong:
     if chroma is not None and not _is_rec709(chroma):
         m = chroma_to_rec709(chroma).astype(np.float32)
         image = np.ascontiguousarray(image @ m.T)
+        if pixels.dtype == np.float16:  # Mitsuba keeps a half file in half after converting
+            image = image.astype(np.float16).astype(np.float32)
         src["chromaticities"] = [round(float(c), 6) for c in chroma]
         src["converted_to"] = "rec709"
     src["width"], src["height"] = image.shape[1], image.shape[0]

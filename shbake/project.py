@@ -219,3 +219,23 @@ def project_latlong(image: np.ndarray, l_max: int) -> np.ndarray:
         raise ValueError(f"project_latlong(): a lat-long map needs at least {MIN_ROWS} rows, "
                          f"got {img.shape[0]}")
     return native_to_world(project_native(img, l_max), l_max)
+
+
+def project_latlong_reference(image: np.ndarray, l_max: int) -> np.ndarray:
+    """The same exact projection written straightforwardly in numpy float64 (no Dr.Jit).
+
+    Per-texel weights ``A(j)·Φ_m·trig(mφ_i)`` for every coefficient, summed over all texels in
+    float64.  The reference for float32-accumulation tests and the baseline of ``bench/``.
+    """
+    h, w, _ = image.shape
+    a, phi = theta_weights(h, l_max), phi_factors(w, l_max)
+    ph = 2.0 * math.pi * (np.arange(w) + 0.5) / w
+    x = np.asarray(image, dtype=np.float64)
+    out = np.zeros((n_coeffs(l_max), 3))
+    for col, (l, m) in enumerate(lm_pairs(l_max)):
+        for sign, trig in ((1, np.cos), (-1, np.sin)):
+            if m == 0 and sign < 0:
+                continue
+            weight = a[:, col, None] * (phi[m] * trig(m * ph))[None, :]
+            out[sh_index(l, sign * m)] = np.einsum("ji,jic->c", weight, x)
+    return native_to_world(out, l_max)

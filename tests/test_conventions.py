@@ -119,3 +119,25 @@ def test_two_row_maps_are_refused(mi, rng):
     assert np.abs(cv.latlong_lookup(img, *d.T) - emitter_eval(mi, img, d)).max() > 0.1
     with pytest.raises(shbake.InputError, match=r"at least 3 rows .* got 4x2"):
         shbake.bake(img)
+
+
+def test_scene_file_envmap_matches_read_exr(mi, rng, tmp_path):
+    """scenes/envmap.xml loads the file through Mitsuba's own reader; shbake's read_exr and
+    lookup of the same file (with non-Rec.709 chromaticities, half pixels) agree with it."""
+    import drjit as dr
+
+    import shbake
+    from tests.conftest import ROOT, write_exr
+
+    img = rng.uniform(0.1, 3.0, (8, 16, 3)).astype(np.float16)
+    path = write_exr(tmp_path / "env.exr", {"RGB": img},
+                     {"chromaticities": (0.708, 0.292, 0.170, 0.797, 0.131, 0.046, 0.3127, 0.3290)})
+    scene = mi.load_file(f"{ROOT}/scenes/envmap.xml", envmap=path)
+    em = scene.emitters()[0]
+    d = rng.normal(size=(3000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    si = dr.zeros(mi.SurfaceInteraction3f, d.shape[0])
+    si.wi = mi.Vector3f(-d.T.astype(np.float32))
+    ref = np.asarray(em.eval(si)).T
+    ours = cv.latlong_lookup(shbake.read_exr(path).image, *d.T)
+    assert np.abs(ours - ref).max() < F32 * np.abs(ref).max()

@@ -14,8 +14,8 @@ import pytest
 
 import shbake
 from shbake import conventions as cv
-from shbake.project import (band_matrices, gl_nodes_per_cell, lm_pairs, native_to_world,
-                            phi_factors, project_latlong, theta_weights)
+from shbake.project import (band_matrices, gl_nodes_per_cell, project_latlong_reference,
+                            theta_weights)
 from tests.conftest import emitter_eval
 
 #: the accuracy target of the issue: every coefficient within 1e-4·|L00| of the reference
@@ -135,27 +135,11 @@ def test_roundtrip_band_limited_map_converges_second_order():
     assert 3.0 < errs[0] / errs[1] < 5.0 and 3.0 < errs[1] / errs[2] < 5.0
 
 
-def straightforward_numpy(img, l_max):
-    """Reference: per-texel weights A(j)·Φ_m·trig(mφ_i) for every coefficient, float64 sums."""
-    h, w, _ = img.shape
-    a, phi = theta_weights(h, l_max), phi_factors(w, l_max)
-    ph = 2 * math.pi * (np.arange(w) + 0.5) / w
-    out = np.zeros((cv.n_coeffs(l_max), 3))
-    x = img.astype(np.float64)
-    for col, (l, m) in enumerate(lm_pairs(l_max)):
-        for sgn, trig in ((1, np.cos), (-1, np.sin)):
-            if m == 0 and sgn < 0:
-                continue
-            wgt = a[:, col, None] * (phi[m] * trig(m * ph))[None, :]
-            out[cv.sh_index(l, sgn * m)] = np.einsum("ji,jic->c", wgt, x)
-    return native_to_world(out, l_max)
-
-
 def test_large_map_float32_accumulation(rng):
     """4096×2048: Dr.Jit's float32 partial sums stay within the 1e-4·|L00| target."""
     img = (rng.uniform(0, 1, (2048, 4096, 3)) ** 8 * 50).astype(np.float32)
     ours = shbake.bake(img, l_max=2).radiance
-    ref = straightforward_numpy(img, 2)
+    ref = project_latlong_reference(img, 2)
     err = np.abs(ours - ref).max() / np.abs(ref[0]).max()
     assert err < TARGET
     assert err < 1e-6  # measured ~1e-7: chunks of <= 4096/4 float32 terms, then float64

@@ -1,0 +1,143 @@
+"""shbake benchmarks: every figure is a ratio against a baseline timed in the same run.
+
+    python bench/run.py            # full: 1024×512 and 4096×2048 maps, 5 repeats (~1-2 min)
+    python bench/run.py --quick    # 1024×512 and 2048×1024, 3 repeats (< 1 min)
+
+Prints one table (work, shbake time, baseline, baseline time, ratio) and saves the raw numbers
+to ``bench/results/<date>.json``.  Times are the median of the repeats after one warm-up run
+(which also fills Dr.Jit's kernel cache), so they measure steady-state work, not compilation.
+
+Test maps: ``../shared/hdri/forest.exr`` upsampled (with 2 % multiplicative noise so ZIP cannot
+exploit repeated pixels) where that file exists, otherwise a synthetic sky with noise; written
+ZIP-compressed, float32, to a temporary folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+import shbake  # noqa: E402
+from shbake.project import project_latlong, project_latlong_reference  # noqa: E402
+
+SHARED_MAP = os.path.join(ROOT, "..", "shared", "hdri", "forest.exr")
+
+
+def timed(fn, repeats: int) -> float:
+    fn()  # warm-up (kernel compilation / cache load, page cache)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def make_map(height: int, rng) -> np.ndarray:
+    width = 2 * height
+    if os.path.exists(SHARED_MAP):
+        base = shbake.read_exr(SHARED_MAP).image
+        rows = (np.arange(height) * base.shape[0]) // height
+        cols = (np.arange(width) * base.shape[1]) // width
+        img = base[rows][:, cols]
+    else:
+        v = np.linspace(0, 1, height)[:, None, None]
+        img = np.broadcast_to(np.array([0.4, 0.6, 1.0]) * (1.2 - v) * 2, (height, width, 3))
+    img = img * rng.uniform(0.98, 1.02, img.shape)
+    return np.ascontiguousarray(img, dtype=np.float32)
+
+
+def write_zip(path: str, img: np.ndarray) -> str:
+    shbake.write_exr(path, img, compression="ZIP")
+    return path
+
+
+def decode_only(path: str) -> np.ndarray:
+    import OpenEXR
+
+    return OpenEXR.File(path).channels()["RGB"].pixels
+
+
+def run_subprocess(args) -> None:
+    subprocess.run(args, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="smaller maps, fewer repeats (< 1 min)")
+    ap.add_argument("--out", help="results JSON (default bench/results/<date>.json)")
+    args = ap.parse_args(argv)
+    reps = 3 if args.quick else 5
+    big = 1024 if args.quick else 2048
+    rng = np.random.default_rng(1)
+    rows = []
+
+    def row(work, ours, base_name, base, note=""):
+        rows.append({"work": work, "shbake_s": ours, "baseline": base_name, "baseline_s": base,
+                     "ratio": base / ours, "note": note})
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for h in (512, big):
+            img = make_map(h, rng)
+            size = f"{2 * h}x{h}"
+            t_dr = timed(lambda: project_latlong(img, 2), reps)
+            t_np = timed(lambda: project_latlong_reference(img, 2), max(1, reps // 2))
+            t_sum = timed(lambda: img.sum(dtype=np.float64), reps)
+            row(f"exact projection {size}, l_max 2", t_dr, "numpy float64, same exact projection",
+                t_np, "ratio = speed-up; issue 2 asks >= 20x at 4096x2048")
+            row(f"exact projection {size}, l_max 2", t_dr, "np.sum over the array (memory floor)",
+                t_sum, "ratio < 1: shbake is this many floors")
+        t8 = timed(lambda: project_latlong(img, 8), reps)
+        row(f"exact projection {2 * big}x{big}, l_max 8", t8, "same at l_max 2",
+            timed(lambda: project_latlong(img, 2), reps), "cost of 81 vs 9 coefficients")
+
+        path = write_zip(os.path.join(tmp, "map.exr"), img)
+        t_bake = timed(lambda: shbake.bake(path, l_max=2), reps)
+        t_dec = timed(lambda: decode_only(path), reps)
+        row(f"bake() of a ZIP {2 * big}x{big} EXR, in process", t_bake, "decoding it alone",
+            t_dec, "ratio >= 1/1.5 = 0.67 means bake <= 1.5x decode (issue 2)")
+
+        cli = [sys.executable, os.path.join(ROOT, "cli.py"), "bake", path, "-q",
+               "-o", os.path.join(tmp, "out.json")]
+        dec = [sys.executable, "-c", f"import OpenEXR; OpenEXR.File({path!r}).channels()"]
+        t_cli = timed(lambda: run_subprocess(cli), reps)
+        t_cdec = timed(lambda: run_subprocess(dec), reps)
+        row(f"`shbake bake` of the same file, new process", t_cli,
+            "python -c 'decode it' (new process)", t_cdec,
+            "end to end, interpreter and imports included")
+        ver = [sys.executable, os.path.join(ROOT, "cli.py"), "--version"]
+        row("cold start: `shbake --version`", timed(lambda: run_subprocess(ver), reps),
+            "python -c pass", timed(lambda: run_subprocess([sys.executable, "-c", "pass"]), reps))
+
+    print(f"{'work':<46} {'shbake':>9}  {'baseline':<40} {'time':>9} {'ratio':>8}")
+    for r in rows:
+        print(f"{r['work']:<46} {r['shbake_s'] * 1e3:>7.1f}ms  {r['baseline']:<40} "
+              f"{r['baseline_s'] * 1e3:>7.1f}ms {r['ratio']:>8.2f}")
+    machine = {"platform": platform.platform(), "python": platform.python_version(),
+               "cpus": os.cpu_count(), "variant": shbake.variant(),
+               "shared_map": os.path.exists(SHARED_MAP)}
+    out = args.out or os.path.join(ROOT, "bench", "results",
+                                   f"{datetime.date.today().isoformat()}.json")
+    os.makedirs(os.path.dirname(out), exist_ok=True)
+    with open(out, "w") as fh:
+        json.dump({"machine": machine, "quick": args.quick, "repeats": reps, "rows": rows}, fh,
+                  indent=1)
+    print(f"\nmachine: {machine}\nsaved {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
