@@ -21,7 +21,6 @@ Numbers are written with Python's shortest round-trip repr, so equal inputs give
 from __future__ import annotations
 
 import json
-import math
 import os
 
 import numpy as np

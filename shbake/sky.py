@@ -48,13 +48,8 @@ def default_sky(width: int = DEFAULT["width"], height: int = DEFAULT["height"]) 
     x, y, z = uv_to_dir(u, v)
     si = dr.zeros(mi.SurfaceInteraction3f, n)
     si.wi = -mi.Vector3f(*_world_to_local(x, y, z))  # eval() looks along -wi
-    value = emitter.eval(si)
-    img = np.zeros(3 * width * height, np.float64)
-    per = width * height
-    for c in range(3):
-        total = dr.zeros(mi.Float, per)
-        dr.scatter_reduce(dr.ReduceOp.Add, total, value[c], texel)
-        img[c::3] = np.asarray(total, dtype=np.float64) / (ss * ss)
-    image = np.ascontiguousarray(img.reshape(height, width, 3), dtype=np.float32)
+    value = np.asarray(emitter.eval(si), dtype=np.float64)  # (3, n); a texel's samples adjacent
+    img = value.reshape(3, height, width, ss * ss).mean(axis=-1)  # fixed order: deterministic
+    image = np.ascontiguousarray(np.moveaxis(img, 0, -1), dtype=np.float32)
     src = {"name": "default sky (Mitsuba sunsky)", **p, "sun_direction": [float(s) for s in sun]}
     return LatLong(image=image, source=src)
