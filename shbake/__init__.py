@@ -18,11 +18,14 @@ from .formats import read_json, write_json  # noqa: E402
 from .irradiance import a_hat, irradiance_coeffs, quadratic_form  # noqa: E402
 from .project import project_latlong  # noqa: E402
 from .result import SH  # noqa: E402
+from .rotate import (  # noqa: E402
+    axis_angle, euler_zyz_to_matrix, matrix_to_euler_zyz, rotate_coeffs, rotation_matrices)
 
 __all__ = [
     "__version__", "BackendError", "InputError", "OutputError", "LatLong", "SH",
     "a_hat", "bake", "dir_to_uv", "irradiance_coeffs", "K", "latlong_directions", "load",
     "n_coeffs", "project_latlong", "quadratic_form", "read_exr", "read_json", "set_variant",
     "sh_eval", "sh_eval_np", "sh_index", "sh_lm", "uv_to_dir", "variant", "write_exr",
-    "write_json",
+    "write_json", "axis_angle", "euler_zyz_to_matrix", "matrix_to_euler_zyz", "rotate_coeffs",
+    "rotation_matrices",
 ]

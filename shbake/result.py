@@ -66,6 +66,19 @@ class SH:
                              f"got {width}x{height}")
         return self.irradiance_at(cv.latlong_directions(width, height)).astype(np.float32)
 
+    def rotated(self, r) -> "SH":
+        """The lighting rotated by the 3×3 rotation R: f'(ω) = f(R⁻¹ω), as Mitsuba's envmap
+        with ``to_world = R`` (see :mod:`shbake.rotate`).  Returns a new result."""
+        from .rotate import check_rotation, rotate_coeffs
+
+        m = check_rotation(r, "SH.rotated()")
+        if m.ndim != 2:
+            raise ValueError(f"SH.rotated(): R must have shape (3, 3), got {m.shape}")
+        prev = dict(self.source).get("rotation")
+        total = m if prev is None else m @ np.array(prev)
+        return dataclasses.replace(self, radiance=rotate_coeffs(self.radiance, m),
+                                   source=dict(self.source, rotation=total.tolist()))
+
     def truncated(self, l_max: int) -> "SH":
         """The same lighting band-limited to ``l_max`` (an exact prefix of the coefficients)."""
         cv.check_l_max(l_max, "SH.truncated()")
