@@ -47,6 +47,55 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def _floats(n: int, what: str):
+    def parse(text: str):
+        try:
+            vals = [float(v) for v in text.split(",")]
+        except ValueError:
+            vals = []
+        if len(vals) != n or not all(map(__import__("math").isfinite, vals)):
+            raise argparse.ArgumentTypeError(f"{what} must be {n} comma-separated numbers, got {text!r}")
+        return vals
+    return parse
+
+
+def _add_rotation_args(p, required: bool) -> None:
+    g = p.add_argument_group("rotation (as Mitsuba's envmap to_world; values may start with '-': "
+                             "write --matrix=-0.5,...)")
+    g.add_argument("--axis", type=_floats(3, "--axis"), metavar="X,Y,Z",
+                   help="rotation axis (normalized), with --angle")
+    g.add_argument("--angle", type=float, metavar="DEG", help="rotation angle in degrees about --axis")
+    g.add_argument("--euler-zyz", type=_floats(3, "--euler-zyz"), metavar="A,B,G",
+                   help="R = Rz(A)·Ry(B)·Rz(G), degrees")
+    g.add_argument("--matrix", type=_floats(9, "--matrix"), metavar="R00,...,R22",
+                   help="row-major 3x3 rotation (orthonormal, det +1, to 1e-4)")
+    p.set_defaults(rotation_required=required)
+
+
+def _rotation(args, parser):
+    """The rotation the arguments ask for, or None; usage errors exit 2 in one line."""
+    from shbake.errors import InputError
+    from shbake.rotate import axis_angle, check_rotation, euler_zyz_to_matrix
+
+    given = [n for n in ("axis", "euler_zyz", "matrix") if getattr(args, n) is not None]
+    if len(given) > 1:
+        parser.error("give one of --axis/--angle, --euler-zyz, --matrix")
+    if (args.axis is None) != (args.angle is None):
+        parser.error("--axis and --angle go together")
+    if not given:
+        if args.rotation_required:
+            parser.error("give a rotation: --axis X,Y,Z --angle DEG, --euler-zyz A,B,G or --matrix R00,...,R22")
+        return None
+    try:
+        if args.axis is not None:
+            return axis_angle(args.axis, args.angle)
+        if args.euler_zyz is not None:
+            return euler_zyz_to_matrix(*args.euler_zyz)
+        return check_rotation(__import__("numpy").array(args.matrix).reshape(3, 3), "--matrix")
+    except ValueError as e:
+        raise InputError(str(e)) from None
+
+
 def _check_output(path: str | None) -> None:
     """Fail before any work if an output cannot be written (missing folder, no permission)."""
     from shbake.errors import OutputError
@@ -66,9 +115,12 @@ def cmd_bake(args) -> int:
     import shbake
     from shbake import formats
 
+    rot = _rotation(args, args.parser)
     for out in (args.output, args.irradiance_map):
         _check_output(out)
     sh = shbake.bake(args.input, l_max=args.lmax)
+    if rot is not None:
+        sh = sh.rotated(rot)
     if args.irradiance_map:
         w, h = args.size
         shbake.write_exr(args.irradiance_map, sh.irradiance_map(w, h))
@@ -79,6 +131,18 @@ def cmd_bake(args) -> int:
                   f"RGB coefficients)", file=sys.stderr)
     else:
         sys.stdout.write(formats.table(sh))
+    return 0
+
+
+def cmd_rotate(args) -> int:
+    from shbake import formats
+
+    rot = _rotation(args, args.parser)
+    _check_output(args.output)
+    sh = formats.read_json(args.input).rotated(rot)
+    formats.write_json(sh, args.output)
+    if not args.quiet:
+        print(f"shbake: wrote {args.output} (l_max {sh.l_max}, rotated)", file=sys.stderr)
     return 0
 
 
@@ -101,9 +165,19 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--irradiance-map", metavar="EXR", help="also write E(n) as a lat-long EXR")
     b.add_argument("--size", type=_size, default=(256, 128), metavar="WxH",
                    help="size of --irradiance-map (default 256x128)")
-    b.set_defaults(func=cmd_bake)
+    b.set_defaults(func=cmd_bake, parser=b)
+    _add_rotation_args(b, required=False)
 
-    for sp in (b,):
+    r = sub.add_parser("rotate", help="rotate a coefficient file (no re-projection)",
+                       description="Rotate shbake.sh/1 coefficients by R, giving the lighting "
+                                   "f'(w) = f(R^-1 w): the same as Mitsuba's envmap with "
+                                   "to_world = R.")
+    r.add_argument("input", help="coefficient JSON (shbake.sh/1)")
+    r.add_argument("-o", "--output", required=True, help="rotated coefficient JSON")
+    r.set_defaults(func=cmd_rotate, parser=r)
+    _add_rotation_args(r, required=True)
+
+    for sp in (b, r):
         sp.add_argument("--variant", choices=("llvm_ad_rgb", "cuda_ad_rgb"),
                         help="Dr.Jit/Mitsuba variant (default: $SHBAKE_VARIANT or llvm_ad_rgb)")
         sp.add_argument("-q", "--quiet", action="store_true", help="print only errors")
@@ -134,7 +208,11 @@ def main(argv=None) -> int:
         if args.debug:
             raise
         print(f"shbake {args.command}: error: {e}", file=sys.stderr)
-        return EXIT_BACKEND
+        # Leave without interpreter teardown: once, a process whose Dr.Jit had rejected its
+        # libLLVM hung at exit.  Nothing is left to clean up (outputs are atomic).
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(EXIT_BACKEND)
     except KeyboardInterrupt:
         print(f"shbake {args.command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPT

@@ -123,3 +123,56 @@ def test_missing_libllvm_gives_a_message(tmp_path):
 def test_console_script():
     r = subprocess.run(["shbake", "--version"], capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout.strip() == f"shbake {shbake.__version__}"
+
+
+def test_rotate_and_bake_with_rotation_agree(tmp_path, env_exr):
+    """`shbake rotate` of a bake == `shbake bake --axis --angle` == the API's rotated()."""
+    path, img = env_exr
+    a, b, c = tmp_path / "a.json", tmp_path / "b.json", tmp_path / "c.json"
+    assert run_cli("bake", path, "-o", a, "--lmax", "3", "-q").returncode == 0
+    r = run_cli("rotate", a, "-o", b, "--axis", "0,2,0", "--angle", "-90", "-q")  # axis normalized
+    assert r.returncode == 0, r.stderr
+    r = run_cli("bake", path, "-o", c, "--lmax", "3", "--axis", "0,1,0", "--angle", "-90", "-q")
+    assert r.returncode == 0, r.stderr
+    rb, rc = shbake.read_json(b).radiance, shbake.read_json(c).radiance
+    assert np.allclose(rb, rc, atol=1e-12)
+    # rolling the map by W/4 columns is the same rotation (tests/test_project.py)
+    rolled = shbake.bake(np.ascontiguousarray(np.roll(img, 8, axis=1)), l_max=3).radiance
+    assert np.abs(rb - rolled).max() < 1e-6 * abs(rolled[0]).max()
+
+
+def test_rotate_matrix_and_euler(tmp_path, env_exr):
+    path, _ = env_exr
+    a, b, c = tmp_path / "a.json", tmp_path / "b.json", tmp_path / "c.json"
+    assert run_cli("bake", path, "-o", a, "-q").returncode == 0
+    rz = shbake.euler_zyz_to_matrix(30, 45, 60)
+    m = ",".join(repr(float(v)) for v in rz.ravel())
+    assert run_cli("rotate", a, "-o", b, f"--matrix={m}", "-q").returncode == 0
+    assert run_cli("rotate", a, "-o", c, "--euler-zyz", "30,45,60", "-q").returncode == 0
+    assert np.allclose(shbake.read_json(b).radiance, shbake.read_json(c).radiance, atol=1e-12)
+    # a matrix starting with '-' (a rotation by 180° about y)
+    r = run_cli("rotate", a, "-o", b, "--matrix=-1,0,0,0,1,0,0,0,-1", "-q")
+    assert r.returncode == 0, r.stderr
+
+
+@pytest.mark.parametrize("args,pattern", [
+    (["--matrix=2,0,0,0,1,0,0,0,1"], r"must be a rotation .* max \|RᵀR - I\| = 3, det = 2"),
+    (["--matrix=1,0,0"], r"--matrix must be 9 comma-separated numbers"),
+    (["--axis", "0,1,0"], r"--axis and --angle go together"),
+    ([], r"give a rotation"),
+    (["--axis", "0,0,0", "--angle", "5"], r"non-zero 3-vector"),
+])
+def test_rotate_errors(tmp_path, env_exr, args, pattern):
+    path, _ = env_exr
+    a, out = tmp_path / "a.json", tmp_path / "out.json"
+    assert run_cli("bake", path, "-o", a, "-q").returncode == 0
+    r = run_cli("rotate", a, "-o", out, *args)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert __import__("re").search(pattern, r.stderr) and not out.exists()
+
+
+def test_rotate_rejects_malformed_json(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "shbake.sh/1", "l_max": 2, "radiance": [[1, 2, 3]]}')
+    r = run_cli("rotate", bad, "-o", tmp_path / "o.json", "--euler-zyz", "1,2,3")
+    assert r.returncode == 2 and "basis" in r.stderr and r.stderr.count("\n") == 1
