@@ -118,6 +118,25 @@ def main(argv=None) -> int:
         row(f"`shbake bake` of the same file, new process", t_cli,
             "python -c 'decode it' (new process)", t_cdec,
             "end to end, interpreter and imports included")
+        from shbake.rotate import rotate_coeffs
+
+        rot = shbake.axis_angle([0.3, 1.0, -0.2], 40.0)
+        small = make_map(512, rng)
+        t_reproj = timed(lambda: project_latlong(small, 2), reps)
+        sets = rng.normal(size=(100_000, 9, 3))
+        flat = np.ascontiguousarray(sets.transpose(1, 0, 2).reshape(9, -1))  # (9, 3e5 channels)
+        t_one_r = timed(lambda: rotate_coeffs(flat, rot), reps)
+        row("rotate 1e5 coefficient sets (l_max 2), one R", t_one_r,
+            "re-project one 1024x512 map (l_max 2)", t_reproj, "ratio = maps re-projected per batch")
+        rots = np.stack([shbake.axis_angle(a, 37.0) for a in rng.normal(size=(100_000, 3))])
+        t_many = timed(lambda: rotate_coeffs(sets, rots), max(1, reps // 2))
+        row("rotate 1e5 sets (l_max 2), 1e5 different R", t_many,
+            "re-project one 1024x512 map (l_max 2)", t_reproj)
+        c16 = rng.normal(size=(289, 3))
+        t16 = timed(lambda: rotate_coeffs(c16, rot), reps)
+        row("rotate one set at l_max 16", t16, "re-project one 1024x512 map (l_max 16)",
+            timed(lambda: project_latlong(small, 16), reps))
+
         ver = [sys.executable, os.path.join(ROOT, "cli.py"), "--version"]
         row("cold start: `shbake --version`", timed(lambda: run_subprocess(ver), reps),
             "python -c pass", timed(lambda: run_subprocess([sys.executable, "-c", "pass"]), reps))
