@@ -115,7 +115,7 @@ def main(argv=None) -> int:
         dec = [sys.executable, "-c", f"import OpenEXR; OpenEXR.File({path!r}).channels()"]
         t_cli = timed(lambda: run_subprocess(cli), reps)
         t_cdec = timed(lambda: run_subprocess(dec), reps)
-        row(f"`shbake bake` of the same file, new process", t_cli,
+        row("`shbake bake` of the same file, new process", t_cli,
             "python -c 'decode it' (new process)", t_cdec,
             "end to end, interpreter and imports included")
         from shbake.rotate import rotate_coeffs

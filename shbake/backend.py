@@ -60,7 +60,7 @@ def _check_variant_name(name: str) -> None:
 
 def set_variant(name: str) -> None:
     """Choose the variant (``llvm_ad_rgb`` or ``cuda_ad_rgb``) before the first bake."""
-    global _variant, _arrays
+    global _variant
     _check_variant_name(name)
     with LOCK:
         if _arrays is not None and name != _variant:

@@ -106,6 +106,20 @@ def sh_eval(x, y, z, l_max: int) -> list:
     return out
 
 
+@functools.lru_cache(maxsize=None)
+def sphere_rule(l_max: int) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes (Q, 3) and weights (Q,) of a rule exact for polynomials of degree 2·l_max on the
+    sphere: Gauss–Legendre in z (l_max+1 nodes) × uniform φ (2·l_max+2 nodes).  So any product
+    of two basis functions of bands <= l_max integrates exactly (to float64 rounding)."""
+    zn, zw = np.polynomial.legendre.leggauss(l_max + 1)
+    nphi = 2 * l_max + 2
+    phi = (np.arange(nphi) + 0.5) * (2.0 * math.pi / nphi)
+    z = np.repeat(zn, nphi)
+    r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
+    d = np.stack([r * np.tile(np.cos(phi), l_max + 1), r * np.tile(np.sin(phi), l_max + 1), z], -1)
+    return d, np.repeat(zw, nphi) * (2.0 * math.pi / nphi)
+
+
 def sh_eval_np(dirs, l_max: int) -> np.ndarray:
     """numpy float64 convenience: basis at ``dirs`` of shape (..., 3) → array (..., N)."""
     d = np.asarray(dirs, dtype=np.float64)

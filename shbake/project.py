@@ -40,7 +40,7 @@ import math
 import numpy as np
 
 from . import backend
-from .basis import legendre_q, sh_eval_np
+from .basis import legendre_q, sh_eval_np, sphere_rule
 from .conventions import MIN_ROWS, NATIVE_FROM_WORLD, n_coeffs, sh_index
 
 #: Threads the column-sum kernel aims for (rows × column chunks).
@@ -144,7 +144,6 @@ def column_sums(image: np.ndarray, l_max: int) -> np.ndarray:
     sums = out[1:]
     dr.eval(*sums)
     part = np.stack([np.asarray(s, dtype=np.float64) for s in sums], axis=-1)
-    del pixels
     return part.reshape(h, chunks, n_m, 3).sum(axis=1)
 
 
@@ -167,15 +166,7 @@ def project_native(image: np.ndarray, l_max: int) -> np.ndarray:
 def _band_matrices(l_max: int, matrix_key: tuple) -> tuple:
     """Cached worker of :func:`band_matrices` (the matrix as a hashable tuple)."""
     mat = np.array(matrix_key).reshape(3, 3)
-    # Product Gauss rule exact for polynomials of degree 2·l_max on the sphere:
-    # Gauss–Legendre in z (l_max+1 nodes) × uniform φ (2·l_max+2 nodes).
-    zn, zw = np.polynomial.legendre.leggauss(l_max + 1)
-    nphi = 2 * l_max + 2
-    phi = (np.arange(nphi) + 0.5) * (2.0 * math.pi / nphi)
-    z = np.repeat(zn, nphi)
-    wq = np.repeat(zw, nphi) * (2.0 * math.pi / nphi)
-    r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
-    d = np.stack([r * np.tile(np.cos(phi), l_max + 1), r * np.tile(np.sin(phi), l_max + 1), z], -1)
+    d, wq = sphere_rule(l_max)  # exact for the degree-2l integrand
     y = sh_eval_np(d, l_max)  # (Q, N)
     ym = sh_eval_np(d @ mat.T, l_max)  # Y(M d)
     blocks = []

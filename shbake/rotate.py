@@ -28,7 +28,7 @@ import math
 import numpy as np
 
 from . import backend
-from .basis import sh_eval, sh_eval_np
+from .basis import sh_eval, sh_eval_np, sphere_rule
 from .conventions import n_coeffs
 
 #: Tolerance for accepting a matrix as a rotation (orthonormal, det +1).
@@ -103,15 +103,9 @@ def matrix_to_euler_zyz(r) -> tuple[float, float, float]:
 
 @functools.lru_cache(maxsize=None)
 def _rule(l_max: int):
-    """Nodes, weights and basis values of the exact product rule for degree 2·l_max."""
-    zn, zw = np.polynomial.legendre.leggauss(l_max + 1)
-    nphi = 2 * l_max + 2
-    phi = (np.arange(nphi) + 0.5) * (2.0 * math.pi / nphi)
-    z = np.repeat(zn, nphi)
-    r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
-    d = np.stack([r * np.tile(np.cos(phi), l_max + 1), r * np.tile(np.sin(phi), l_max + 1), z], -1)
-    w = np.repeat(zw, nphi) * (2.0 * math.pi / nphi)
-    return d, sh_eval_np(d, l_max) * w[:, None]  # (Q, 3), (Q, N) weighted basis
+    """Nodes of the exact sphere rule and the weighted basis there: (Q, 3), (Q, N)."""
+    d, w = sphere_rule(l_max)
+    return d, sh_eval_np(d, l_max) * w[:, None]
 
 
 @backend.serialized

@@ -3,7 +3,6 @@ errors, no partial output, the libLLVM guard, and the console script."""
 
 import glob
 import json
-import math
 import os
 import shutil
 import subprocess

@@ -10,7 +10,6 @@ import shbake
 from shbake import conventions as cv
 from shbake.rotate import (axis_angle, check_rotation, euler_zyz_to_matrix, matrix_to_euler_zyz,
                            rotate_coeffs, rotation_matrices)
-from tests.conftest import emitter_eval
 
 F64 = 1e-11  # float64 rounding of the exact quadrature
 
