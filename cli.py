@@ -146,6 +146,57 @@ def cmd_rotate(args) -> int:
     return 0
 
 
+def cmd_compare(args) -> int:
+    import json
+
+    from shbake.render import DEFAULT_SCENE
+
+    from shbake.compare import compare, write_report
+
+    if args.spp < 2 or args.passes < 2 or args.spp % args.passes:
+        args.parser.error(f"--spp ({args.spp}) must be a multiple of --passes ({args.passes}) >= 2")
+    if args.size < 8:
+        args.parser.error(f"--size must be at least 8, got {args.size}")
+    rep = compare(args.input, scene=args.scene or DEFAULT_SCENE, l_max=args.lmax, spp=args.spp, size=args.size,
+                  passes=args.passes, seed=args.seed, quiet=args.quiet)
+    write_report(rep, args.output)
+    m = rep.metrics
+    if not args.quiet:
+        keys = ("rel_rmse", "noise_rel_rmse", "excess_rel_rmse", "predicted_truncation_rel_rmse",
+                "predicted_truncation_rel_rmse_sphere", "max_rel_err", "pixels")
+        print(json.dumps({k: m[k] for k in keys}, indent=1))
+        print(f"shbake: wrote {args.output}/ (groundtruth.exr, sh.exr, error.exr, sheet.png, "
+              f"metrics.json)", file=sys.stderr)
+    if args.tol is not None and m["excess_rel_rmse"] > args.tol:
+        print(f"shbake compare: FAIL: SH error beyond noise {m['excess_rel_rmse']:.4g} > --tol "
+              f"{args.tol:g} (rel_rmse {m['rel_rmse']:.4g}, noise {m['noise_rel_rmse']:.4g})",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_diff(args) -> int:
+    import shbake
+    from shbake.imagediff import DEFAULT_TOL, mask_from_image, metric, passes
+
+    a, b = (shbake.read_exr(p, any_aspect=True).image for p in (args.image, args.reference))
+    mask = mask_from_image(shbake.read_exr(args.mask, any_aspect=True).image) if args.mask else None
+    if mask is not None and mask.shape != a.shape[:2]:
+        from shbake.errors import InputError
+
+        raise InputError(f"{args.mask}: mask is {mask.shape[1]}x{mask.shape[0]}, images are "
+                         f"{a.shape[1]}x{a.shape[0]}")
+    value = metric(a, b, args.metric, mask)
+    tol = DEFAULT_TOL[args.metric] if args.tol is None else args.tol
+    ok = passes(value, args.metric, tol)
+    if args.diff_image:
+        _check_output(args.diff_image)
+        shbake.write_exr(args.diff_image, a - b)
+    print(f"{args.metric} {value:.6g} ({'<=' if args.metric != 'psnr' else '>='} {tol:g}): "
+          f"{'pass' if ok else 'FAIL'}")
+    return 0 if ok else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     from shbake import __version__
 
@@ -177,7 +228,35 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_rotate, parser=r)
     _add_rotation_args(r, required=True)
 
-    for sp in (b, r):
+    c = sub.add_parser("compare", help="Mitsuba ground truth vs SH reconstruction, with a report",
+                       description="Render a diffuse convex object lit by the map (Mitsuba, direct "
+                                   "lighting only) and compare it with the SH irradiance shading "
+                                   "of the same pixels. Writes groundtruth.exr, sh.exr, error.exr, "
+                                   "sheet.png, metrics.json.")
+    c.add_argument("input", nargs="?", help="lat-long EXR (2:1); omit for the default sky")
+    c.add_argument("-o", "--output", required=True, help="report folder")
+    c.add_argument("--scene", default=None, help="Mitsuba scene XML using $envmap, $spp, $size "
+                                                 "(default scenes/sphere.xml)")
+    c.add_argument("--lmax", type=_lmax, default=2, help="SH order to test (default 2)")
+    c.add_argument("--spp", type=int, default=256, help="samples per pixel (default 256)")
+    c.add_argument("--size", type=int, default=128, help="image width and height (default 128)")
+    c.add_argument("--passes", type=int, default=8, help="independent passes for the noise (default 8)")
+    c.add_argument("--seed", type=int, default=0, help="seed of the first pass (default 0)")
+    c.add_argument("--tol", type=float, help="fail (exit 1) if the SH error beyond noise exceeds this")
+    c.set_defaults(func=cmd_compare, parser=c)
+
+    d = sub.add_parser("diff", help="image regression check: exit 0 pass, 1 fail",
+                       description="Compare IMAGE against REFERENCE on luminance. rel-rmse and "
+                                   "max-rel pass at or below --tol, psnr at or above.")
+    d.add_argument("image")
+    d.add_argument("reference")
+    d.add_argument("--metric", choices=("rel-rmse", "psnr", "max-rel"), default="rel-rmse")
+    d.add_argument("--tol", type=float, help="threshold (default 0.01, 40 dB, 0.05)")
+    d.add_argument("--mask", help="EXR whose pixels with luminance > 0.5 are compared")
+    d.add_argument("--diff-image", metavar="EXR", help="write IMAGE - REFERENCE here")
+    d.set_defaults(func=cmd_diff, parser=d)
+
+    for sp in (b, r, c, d):
         sp.add_argument("--variant", choices=("llvm_ad_rgb", "cuda_ad_rgb"),
                         help="Dr.Jit/Mitsuba variant (default: $SHBAKE_VARIANT or llvm_ad_rgb)")
         sp.add_argument("-q", "--quiet", action="store_true", help="print only errors")

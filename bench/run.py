@@ -137,6 +137,18 @@ def main(argv=None) -> int:
         row("rotate one set at l_max 16", t16, "re-project one 1024x512 map (l_max 16)",
             timed(lambda: project_latlong(small, 16), reps))
 
+        from shbake.compare import compare
+        from shbake.render import DEFAULT_SCENE, load_scene, render_passes
+
+        sky = make_map(128, rng)
+        rep = {}
+        t_cmp = timed(lambda: rep.update(compare(sky, l_max=2, spp=256, size=128).metrics), reps)
+        sc = load_scene(DEFAULT_SCENE, sky, 256, 128)
+        t_render = timed(lambda: render_passes(sc, 256, 8), reps)
+        split = rep["timings"]
+        row("compare 128x128, 256 spp, l_max 2 (whole)", t_cmp, "the beauty render alone",
+            t_render, "split: " + ", ".join(f"{k[:-2]} {v * 1e3:.0f} ms" for k, v in split.items()))
+
         ver = [sys.executable, os.path.join(ROOT, "cli.py"), "--version"]
         row("cold start: `shbake --version`", timed(lambda: run_subprocess(ver), reps),
             "python -c pass", timed(lambda: run_subprocess([sys.executable, "-c", "pass"]), reps))

@@ -69,14 +69,20 @@ def _is_rec709(chroma) -> bool:
     return bool(np.allclose(np.asarray(chroma, np.float64), REC709, atol=1e-4))
 
 
-def validate_image(image, where: str) -> np.ndarray:
-    """(H, W, 3) float32 C-contiguous copy-free view of a lat-long array, or InputError."""
+def validate_image(image, where: str, latlong: bool = True) -> np.ndarray:
+    """(H, W, 3) float32 C-contiguous (copy-free where possible) lat-long array, or InputError.
+
+    With ``latlong=False`` any image of at least one pixel passes (renders, masks)."""
     arr = np.asarray(image)
     if arr.ndim != 3 or arr.shape[2] not in (3, 4):
         raise InputError(f"{where}: expected an (H, W, 3) array, got shape {arr.shape}")
     if not np.issubdtype(arr.dtype, np.floating):
         raise InputError(f"{where}: expected a float array, got dtype {arr.dtype}")
     h, w = arr.shape[:2]
+    if not latlong:
+        if h < 1 or w < 1:
+            raise InputError(f"{where}: empty image ({w}x{h})")
+        return np.ascontiguousarray(arr[..., :3], dtype=np.float32)
     if h < MIN_ROWS or w < 1:
         raise InputError(f"{where}: a lat-long map needs at least {MIN_ROWS} rows (Mitsuba maps "
                          f"smaller images differently), got {w}x{h}")
@@ -132,8 +138,10 @@ def _reason(printed: str, exc: Exception) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
 
 
-def read_exr(path) -> LatLong:
-    """Decode a lat-long EXR (see the module docstring).  Bad input raises :class:`InputError`."""
+def read_exr(path, any_aspect: bool = False) -> LatLong:
+    """Decode a lat-long EXR (see the module docstring).  Bad input raises :class:`InputError`.
+
+    ``any_aspect=True`` reads any RGB image (a render, a mask) without the lat-long checks."""
     import OpenEXR
 
     path = os.fspath(path)
@@ -168,7 +176,7 @@ def read_exr(path) -> LatLong:
     src = {"path": path, "channels": used, "pixel_type": str(pixels.dtype),
            "compression": str(header.get("compression", "")).split(".")[-1]}
     chroma = header.get("chromaticities")
-    image = validate_image(pixels, path)
+    image = validate_image(pixels, path, latlong=not any_aspect)
     if chroma is not None and not _is_rec709(chroma):
         m = chroma_to_rec709(chroma).astype(np.float32)
         image = np.ascontiguousarray(image @ m.T)

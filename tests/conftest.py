@@ -7,6 +7,8 @@ import sys
 import numpy as np
 import pytest
 
+pytest_plugins = ["shbake.testing"]  # the image_regression fixture
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
@@ -32,6 +34,18 @@ def write_exr(path, channels: dict, header: dict | None = None):
     with OpenEXR.File(h, chans) as f:
         f.write(str(path))
     return str(path)
+
+
+def sun_map(height: int, sun=(0.45, 0.62, -0.64), sigma: float = 0.25, power: float = 40.0):
+    """A synthetic sky: a soft gradient (brighter up) plus a Gaussian "sun" lobe of angular
+    width ``sigma`` (radians) towards ``sun``; (H, 2H, 3) float32 in shbake's lat-long mapping."""
+    from shbake.conventions import latlong_directions
+
+    d = latlong_directions(2 * height, height)
+    s = np.asarray(sun, float) / np.linalg.norm(sun)
+    sky = (0.3 + 0.25 * d[..., 1:2]) * np.array([0.6, 0.8, 1.0])
+    lobe = power * np.exp((d @ s - 1.0) / sigma ** 2)[..., None] * np.array([1.0, 0.9, 0.75])
+    return np.ascontiguousarray(sky + lobe, dtype=np.float32)
 
 
 def run_cli(*args, env=None, cwd=None, timeout=120):

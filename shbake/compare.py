@@ -1,0 +1,158 @@
+"""Ground truth: a Mitsuba render of diffuse convex objects against the SH reconstruction.
+
+For a convex diffuse object lit only by a distant environment, with direct lighting only,
+every pixel is exactly ``albedo/π · E(n)``.  The SH image shades the same pixels from the baked
+irradiance coefficients, using Mitsuba's own per-pixel normals and albedo (``aov``).
+
+Mask rule (documented in the README): a pixel counts when every sample of every pass hit the
+object (alpha = 1 in all passes, so no silhouette pixel), and the mean of its normals has length
+>= ``NORMAL_COHERENCE`` (its normals spread less than ~3°, so shading the mean normal equals
+the mean of the shading to well below the noise).
+
+Metrics on luminance (Rec.709 Y), over the masked pixels, relative to the mean ground truth:
+
+* ``rel_rmse``: sqrt(mean((sh - gt)²)) / mean(gt).
+* ``noise_rel_rmse``: the Monte-Carlo noise of gt itself, measured from the spread of the
+  ``passes`` independent renders (per-pixel variance of their mean, averaged over pixels).
+* ``excess_rel_rmse``: sqrt(max(0, rel_rmse² - noise²)), the SH error left once the noise is
+  taken out.  That is what ``--tol`` judges.
+* ``predicted_truncation_rel_rmse``: the truncation error predicted without rendering, from a
+  high-order projection of the same map: the same pixels shaded from bands <= l_max versus
+  bands <= ``l_high``.
+* ``predicted_truncation_rel_rmse_sphere``: the same prediction over the whole sphere of
+  normals, sqrt(Σ_{l_max<l<=l_high} Â_l² Σ_m |L_lm|² / 4π) / mean E (orthonormality; the
+  pixels see only the camera's hemisphere of normals, so the two figures differ).
+
+References
+----------
+[1] R. Ramamoorthi, P. Hanrahan. An Efficient Representation for Irradiance Environment Maps.
+    SIGGRAPH 2001, eq. (7) (E_lm = Â_l L_lm) and §3 (the error of the 9-term approximation).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import time
+
+import numpy as np
+
+from . import conventions as cv
+from .bake import bake, load
+from .irradiance import a_hat
+from .render import DEFAULT_SCENE, load_scene, render_aov, render_passes
+
+LUMA = np.array([0.2126, 0.7152, 0.0722])  # Rec.709 luminance
+NORMAL_COHERENCE = 0.9985  # |mean normal| >= this: normals spread < ~3° within the pixel
+
+
+def luminance(img: np.ndarray) -> np.ndarray:
+    return np.asarray(img, dtype=np.float64)[..., :3] @ LUMA
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Report:
+    """Images (H, W, 3) float32, coverage (H, W) (mean alpha), the mask (H, W) bool, metrics."""
+
+    groundtruth: np.ndarray
+    sh: np.ndarray
+    error: np.ndarray
+    coverage: np.ndarray
+    mask: np.ndarray
+    metrics: dict
+
+
+def high_order(l_max: int) -> int:
+    """The order of the reference projection for predicting the truncation error."""
+    return min(cv.L_MAX_LIMIT, max(16, 3 * l_max))
+
+
+def sphere_truncation(radiance: np.ndarray, l_max: int) -> float:
+    """Relative RMS over the sphere of E_{<=l_high} - E_{<=l_max} (luminance), see module doc."""
+    lum = radiance @ LUMA
+    tail = sum(a_hat(l) ** 2 * float(np.sum(lum[l * l:(l + 1) ** 2] ** 2))
+               for l in range(l_max + 1, math.isqrt(len(lum))))
+    mean_e = a_hat(0) * lum[0] / (2.0 * math.sqrt(math.pi))
+    return math.sqrt(tail / (4.0 * math.pi)) / mean_e
+
+
+def compare(source=None, scene=DEFAULT_SCENE, l_max: int = 2, spp: int = 256, size: int = 128,
+            passes: int = 8, seed: int = 0, quiet: bool = True) -> Report:
+    """Render ``scene`` lit by ``source`` and compare it with the SH reconstruction."""
+    timings = {}
+    t0 = time.perf_counter()
+    env = load(source)
+    high = bake(env, l_max=high_order(l_max))
+    sh = high.truncated(l_max)  # a lower l_max is an exact prefix of a higher one
+    timings["projection_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    sc = load_scene(scene, env.image, spp, size)
+    beauty = render_passes(sc, spp, passes, seed=seed, quiet=quiet)
+    normals, albedo = render_aov(sc)
+    timings["render_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    gt = beauty[..., :3].mean(axis=0)
+    mask = (beauty[..., 3].min(axis=0) >= 1.0) & (np.linalg.norm(normals, axis=-1) >= NORMAL_COHERENCE)
+    n = normals[mask]
+    shade = albedo[mask] / math.pi
+    sh_img = np.zeros_like(gt)
+    sh_img[mask] = shade * sh.irradiance_at(n)
+    hi_pix = shade * high.irradiance_at(n)
+    timings["shading_s"] = time.perf_counter() - t0
+
+    g, s, h = luminance(gt[mask]), luminance(sh_img[mask]), luminance(hi_pix)
+    var_mean = luminance(beauty[..., :3]).var(axis=0, ddof=1)[mask] / passes
+    mean_gt = float(g.mean()) if g.size else float("nan")
+    rel_rmse = float(np.sqrt(np.mean((s - g) ** 2)) / mean_gt)
+    noise = float(np.sqrt(np.mean(var_mean)) / mean_gt)
+    metrics = {
+        "rel_rmse": rel_rmse,
+        "max_rel_err": float(np.max(np.abs(s - g) / np.maximum(g, 1e-12 * mean_gt))),
+        "noise_rel_rmse": noise,
+        "excess_rel_rmse": math.sqrt(max(0.0, rel_rmse ** 2 - noise ** 2)),
+        "predicted_truncation_rel_rmse": float(np.sqrt(np.mean((s - h) ** 2)) / mean_gt),
+        "predicted_truncation_rel_rmse_sphere": sphere_truncation(high.radiance, l_max),
+        "l_max": l_max, "l_high": high.l_max, "spp": spp, "passes": passes, "seed": seed,
+        "size": size, "pixels": int(mask.sum()), "scene": os.fspath(scene),
+        "source": dict(env.source), "mask_rule": f"alpha == 1 in every pass and |mean normal| "
+                                                 f">= {NORMAL_COHERENCE}",
+        "timings": timings,
+    }
+    err = np.where(mask[..., None], sh_img - gt, 0.0)
+    return Report(groundtruth=gt.astype(np.float32), sh=sh_img.astype(np.float32),
+                  error=err.astype(np.float32), coverage=beauty[..., 3].mean(axis=0),
+                  mask=mask, metrics=metrics)
+
+
+def write_report(report: Report, folder) -> list:
+    """groundtruth.exr, sh.exr, error.exr, sheet.png and metrics.json in ``folder`` (each file
+    atomic; the folder is created if its parent exists).  Returns the paths written."""
+    import json
+
+    from .atomic import write_text
+    from .envmap import write_exr
+    from .errors import OutputError
+    from .sheet import render_sheet, write_png
+
+    folder = os.fspath(folder)
+    parent = os.path.dirname(os.path.abspath(folder))
+    if not os.path.isdir(parent):
+        raise OutputError(f"{folder}: cannot create report folder (parent {parent} does not exist)")
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError as e:
+        raise OutputError(f"{folder}: cannot create report folder ({e.strerror})") from None
+    paths = {name: os.path.join(folder, name) for name in
+             ("groundtruth.exr", "sh.exr", "error.exr", "sheet.png", "metrics.json")}
+    write_exr(paths["groundtruth.exr"], report.groundtruth)
+    write_exr(paths["sh.exr"], report.sh)
+    write_exr(paths["error.exr"], report.error)
+    write_png(paths["sheet.png"], render_sheet(report.groundtruth, report.sh, report.mask,
+                                               report.metrics["noise_rel_rmse"]))
+    from .formats import _jsonable
+
+    write_text(paths["metrics.json"], json.dumps(_jsonable(report.metrics), indent=1) + "\n")
+    return list(paths.values())

@@ -1,0 +1,95 @@
+"""Mitsuba renders for the ground truth: scene loading with the envmap substituted, the beauty
+render in independent passes (so its noise can be measured), and per-pixel normals and albedo
+from Mitsuba's own ``aov`` integrator.
+
+The map a scene is lit by is the array shbake decoded (and projected).  It reaches Mitsuba as
+an uncompressed float32 EXR in a temporary folder, which Mitsuba reads back bit for bit
+(no chromaticities: it is already linear Rec.709), so both sides see the same pixels even for
+files Mitsuba could not read itself (ZSTD).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+
+import numpy as np
+
+from . import backend
+from .errors import InputError
+
+SCENES = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scenes")
+DEFAULT_SCENE = os.path.join(SCENES, "sphere.xml")
+
+
+def _short(msg: str, limit: int = 200) -> str:
+    """Mitsuba's exception text on one line: its last meaningful line, shortened."""
+    lines = [ln.strip() for ln in str(msg).splitlines() if ln.strip()]
+    text = lines[-1] if lines else type(msg).__name__
+    for ln in lines:  # Mitsuba puts the actual error after 'Error while loading ...' lines
+        if "rror" in ln and "while" not in ln:
+            text = ln
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+@backend.serialized
+def load_scene(path, image: np.ndarray, spp: int, size: int):
+    """Load a scene XML with ``$envmap`` = ``image`` (H, W, 3), ``$spp`` and ``$size``."""
+    from .envmap import write_exr
+
+    mi = backend.mitsuba()
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise InputError(f"{path}: no such scene file")
+    with tempfile.TemporaryDirectory(prefix="shbake-") as tmp:
+        env = os.path.join(tmp, "envmap.exr")
+        write_exr(env, image, compression="NO")
+        try:
+            scene = mi.load_file(path, envmap=env, spp=str(int(spp)), size=str(int(size)))
+        except Exception as e:  # Mitsuba raises RuntimeError with a multi-line report
+            raise InputError(f"{path}: Mitsuba could not load the scene ({_short(e)})") from None
+    if not scene.emitters():
+        raise InputError(f"{path}: the scene has no emitter (it must use $envmap)")
+    return scene
+
+
+def _bar(total: int, desc: str, quiet: bool):
+    """A tqdm progress bar on a terminal; nothing when quiet or when stderr is not a TTY."""
+    if quiet or not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="spp", leave=False)
+
+
+@backend.serialized
+def render_passes(scene, spp: int, passes: int, seed: int = 0, quiet: bool = True) -> np.ndarray:
+    """``passes`` independent renders (seeds seed, seed+1, ...) of spp/passes samples each.
+
+    Returns (passes, H, W, 4) float32 (RGB, alpha = fraction of samples that hit geometry).
+    Their mean is an spp-sample render; their spread measures its Monte-Carlo noise.
+    """
+    mi = backend.mitsuba()
+    if passes < 2 or spp % passes:
+        raise ValueError(f"render_passes(): spp ({spp}) must be a multiple of passes ({passes}) >= 2")
+    per = spp // passes
+    bar = _bar(spp, "render", quiet)
+    out = []
+    for k in range(passes):
+        out.append(np.array(mi.render(scene, spp=per, seed=seed + k), dtype=np.float32))
+        if bar is not None:
+            bar.update(per)
+    if bar is not None:
+        bar.close()
+    return np.stack(out)
+
+
+@backend.serialized
+def render_aov(scene, spp: int = 16, seed: int = 1 << 20):
+    """Per-pixel shading normals (H, W, 3, averaged over the pixel) and albedo from Mitsuba."""
+    mi = backend.mitsuba()
+    integrator = mi.load_dict({"type": "aov", "aovs": "nn:sh_normal,al:albedo"})
+    img = np.array(mi.render(scene, integrator=integrator, spp=spp, seed=seed), dtype=np.float64)
+    return img[..., 0:3], img[..., 3:6]

@@ -1,0 +1,170 @@
+"""Ground truth: Mitsuba renders of diffuse convex objects against the SH reconstruction, with
+the Monte-Carlo noise measured from independent passes (tolerances are stated against it)."""
+
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+
+import shbake
+from shbake.compare import compare, high_order, sphere_truncation
+from shbake.render import SCENES
+from tests.conftest import ROOT, run_cli, sun_map, write_exr
+
+REFS = os.path.join(ROOT, "tests", "references")
+
+
+@pytest.fixture(scope="module")
+def sunny():
+    return sun_map(64)  # 128×64, a soft sun of σ = 0.25 rad
+
+
+@pytest.fixture(scope="module")
+def reports(sunny):
+    return {l: compare(sunny, l_max=l, spp=256, size=96, passes=8, seed=0) for l in (2, 8)}
+
+
+def test_truncation_matches_prediction_at_l2(reports):
+    """With 9 terms the error beyond noise is the L2 truncation error predicted from a
+    high-order projection of the same map, without rendering."""
+    m = reports[2].metrics
+    assert m["predicted_truncation_rel_rmse"] > 2 * m["noise_rel_rmse"]  # the test means something
+    # excess = sqrt(rel_rmse² - noise²); its statistical spread over ~5000 pixels is a few % of
+    # the noise, plus the pixel-footprint averaging of normals (< 0.1 %): allow 10 %
+    assert m["excess_rel_rmse"] == pytest.approx(m["predicted_truncation_rel_rmse"], rel=0.10)
+
+
+def test_higher_order_falls_to_noise(reports):
+    m = reports[8].metrics
+    assert m["predicted_truncation_rel_rmse"] < 0.3 * m["noise_rel_rmse"]
+    # rel_rmse² = noise² + truncation² (+ statistical spread of the noise estimate, a few %)
+    assert m["rel_rmse"] < 1.1 * m["noise_rel_rmse"]
+    assert reports[2].metrics["rel_rmse"] > 2 * m["rel_rmse"]
+
+
+def test_noise_estimate_matches_independent_render(sunny, reports):
+    """The noise measured from the passes predicts the RMS difference to an independent render
+    (other seeds): sqrt(2)·noise, within 10 %."""
+    a = reports[8]
+    b = compare(sunny, l_max=8, spp=256, size=96, passes=8, seed=100)
+    from shbake.compare import luminance
+
+    m = a.mask & b.mask
+    d = luminance(a.groundtruth)[m] - luminance(b.groundtruth)[m]
+    measured = math.sqrt(np.mean(d ** 2)) / luminance(a.groundtruth)[m].mean()
+    assert measured == pytest.approx(math.sqrt(2) * a.metrics["noise_rel_rmse"], rel=0.10)
+
+
+def test_mask_excludes_silhouette(reports):
+    r = reports[2]
+    assert r.metrics["pixels"] == int(r.mask.sum()) > 0.5 * math.pi * (96 / 2 * 0.75) ** 2
+    partial = (r.coverage > 0) & (r.coverage < 1)
+    assert partial.sum() > 100 and not (r.mask & partial).any()  # silhouette pixels excluded
+    assert (r.coverage[r.mask] == 1).all()
+    # limb pixels whose normals spread over more than ~3° are dropped too
+    limb = (r.coverage == 1) & ~r.mask
+    assert limb.sum() > 0
+
+
+def test_sphere_prediction_formula_against_brute_force(sunny):
+    """Σ Â_l² |L_lm|² / 4π equals the mean over the sphere of (E_high - E_lmax)² (luminance)."""
+    from tests.test_basis import sphere_rule
+
+    high = shbake.bake(sunny, l_max=high_order(2))
+    d, w = sphere_rule(high.l_max + 1)
+    lum = np.array([0.2126, 0.7152, 0.0722])
+    e_hi, e_lo = high.irradiance_at(d) @ lum, high.truncated(2).irradiance_at(d) @ lum
+    mse = np.sum(w * (e_hi - e_lo) ** 2) / (4 * math.pi)
+    mean = np.sum(w * e_hi) / (4 * math.pi)
+    assert sphere_truncation(high.radiance, 2) == pytest.approx(math.sqrt(mse) / mean, rel=1e-9)
+
+
+def test_second_convex_shape_ellipsoid(sunny):
+    """The ellipsoid's normals and albedo (0.6, 0.7, 0.8) come from Mitsuba's aov integrator;
+    the SH shading of them matches the render to within the noise at l_max 8."""
+    r = compare(sunny, scene=os.path.join(SCENES, "ellipsoid.xml"), l_max=8, spp=128, size=80)
+    m = r.metrics
+    assert m["pixels"] > 1500 and m["rel_rmse"] < 1.15 * m["noise_rel_rmse"]
+
+
+@pytest.mark.parametrize("scene", ["sphere", "ellipsoid"])
+def test_render_regression_against_stored_reference(image_regression, sunny, scene):
+    """A re-render with other seeds matches the stored reference within the recorded noise.
+    Regenerate: python3 -m pytest tests/test_compare.py -k regression --shbake-regenerate"""
+    r = compare(sunny, scene=os.path.join(SCENES, f"{scene}.xml"), l_max=2, spp=128, size=48,
+                passes=4, seed=1000)
+    image_regression(r.groundtruth, os.path.join(REFS, f"{scene}_sun_48.exr"),
+                     noise=r.metrics["noise_rel_rmse"], mask=r.mask)
+
+
+def test_regression_helper_catches_a_change(sunny, tmp_path):
+    from shbake.testing import assert_image_matches, read_reference
+
+    ref = os.path.join(REFS, "sphere_sun_48.exr")
+    img, noise = read_reference(ref)
+    assert 0 < noise < 0.2 and img.shape == (48, 48, 3)
+    r = compare(sunny, scene=os.path.join(SCENES, "sphere.xml"), l_max=2, spp=128, size=48,
+                passes=4, seed=2000)  # a fresh render passes ...
+    assert_image_matches(r.groundtruth, ref, noise=r.metrics["noise_rel_rmse"], mask=r.mask)
+    with pytest.raises(AssertionError, match=r"mean relative difference \+0.0[45]") as e:
+        assert_image_matches(r.groundtruth * 1.05, ref, noise=r.metrics["noise_rel_rmse"],
+                             mask=r.mask, output_dir=tmp_path)  # ... 5 % brighter does not
+    assert os.path.exists(tmp_path / "sphere_sun_48.diff.exr") and "wrote" in str(e.value)
+    assert os.path.getsize(ref) < 20_000  # references stay small
+
+
+def test_compare_cli_report(tmp_path, sunny):
+    env = write_exr(tmp_path / "sun.exr", {"RGB": sunny})
+    out = tmp_path / "report"
+    r = run_cli("compare", env, "-o", out, "--lmax", "2", "--spp", "64", "--size", "48",
+                "--passes", "4")
+    assert r.returncode == 0, r.stderr
+    # stderr is a pipe here, not a terminal: no progress bar, just the one summary line
+    assert r.stderr.count("\n") == 1 and "wrote" in r.stderr and "spp/s" not in r.stderr
+    assert json.loads(r.stdout)["pixels"] > 0
+    names = sorted(os.listdir(out))
+    assert names == ["error.exr", "groundtruth.exr", "metrics.json", "sh.exr", "sheet.png"]
+    m = json.loads((out / "metrics.json").read_text())
+    for key in ("rel_rmse", "max_rel_err", "noise_rel_rmse", "l_max", "spp", "size", "pixels",
+                "predicted_truncation_rel_rmse", "predicted_truncation_rel_rmse_sphere"):
+        assert key in m
+    assert (out / "sheet.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    gt = shbake.read_exr(out / "groundtruth.exr", any_aspect=True).image
+    assert gt.shape == (48, 48, 3)
+    # --tol judges the error beyond noise: the 9-term error here is far above 1e-4
+    r = run_cli("compare", env, "-o", tmp_path / "r2", "--spp", "64", "--size", "48",
+                "--passes", "4", "--tol", "1e-4", "-q")
+    assert r.returncode == 1 and "FAIL" in r.stderr
+
+
+def test_compare_bad_scene(tmp_path):
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<scene version='3.0.0'><shape type='nope'/></scene>")
+    r = run_cli("compare", "-o", tmp_path / "r", "--scene", bad, "--spp", "8", "--passes", "2")
+    assert r.returncode == 2 and str(bad) in r.stderr and r.stderr.count("\n") == 1
+
+
+def test_diff_cli(tmp_path, rng):
+    a = rng.uniform(0.5, 1.0, (20, 30, 3)).astype(np.float32)
+    pa = write_exr(tmp_path / "a.exr", {"RGB": a})
+    pb = write_exr(tmp_path / "b.exr", {"RGB": a * 1.001})
+    pc = write_exr(tmp_path / "c.exr", {"RGB": a * 1.2})
+    assert run_cli("diff", pb, pa).returncode == 0
+    r = run_cli("diff", pc, pa, "--diff-image", tmp_path / "d.exr")
+    assert r.returncode == 1 and "FAIL" in r.stdout
+    d = shbake.read_exr(tmp_path / "d.exr", any_aspect=True).image
+    assert np.allclose(d, a * 1.2 - a, atol=1e-6)
+    assert run_cli("diff", pc, pa, "--metric", "psnr", "--tol", "10").returncode == 0
+    assert run_cli("diff", pc, pa, "--metric", "max-rel", "--tol", "0.21").returncode == 0
+    mask = np.zeros((20, 30, 3), np.float32)
+    mask[:5] = 1
+    c2 = a.copy()
+    c2[10:] *= 3  # differs only outside the mask
+    pm, pc2 = write_exr(tmp_path / "m.exr", {"RGB": mask}), write_exr(tmp_path / "c2.exr", {"RGB": c2})
+    assert run_cli("diff", pc2, pa).returncode == 1
+    assert run_cli("diff", pc2, pa, "--mask", pm).returncode == 0
+    small = write_exr(tmp_path / "s.exr", {"RGB": a[:10]})
+    r = run_cli("diff", small, pa)
+    assert r.returncode == 2 and "differ in size" in r.stderr
