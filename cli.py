@@ -11,6 +11,7 @@ import argparse
 import os
 import signal
 import sys
+import warnings
 
 EXIT_USAGE = 2
 EXIT_BACKEND = 3
@@ -34,6 +35,16 @@ def _lmax(text: str) -> int:
             f"--lmax must be an integer in [0, {L_MAX_LIMIT}], got {text!r}") from None
     if not 0 <= value <= L_MAX_LIMIT:
         raise argparse.ArgumentTypeError(f"--lmax must be in [0, {L_MAX_LIMIT}], got {value}")
+    return value
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"--clamp must be a positive finite number, got {text!r}")
     return value
 
 
@@ -118,7 +129,9 @@ def cmd_bake(args) -> int:
     rot = _rotation(args, args.parser)
     for out in (args.output, args.irradiance_map):
         _check_output(out)
-    sh = shbake.bake(args.input, l_max=args.lmax)
+    sh = shbake.bake(args.input, l_max=args.lmax, layer=args.layer, nan=args.nan,
+                     clamp=args.clamp, clamp_negative=args.clamp_negative,
+                     max_pixels=args.max_pixels)
     if rot is not None:
         sh = sh.rotated(rot)
     if args.irradiance_map:
@@ -216,6 +229,13 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--irradiance-map", metavar="EXR", help="also write E(n) as a lat-long EXR")
     b.add_argument("--size", type=_size, default=(256, 128), metavar="WxH",
                    help="size of --irradiance-map (default 256x128)")
+    b.add_argument("--layer", metavar="NAME", help="EXR layer to read (e.g. diffuse for diffuse.R/G/B)")
+    b.add_argument("--nan", choices=("refuse", "zero"), default="refuse",
+                   help="NaN/Inf pixels: refuse the map (default) or set them to 0")
+    b.add_argument("--clamp", type=_positive, metavar="MAX", help="limit pixel values (and +Inf) to MAX")
+    b.add_argument("--clamp-negative", action="store_true", help="set negative pixel values to 0")
+    b.add_argument("--max-pixels", type=int, metavar="N",
+                   help="refuse larger maps (default $SHBAKE_MAX_PIXELS or 2^27)")
     b.set_defaults(func=cmd_bake, parser=b)
     _add_rotation_args(b, required=False)
 
@@ -277,7 +297,13 @@ def main(argv=None) -> int:
     try:
         if args.variant:
             set_variant(args.variant)
-        return args.func(args)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            rc = args.func(args)
+        for w in caught:
+            if not args.quiet:
+                print(f"shbake {args.command}: warning: {w.message}", file=sys.stderr)
+        return rc
     except (InputError, OutputError) as e:
         if args.debug:
             raise

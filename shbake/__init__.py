@@ -8,7 +8,7 @@ Mitsuba's y-up world frame; see :mod:`shbake.conventions`).
 __version__ = "0.1.0"
 
 from .backend import BackendError, set_variant, variant  # noqa: E402
-from .bake import bake, load  # noqa: E402
+from .bake import NegativePixelsWarning, bake, load  # noqa: E402
 from .basis import K, sh_eval, sh_eval_np  # noqa: E402
 from .conventions import (  # noqa: E402
     dir_to_uv, latlong_directions, n_coeffs, sh_index, sh_lm, uv_to_dir)
@@ -22,7 +22,7 @@ from .rotate import (  # noqa: E402
     axis_angle, euler_zyz_to_matrix, matrix_to_euler_zyz, rotate_coeffs, rotation_matrices)
 
 __all__ = [
-    "__version__", "BackendError", "InputError", "OutputError", "LatLong", "SH",
+    "__version__", "BackendError", "InputError", "NegativePixelsWarning", "OutputError", "LatLong", "SH",
     "a_hat", "bake", "dir_to_uv", "irradiance_coeffs", "K", "latlong_directions", "load",
     "n_coeffs", "project_latlong", "quadratic_form", "read_exr", "read_json", "set_variant",
     "sh_eval", "sh_eval_np", "sh_index", "sh_lm", "uv_to_dir", "variant", "write_exr",

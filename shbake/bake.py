@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
+import warnings
 
 import numpy as np
 
@@ -13,7 +15,14 @@ from .project import project_latlong
 from .result import SH
 
 
-def load(source) -> LatLong:
+class NegativePixelsWarning(UserWarning):
+    """The map has negative pixel values (kept unless clamp_negative)."""
+
+
+NAN_POLICIES = ("refuse", "zero")
+
+
+def load(source, layer: str | None = None, max_pixels: int | None = None) -> LatLong:
     """A decoded lat-long map from a path, an (H, W, 3) array, a LatLong, or None (default sky)."""
     if source is None:
         from .sky import default_sky
@@ -22,7 +31,7 @@ def load(source) -> LatLong:
     if isinstance(source, LatLong):
         return source
     if isinstance(source, (str, os.PathLike)):
-        return read_exr(source)
+        return read_exr(source, layer=layer, max_pixels_=max_pixels)
     if isinstance(source, np.ndarray) or hasattr(source, "__array__"):
         return from_array(np.asarray(source))
     raise TypeError(f"bake(): source must be a path, an (H, W, 3) array or None, "
@@ -40,15 +49,57 @@ def _check_finite(env: LatLong, coeffs: np.ndarray) -> None:
                      f"row {first[0]}, column {first[1]}")
 
 
-def bake(source=None, l_max: int = 2) -> SH:
+def condition(env: LatLong, nan: str = "refuse", clamp: float | None = None,
+              clamp_negative: bool = False) -> LatLong:
+    """Apply the explicit input policies; what they changed is recorded in ``source``.
+
+    * ``nan="zero"`` sets NaN and ±Inf pixel values to 0 (default "refuse": bake() raises).
+    * ``clamp=MAX`` limits values (and +Inf) to MAX.
+    * negative values are kept, with a :class:`NegativePixelsWarning` and their count, unless
+      ``clamp_negative`` sets them to 0.
+    """
+    if nan not in NAN_POLICIES:
+        raise ValueError(f"bake(): nan must be one of {', '.join(NAN_POLICIES)}, got {nan!r}")
+    if clamp is not None and not (np.isfinite(clamp) and clamp > 0):
+        raise ValueError(f"bake(): clamp must be a positive finite number, got {clamp!r}")
+    img, src = env.image, dict(env.source)
+    src["input_policy"] = {"nan": nan, "clamp": clamp, "clamp_negative": bool(clamp_negative)}
+    if nan == "zero":
+        bad = ~np.isfinite(img)
+        src["nonfinite_zeroed"] = int(bad.sum())
+        if src["nonfinite_zeroed"]:
+            img = np.where(bad, np.float32(0), img)
+    if clamp is not None:
+        over = img > clamp
+        src["clamped_above"] = int(over.sum())
+        if src["clamped_above"]:
+            img = np.minimum(img, np.float32(clamp))
+    if img.min(initial=0.0) < 0:  # one fast reduction; count only when there is something
+        neg = int(np.count_nonzero(img < 0))
+        where = src.get("path") or src.get("array") or "map"
+        if clamp_negative:
+            src["negative_clamped"] = neg
+            img = np.maximum(img, np.float32(0))
+        else:
+            src["negative_pixels"] = neg
+            warnings.warn(f"{where}: {neg} negative pixel values kept (--clamp-negative / "
+                          f"clamp_negative=True sets them to 0)", NegativePixelsWarning, stacklevel=3)
+    return dataclasses.replace(env, image=np.ascontiguousarray(img), source=src)
+
+
+def bake(source=None, l_max: int = 2, *, layer: str | None = None, nan: str = "refuse",
+         clamp: float | None = None, clamp_negative: bool = False,
+         max_pixels: int | None = None) -> SH:
     """Project lighting onto real SH up to ``l_max`` exactly (see :mod:`shbake.project`).
 
     ``source``: a lat-long EXR path, an (H, W, 3) float array in Mitsuba's envmap mapping
     (:mod:`shbake.conventions`), a :class:`~shbake.envmap.LatLong`, or None for the built-in
-    default sky.  Returns a frozen :class:`~shbake.result.SH`.
+    default sky.  ``layer`` picks an EXR layer; ``nan``, ``clamp``, ``clamp_negative`` are the
+    input policies of :func:`condition`; ``max_pixels`` overrides the pixel limit.  Returns a
+    frozen :class:`~shbake.result.SH`.
     """
     l_max = cv.check_l_max(l_max, "bake()")
-    env = load(source)
+    env = condition(load(source, layer, max_pixels), nan, clamp, clamp_negative)
     coeffs = project_latlong(env.image, l_max)
     _check_finite(env, coeffs)
     return SH(radiance=coeffs, source=dict(env.source, projection="exact-bilinear"))

@@ -34,6 +34,18 @@ from .errors import InputError
 
 REC709 = (0.64, 0.33, 0.30, 0.60, 0.15, 0.06, 0.3127, 0.3290)
 
+#: Largest map read by default (16384×8192); raise with SHBAKE_MAX_PIXELS or ``max_pixels``.
+DEFAULT_MAX_PIXELS = 1 << 27
+
+
+def max_pixels() -> int:
+    """The pixel limit in force: $SHBAKE_MAX_PIXELS if set, else :data:`DEFAULT_MAX_PIXELS`."""
+    env = os.environ.get("SHBAKE_MAX_PIXELS")
+    try:
+        return int(env) if env else DEFAULT_MAX_PIXELS
+    except ValueError:
+        raise InputError(f"SHBAKE_MAX_PIXELS must be an integer, got {env!r}") from None
+
 
 @dataclasses.dataclass(frozen=True)
 class LatLong:
@@ -82,27 +94,67 @@ def validate_image(image, where: str, latlong: bool = True) -> np.ndarray:
     if not latlong:
         if h < 1 or w < 1:
             raise InputError(f"{where}: empty image ({w}x{h})")
-        return np.ascontiguousarray(arr[..., :3], dtype=np.float32)
+    else:
+        check_latlong_size(w, h, where)
+    return np.ascontiguousarray(arr[..., :3], dtype=np.float32)
+
+
+def check_latlong_size(w: int, h: int, where: str) -> None:
+    """A lat-long map is 2:1 with at least MIN_ROWS rows (see conventions)."""
     if h < MIN_ROWS or w < 1:
         raise InputError(f"{where}: a lat-long map needs at least {MIN_ROWS} rows (Mitsuba maps "
                          f"smaller images differently), got {w}x{h}")
     if w != 2 * h:
         raise InputError(f"{where}: a lat-long map is 2:1 (width = 2 x height), got {w}x{h}; "
                          f"shbake does not resample")
-    return np.ascontiguousarray(arr[..., :3], dtype=np.float32)
 
 
-def _channels_to_rgb(path: str, channels: dict) -> tuple[np.ndarray, str]:
-    names = sorted(channels)
+def _layers(names) -> list:
+    """Layer names of channel names ("diffuse.R" → "diffuse"), in order of appearance."""
+    out = []
+    for n in names:
+        if "." in n and n.rsplit(".", 1)[0] not in out:
+            out.append(n.rsplit(".", 1)[0])
+    return out
+
+
+def _channels_to_rgb(path: str, channels: dict, layer: str | None) -> tuple[np.ndarray, str]:
+    """RGB pixels of the plain channels (or of ``layer``), and which channels were used."""
+    prefix = f"{layer}." if layer else ""
     for group in ("RGB", "RGBA"):
-        if group in channels:
-            return channels[group].pixels[..., :3], group
-    if all(c in channels for c in "RGB"):
-        return np.stack([channels[c].pixels for c in "RGB"], axis=-1), "R,G,B"
-    if "Y" in channels:
-        y = channels["Y"].pixels
-        return np.repeat(y[..., None], 3, axis=-1), "Y"
-    raise InputError(f"{path}: no R,G,B or Y channels (has {', '.join(names)})")
+        key = f"{layer}" if layer else group
+        ch = channels.get(key)
+        if ch is not None and ch.pixels.ndim == 3 and ch.pixels.shape[2] in (3, 4):
+            return ch.pixels[..., :3], f"{prefix}{group}"
+    if all(f"{prefix}{c}" in channels for c in "RGB"):
+        return np.stack([channels[f"{prefix}{c}"].pixels for c in "RGB"], axis=-1), f"{prefix}R,G,B"
+    if f"{prefix}Y" in channels:
+        y = channels[f"{prefix}Y"].pixels
+        return np.repeat(y[..., None], 3, axis=-1), f"{prefix}Y"
+    raise InputError(f"{path}: no {prefix}R,{prefix}G,{prefix}B or {prefix}Y channels "
+                     f"(has {', '.join(sorted(channels))})")
+
+
+def _check_header(path: str, header: dict, any_aspect: bool, layer: str | None, limit: int):
+    """Refuse what the header alone shows to be unusable, before any pixel is allocated."""
+    lo, hi = (np.asarray(v, dtype=np.int64) for v in header["dataWindow"])
+    w, h = (int(v) for v in (hi - lo + 1))
+    if w < 1 or h < 1:
+        raise InputError(f"{path}: empty data window ({w}x{h})")
+    if w * h > limit:
+        raise InputError(f"{path}: {w}x{h} = {w * h} pixels is over the limit of {limit} (raise it "
+                         f"with --max-pixels or SHBAKE_MAX_PIXELS)")
+    if not any_aspect:
+        check_latlong_size(w, h, path)
+    names = [c.name for c in header.get("channels", [])]
+    plain = {"R", "G", "B"} <= set(names) or "Y" in names
+    layers = _layers(names)
+    if layer is None and not plain:
+        what = f"layers: {', '.join(layers)} (pick one with --layer NAME)" if layers else \
+            f"has {', '.join(sorted(names))}"
+        raise InputError(f"{path}: no plain R,G,B or Y channels; {what}")
+    if layer is not None and layer not in layers:
+        raise InputError(f"{path}: no layer {layer!r} (layers: {', '.join(layers) or 'none'})")
 
 
 @contextlib.contextmanager
@@ -138,10 +190,13 @@ def _reason(printed: str, exc: Exception) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
 
 
-def read_exr(path, any_aspect: bool = False) -> LatLong:
+def read_exr(path, any_aspect: bool = False, layer: str | None = None,
+             max_pixels_: int | None = None) -> LatLong:
     """Decode a lat-long EXR (see the module docstring).  Bad input raises :class:`InputError`.
 
-    ``any_aspect=True`` reads any RGB image (a render, a mask) without the lat-long checks."""
+    ``any_aspect=True`` reads any RGB image (a render, a mask) without the lat-long checks;
+    ``layer`` picks a layer ("diffuse" for diffuse.R/G/B); files over ``max_pixels_``
+    (default :func:`max_pixels`) are refused from their header, before pixels are allocated."""
     import OpenEXR
 
     path = os.fspath(path)
@@ -157,22 +212,27 @@ def read_exr(path, any_aspect: bool = False) -> LatLong:
     if magic != b"\x76\x2f\x31\x01":
         what = "empty file" if not magic else "not an OpenEXR file (bad magic number)"
         raise InputError(f"{path}: {what}")
-    printed = []
-    try:
-        with _captured_fds() as printed:
-            exr = OpenEXR.File(path)
-            n_parts = len(exr.parts)
-            if n_parts == 1:
-                header = exr.header()
-                channels = exr.channels()
-    except Exception as e:  # the binding raises RuntimeError/ValueError with OpenEXR's text
-        raise InputError(f"{path}: cannot decode EXR ({_reason(''.join(printed), e)})") from None
-    if n_parts == 0:
-        raise InputError(f"{path}: cannot decode EXR (no readable part: truncated or corrupt)")
-    if n_parts > 1:
+    limit = max_pixels() if max_pixels_ is None else max_pixels_
+
+    def decode(header_only: bool):
+        printed = []
+        try:
+            with _captured_fds() as printed:
+                exr = OpenEXR.File(path, header_only=header_only)
+                n_parts = len(exr.parts)
+                if n_parts == 1:
+                    return exr.header(), (None if header_only else exr.channels())
+        except Exception as e:  # the binding raises RuntimeError/ValueError with OpenEXR's text
+            raise InputError(f"{path}: cannot decode EXR ({_reason(''.join(printed), e)})") from None
+        if n_parts == 0:
+            raise InputError(f"{path}: cannot decode EXR (no readable part: truncated or corrupt)")
         raise InputError(f"{path}: multi-part EXR ({n_parts} parts); shbake reads single-part "
                          f"lat-long files")
-    pixels, used = _channels_to_rgb(path, channels)
+
+    header, _ = decode(header_only=True)
+    _check_header(path, header, any_aspect, layer, limit)
+    header, channels = decode(header_only=False)
+    pixels, used = _channels_to_rgb(path, channels, layer)
     src = {"path": path, "channels": used, "pixel_type": str(pixels.dtype),
            "compression": str(header.get("compression", "")).split(".")[-1]}
     chroma = header.get("chromaticities")

@@ -119,9 +119,68 @@ def test_not_2_to_1_is_refused(tmp_path, rng):
 
 
 def test_no_rgb_channels_lists_what_there_is(tmp_path, img):
-    p = raw_write(tmp_path / "z.exr", {"Z": img[..., 0], "depth.V": img[..., 1]})
-    with pytest.raises(shbake.InputError, match=r"no R,G,B or Y channels \(has Z, depth.V\)"):
+    p = raw_write(tmp_path / "z.exr", {"Z": img[..., 0], "A": img[..., 1]})
+    with pytest.raises(shbake.InputError, match=r"no plain R,G,B or Y channels; has A, Z$"):
         read_exr(p)
+
+
+def test_layered_exr_lists_layers_and_layer_picks_one(tmp_path, img):
+    chans = {f"{layer}.{c}": img[..., i] * (k + 1) for k, layer in enumerate(("diffuse", "spec"))
+             for i, c in enumerate("RGB")}
+    p = raw_write(tmp_path / "l.exr", chans)
+    with pytest.raises(shbake.InputError,
+                       match=r"no plain R,G,B or Y channels; layers: diffuse, spec \(pick one with --layer NAME\)"):
+        read_exr(p)
+    assert np.array_equal(read_exr(p, layer="diffuse").image, img)  # R, G, B in order
+    assert np.array_equal(read_exr(p, layer="spec").image, 2 * img)
+    with pytest.raises(shbake.InputError, match=r"no layer 'nope' \(layers: diffuse, spec\)"):
+        read_exr(p, layer="nope")
+
+
+def test_multipart_refused(tmp_path, img):
+    import OpenEXR
+
+    parts = [OpenEXR.Part({}, {"RGB": np.ascontiguousarray(img)}) for _ in range(2)]
+    with OpenEXR.File(parts) as f:
+        f.write(str(tmp_path / "m.exr"))
+    with pytest.raises(shbake.InputError, match=r"multi-part EXR \(2 parts\)"):
+        read_exr(tmp_path / "m.exr")
+
+
+def _huge_header_file(tmp_path, img, w, h):
+    """A valid small EXR whose dataWindow attribute is patched to declare w×h pixels."""
+    import struct
+
+    p = raw_write(tmp_path / "huge.exr", {"RGB": img}, {"compression": __import__("OpenEXR").NO_COMPRESSION})
+    data = bytearray(open(p, "rb").read())
+    key = b"dataWindow\0box2i\0" + struct.pack("<i", 16)
+    at = data.index(key) + len(key)
+    data[at:at + 16] = struct.pack("<4i", 0, 0, w - 1, h - 1)
+    open(p, "wb").write(bytes(data))
+    return p
+
+
+def test_huge_header_refused_before_allocating(tmp_path, img):
+    import resource
+
+    p = _huge_header_file(tmp_path, img, 1_000_000, 500_000)
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    with pytest.raises(shbake.InputError, match=r"1000000x500000 = 500000000000 pixels is over the "
+                                                r"limit of 134217728 \(raise it with --max-pixels"):
+        read_exr(p)
+    grown_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before
+    assert grown_kib < 50_000  # nothing near 6 TB (or even 50 MB) was allocated
+
+
+def test_pixel_limit_is_configurable(tmp_path, img, monkeypatch):
+    p = raw_write(tmp_path / "ok.exr", {"RGB": img})  # 12x6 = 72 pixels
+    with pytest.raises(shbake.InputError, match=r"72 pixels is over the limit of 50"):
+        read_exr(p, max_pixels_=50)
+    monkeypatch.setenv("SHBAKE_MAX_PIXELS", "60")
+    with pytest.raises(shbake.InputError, match=r"over the limit of 60"):
+        read_exr(p)
+    monkeypatch.setenv("SHBAKE_MAX_PIXELS", "100")
+    assert read_exr(p).image.shape == (6, 12, 3)
 
 
 def test_nan_pixels_refused_with_location(img):

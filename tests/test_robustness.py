@@ -1,0 +1,227 @@
+"""Robustness: every bad input gets exit 2, one line on stderr naming the file and the
+problem, and no output; explicit input policies; fuzzed EXRs; interrupts; determinism; the lock."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import shbake
+from tests.conftest import ROOT, run_cli, sun_map, write_exr
+from tests.test_envmap import _huge_header_file
+
+
+@pytest.fixture
+def good(tmp_path, rng):
+    img = rng.uniform(0.1, 2.0, (8, 16, 3)).astype(np.float32)
+    return write_exr(tmp_path / "good.exr", {"RGB": img}), img
+
+
+def _cases(tmp_path, good, rng):
+    path, img = good
+    data = open(path, "rb").read()
+    files = {
+        "missing": (tmp_path / "missing.exr", "no such file"),
+        "directory": (tmp_path, "is a directory"),
+        "empty": (b"", "empty file"),
+        "truncated": (data[: len(data) // 2], "cannot decode EXR"),
+        "png": (b"\x89PNG\r\n\x1a\n" + rng.bytes(200), "not an OpenEXR file"),
+        "jpeg": (b"\xff\xd8\xff\xe0\x00\x10JFIF\x00" + rng.bytes(200), "not an OpenEXR file"),
+        "random": (rng.bytes(5000), "not an OpenEXR file"),
+        "square": (("RGB", rng.uniform(0, 1, (8, 8, 3))), "2:1"),
+        "1x1": (("RGB", np.ones((1, 1, 3))), "at least 3 rows"),
+        "2x1": (("RGB", np.ones((1, 2, 3))), "at least 3 rows"),
+        "nan": (("RGB", np.where(np.arange(16 * 8 * 3).reshape(8, 16, 3) == 50, np.nan, 1.0)),
+                "1 non-finite .* first at row 1, column 0"),
+        "inf": (("RGB", np.where(np.arange(16 * 8 * 3).reshape(8, 16, 3) == 7, np.inf, 1.0)),
+                "1 non-finite"),
+        "layers": ({"a.R": img[..., 0], "a.G": img[..., 1], "a.B": img[..., 2]}, "layers: a"),
+    }
+    out = {}
+    for name, (content, pattern) in files.items():
+        p = tmp_path / f"{name}.exr"
+        if isinstance(content, bytes):
+            p.write_bytes(content)
+        elif isinstance(content, tuple):
+            write_exr(p, {content[0]: np.asarray(content[1], np.float32)})
+        elif isinstance(content, dict):
+            write_exr(p, content)
+        else:
+            p = content
+        out[name] = (p, pattern)
+    out["huge"] = (_huge_header_file(tmp_path, img, 1_000_000, 500_000), "over the limit")
+    return out
+
+
+def test_bad_input_table(tmp_path, good, rng):
+    out = tmp_path / "out" / "env.json"
+    out.parent.mkdir()
+    for name, (path, pattern) in _cases(tmp_path, good, rng).items():
+        r = run_cli("bake", path, "-o", out, "--irradiance-map", out.parent / "irr.exr")
+        assert r.returncode == 2, (name, r.returncode, r.stderr)
+        assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, (name, r.stderr)
+        assert str(path) in r.stderr, (name, r.stderr)
+        assert __import__("re").search(pattern, r.stderr), (name, r.stderr)
+        assert os.listdir(out.parent) == [], name  # nothing written, no temp files
+
+
+@pytest.mark.parametrize("args,pattern", [
+    (["--lmax", "33"], r"--lmax must be in \[0, 32\], got 33"),
+    (["--lmax", "2.5"], r"--lmax must be an integer"),
+    (["--layer", "nope"], r"no layer 'nope'"),
+    (["--clamp=-1"], r"--clamp must be a positive finite number, got '-1'"),
+    (["-o", "/proc/shbake-test.json"], r"cannot write"),  # unwritable even for root
+    (["-o", "/nonexistent-dir/x.json"], r"does not exist"),
+])
+def test_bad_options_exit_2(good, args, pattern):
+    r = run_cli("bake", good[0], *args)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert __import__("re").search(pattern, r.stderr), r.stderr
+
+
+def test_debug_shows_traceback(tmp_path):
+    r = run_cli("bake", tmp_path / "missing.exr", "--debug")
+    assert r.returncode != 0 and "Traceback" in r.stderr
+
+
+def test_nan_and_clamp_policies_are_explicit_and_recorded(tmp_path):
+    img = np.ones((8, 16, 3), np.float32)
+    img[2, 3, 0], img[5, 9, 2], img[1, 1, 1] = np.nan, np.inf, 1e6
+    p = write_exr(tmp_path / "n.exr", {"RGB": img})
+    out = tmp_path / "o.json"
+    assert run_cli("bake", p, "-o", out).returncode == 2  # refused by default
+    r = run_cli("bake", p, "-o", out, "--nan", "zero", "--clamp", "100", "-q")
+    assert r.returncode == 0, r.stderr
+    src = json.loads(out.read_text())["source"]
+    assert src["input_policy"] == {"nan": "zero", "clamp": 100.0, "clamp_negative": False}
+    assert src["nonfinite_zeroed"] == 2 and src["clamped_above"] == 1
+    fixed = img.copy()
+    fixed[2, 3, 0] = fixed[5, 9, 2] = 0
+    fixed[1, 1, 1] = 100
+    assert np.allclose(shbake.read_json(out).radiance, shbake.bake(fixed).radiance, rtol=1e-12)
+    # --clamp alone turns +Inf into MAX but still refuses NaN
+    r = run_cli("bake", p, "-o", out, "--clamp", "100")
+    assert r.returncode == 2 and "1 non-finite" in r.stderr
+
+
+def test_negative_pixels_warn_and_clamp(tmp_path):
+    img = np.ones((8, 16, 3), np.float32)
+    img[3, :4, 1] = -0.5
+    p = write_exr(tmp_path / "neg.exr", {"RGB": img})
+    out = tmp_path / "o.json"
+    r = run_cli("bake", p, "-o", out)
+    assert r.returncode == 0
+    assert "warning" in r.stderr and "4 negative pixel values kept" in r.stderr
+    assert json.loads(out.read_text())["source"]["negative_pixels"] == 4
+    r = run_cli("bake", p, "-o", out, "--clamp-negative")
+    assert r.returncode == 0 and "warning" not in r.stderr
+    src = json.loads(out.read_text())["source"]
+    assert src["negative_clamped"] == 4 and "negative_pixels" not in src
+    with pytest.warns(shbake.NegativePixelsWarning, match="4 negative pixel values kept"):
+        shbake.bake(p)
+
+
+FUZZ = r"""
+import sys, numpy as np
+sys.path.insert(0, {root!r})
+import shbake
+data = open({path!r}, 'rb').read()
+rng = np.random.default_rng(7)
+ok = bad = 0
+for k in range(200):
+    buf = bytearray(data)
+    for _ in range(int(rng.integers(1, 9))):
+        at = int(rng.integers(0, len(buf)))
+        buf[at] ^= 1 << int(rng.integers(0, 8))
+    p = {tmp!r} + f'/fuzz{{k}}.exr'
+    open(p, 'wb').write(bytes(buf))
+    try:
+        shbake.bake(p, l_max=2)
+        ok += 1
+    except shbake.InputError as e:
+        assert '\n' not in str(e) and str(e).startswith(p), str(e)
+        bad += 1
+print(ok, bad)
+"""
+
+
+def test_fuzzed_exrs_bake_or_fail_cleanly(tmp_path, rng):
+    """200 mutations (1-8 flipped bits each) of a small valid file: no crash, no hang, no other
+    exception; each either bakes or raises a one-line InputError naming the file."""
+    img = rng.uniform(0.1, 2.0, (16, 32, 3)).astype(np.float32)
+    path = write_exr(tmp_path / "seed.exr", {"RGB": img})
+    code = FUZZ.format(root=ROOT, path=path, tmp=str(tmp_path))
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    ok, bad = map(int, r.stdout.split()[-2:])
+    assert ok + bad == 200 and bad > 0
+
+
+def test_interrupt_leaves_no_partial_file_and_keeps_the_old_one(tmp_path):
+    """SIGINT and SIGTERM during a long command: exit 130, the existing output untouched, no
+    temporary files left in the target folder."""
+    env = write_exr(tmp_path / "sun.exr", {"RGB": sun_map(64)})
+    out = tmp_path / "out"
+    out.mkdir()
+    keep = out / "env.json"
+    keep.write_text("old")
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        # A long bake: an l_max 32 irradiance map (pixels × 1089 terms), computed before either
+        # output is written.  How long depends on the kernel cache, so grow it until the
+        # process is still running when the signal comes.
+        for size in ("1024x512", "2048x1024", "4096x2048", "8192x4096"):
+            p = subprocess.Popen([sys.executable, os.path.join(ROOT, "cli.py"), "bake", env,
+                                  "--lmax", "32", "-o", str(keep), "--irradiance-map",
+                                  str(out / "irr.exr"), "--size", size],
+                                 stderr=subprocess.PIPE, text=True)
+            time.sleep(1.5)
+            if p.poll() is None:
+                break
+            p.communicate()
+            keep.write_text("old")  # it finished: restore the scene and try a longer one
+            (out / "irr.exr").unlink()
+        else:
+            pytest.fail("could not make a bake last 1.5 s")
+        p.send_signal(sig)
+        _, err = p.communicate(timeout=120)
+        assert p.returncode == 130, (sig, p.returncode, err)
+        assert keep.read_text() == "old" and sorted(os.listdir(out)) == ["env.json"], os.listdir(out)
+
+
+def test_exr_outputs_are_bit_identical(tmp_path):
+    env = write_exr(tmp_path / "sun.exr", {"RGB": sun_map(32)})
+    for k in (1, 2):
+        r = run_cli("bake", env, "-o", tmp_path / f"{k}.json", "--lmax", "4",
+                    "--irradiance-map", tmp_path / f"{k}.exr", "--size", "64x32", "-q")
+        assert r.returncode == 0
+    assert (tmp_path / "1.exr").read_bytes() == (tmp_path / "2.exr").read_bytes()
+    assert (tmp_path / "1.json").read_bytes() == (tmp_path / "2.json").read_bytes()
+
+
+def test_kernels_run_under_the_lock(monkeypatch, rng):
+    """Every public entry point that launches Dr.Jit kernels holds backend.LOCK (Dr.Jit gives
+    wrong symbolic sums when threads record kernels at once).  Fails if a @serialized is lost."""
+    import drjit as dr
+
+    from shbake import backend
+
+    seen = []
+    real_eval = dr.eval
+
+    def checked_eval(*args, **kwargs):
+        seen.append(backend.LOCK._is_owned())
+        return real_eval(*args, **kwargs)
+
+    monkeypatch.setattr(dr, "eval", checked_eval)
+    img = rng.uniform(0, 1, (8, 16, 3)).astype(np.float32)
+    sh = shbake.bake(img, l_max=3)
+    sh.irradiance_at([[0, 1, 0]])
+    sh.eval([[1, 0, 0]])
+    sh.rotated(shbake.axis_angle([0, 1, 0], 30))
+    shbake.rotation_matrices(np.eye(3), 2)
+    assert len(seen) >= 5 and all(seen)
