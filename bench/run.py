@@ -118,6 +118,25 @@ def main(argv=None) -> int:
         row("`shbake bake` of the same file, new process", t_cli,
             "python -c 'decode it' (new process)", t_cdec,
             "end to end, interpreter and imports included")
+        # VmHWM (peak RSS of this address space; ru_maxrss would inherit the parent's peak
+        # across fork/exec), in kB, before and after the work
+        mem = ("import re, sys; sys.path.insert(0, {root!r}); import shbake, OpenEXR; "
+               "rss = lambda: int(re.search(r'VmHWM:\\s+(\\d+)', open('/proc/self/status').read())[1]); "
+               "base = rss(); {work}; print(base, rss())")
+        peaks = {}
+        for name, work in (("decode", f"OpenEXR.File({path!r}).channels()"),
+                           ("bake", f"shbake.bake({path!r})")):
+            r = subprocess.run([sys.executable, "-c", mem.format(root=ROOT, work=work)],
+                               capture_output=True, text=True, check=True)
+            base, peak = map(int, r.stdout.split())
+            peaks[name] = (peak - base) * 1024.0
+        decoded = img.nbytes
+        rows.append({"work": f"peak memory of bake() {2 * big}x{big}, above imports",
+                     "shbake_s": peaks["bake"], "baseline": "decoding alone",
+                     "baseline_s": peaks["decode"], "ratio": peaks["decode"] / peaks["bake"],
+                     "note": f"bytes, not seconds; bake = {peaks['bake'] / decoded:.2f}x the "
+                             f"decoded image ({decoded / 2**20:.0f} MiB)", "unit": "bytes"})
+
         from shbake.rotate import rotate_coeffs
 
         rot = shbake.axis_angle([0.3, 1.0, -0.2], 40.0)
@@ -155,6 +174,10 @@ def main(argv=None) -> int:
 
     print(f"{'work':<46} {'shbake':>9}  {'baseline':<40} {'time':>9} {'ratio':>8}")
     for r in rows:
+        if r.get("unit") == "bytes":
+            print(f"{r['work']:<46} {r['shbake_s'] / 2**20:>6.0f}MiB  {r['baseline']:<40} "
+                  f"{r['baseline_s'] / 2**20:>6.0f}MiB {r['ratio']:>8.2f}  {r['note']}")
+            continue
         print(f"{r['work']:<46} {r['shbake_s'] * 1e3:>7.1f}ms  {r['baseline']:<40} "
               f"{r['baseline_s'] * 1e3:>7.1f}ms {r['ratio']:>8.2f}")
     machine = {"platform": platform.platform(), "python": platform.python_version(),
