@@ -14,6 +14,7 @@ from .conventions import (  # noqa: E402
     dir_to_uv, latlong_directions, n_coeffs, sh_index, sh_lm, uv_to_dir)
 from .envmap import LatLong, read_exr, write_exr  # noqa: E402
 from .errors import InputError, OutputError  # noqa: E402
+from . import formats  # noqa: E402  (the JSON schema module)
 from .formats import read_json, write_json  # noqa: E402
 from .irradiance import a_hat, irradiance_coeffs, quadratic_form  # noqa: E402
 from .project import project_latlong  # noqa: E402
@@ -22,7 +23,7 @@ from .rotate import (  # noqa: E402
     axis_angle, euler_zyz_to_matrix, matrix_to_euler_zyz, rotate_coeffs, rotation_matrices)
 
 __all__ = [
-    "__version__", "BackendError", "InputError", "NegativePixelsWarning", "OutputError", "LatLong", "SH",
+    "__version__", "formats", "BackendError", "InputError", "NegativePixelsWarning", "OutputError", "LatLong", "SH",
     "a_hat", "bake", "dir_to_uv", "irradiance_coeffs", "K", "latlong_directions", "load",
     "n_coeffs", "project_latlong", "quadratic_form", "read_exr", "read_json", "set_variant",
     "sh_eval", "sh_eval_np", "sh_index", "sh_lm", "uv_to_dir", "variant", "write_exr",

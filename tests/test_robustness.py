@@ -55,6 +55,12 @@ def _cases(tmp_path, good, rng):
             p = content
         out[name] = (p, pattern)
     out["huge"] = (_huge_header_file(tmp_path, img, 1_000_000, 500_000), "over the limit")
+    import OpenEXR
+
+    parts = [OpenEXR.Part({}, {"RGB": np.ascontiguousarray(img)}) for _ in range(2)]
+    with OpenEXR.File(parts) as f:
+        f.write(str(tmp_path / "multipart.exr"))
+    out["multipart"] = (tmp_path / "multipart.exr", r"multi-part EXR \(2 parts\)")
     return out
 
 
@@ -82,6 +88,33 @@ def test_bad_options_exit_2(good, args, pattern):
     r = run_cli("bake", good[0], *args)
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
     assert __import__("re").search(pattern, r.stderr), r.stderr
+
+
+@pytest.mark.parametrize("content,pattern", [
+    ("{not json", r"not valid JSON"),
+    ("[1, 2]", r"expected a JSON object"),
+    ('{"format": "other"}', r"'format' must be 'shbake.sh/1'"),
+    ("GOOD:l_max=3", r"'radiance' must have shape \(16, 3\) for l_max 3, got \(9, 3\)"),
+    ("GOOD:l_max=x", r"l_max must be an integer"),
+    ("GOOD:nan", r"non-finite"),
+])
+def test_malformed_coefficient_json(tmp_path, content, pattern):
+    if content.startswith("GOOD"):
+        sh = shbake.SH(radiance=np.ones((9, 3)))
+        data = json.loads(shbake.formats.dumps(sh))
+        if content.endswith("l_max=3"):
+            data["l_max"] = 3
+        elif content.endswith("l_max=x"):
+            data["l_max"] = "x"
+        else:
+            data["radiance"][4][1] = float("nan")
+        content = json.dumps(data)
+    bad = tmp_path / "bad.json"
+    bad.write_text(content)
+    out = tmp_path / "out.json"
+    r = run_cli("rotate", bad, "-o", out, "--euler-zyz", "10,20,30")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and str(bad) in r.stderr, r.stderr
+    assert __import__("re").search(pattern, r.stderr) and not out.exists(), r.stderr
 
 
 def test_debug_shows_traceback(tmp_path):
