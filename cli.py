@@ -210,6 +210,50 @@ def cmd_diff(args) -> int:
     return 0 if ok else 1
 
 
+def cmd_probe(args) -> int:
+    from shbake import formats
+    from shbake.probe import bake_probe
+
+    _check_output(args.output)
+    p = bake_probe(args.scene, args.at, spp=args.spp, l_max=args.lmax, height=args.height,
+                   batches=args.batches, seed=args.seed)
+    if p.inside:
+        print(f"shbake probe: warning: {args.at} looks inside geometry ({100 * p.backface_fraction:.0f}% "
+              f"of rays hit back faces)", file=sys.stderr)
+    if args.output:
+        formats.write_json(p.sh, args.output)
+        if not args.quiet:
+            l00 = float(abs(p.sh.radiance[0]).max())
+            rel = f"max std_error / |L00| = {p.std_error.max() / l00:.2g}" if l00 > 0 else \
+                "no light reaches this point (L00 = 0)"
+            print(f"shbake: wrote {args.output} (l_max {p.sh.l_max}, {rel})", file=sys.stderr)
+    else:
+        sys.stdout.write(formats.table(p.sh))
+    return 0
+
+
+def cmd_grid(args) -> int:
+    from shbake.probe import bake_grid, save_grid
+
+    _check_output(args.output)
+    g = bake_grid(args.scene, args.bbox, res=tuple(int(v) for v in args.res), spp=args.spp,
+                  l_max=args.lmax, height=args.height, batches=args.batches, seed=args.seed,
+                  quiet=args.quiet)
+    save_grid(g, args.output)
+    if not args.quiet:
+        print(f"shbake: wrote {args.output} ({g.res[0]}x{g.res[1]}x{g.res[2]} probes, "
+              f"{int(g.inside.sum())} inside geometry, l_max {g.l_max})", file=sys.stderr)
+    return 0
+
+
+def _add_probe_args(p) -> None:
+    p.add_argument("scene", help="Mitsuba scene XML (its own integrator is used)")
+    p.add_argument("--lmax", type=_lmax, default=2, help="highest band (default 2)")
+    p.add_argument("--height", type=int, default=64, help="capture map height (width 2x; default 64)")
+    p.add_argument("--batches", type=int, default=16, help="independent batches for std_error (default 16)")
+    p.add_argument("--seed", type=int, default=0)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from shbake import __version__
 
@@ -276,7 +320,27 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--diff-image", metavar="EXR", help="write IMAGE - REFERENCE here")
     d.set_defaults(func=cmd_diff, parser=d)
 
-    for sp in (b, r, c, d):
+    pr = sub.add_parser("probe", help="SH of the radiance Mitsuba renders at a point in a scene",
+                        description="Capture the incident radiance at a point through the "
+                                    "scene's integrator and project it exactly; the JSON has "
+                                    "std_error for every coefficient.")
+    _add_probe_args(pr)
+    pr.add_argument("--at", type=_floats(3, "--at"), required=True, metavar="X,Y,Z")
+    pr.add_argument("--spp", type=int, default=256, help="rays per capture texel (default 256)")
+    pr.add_argument("-o", "--output", help="probe JSON; without it, print a table")
+    pr.set_defaults(func=cmd_probe, parser=pr)
+
+    gr = sub.add_parser("grid", help="a regular 3D grid of probes, saved as .npz",
+                        description="Bake probes on a regular grid over a box (vectorized over "
+                                    "probes); probes inside geometry are flagged.")
+    _add_probe_args(gr)
+    gr.add_argument("--bbox", type=_floats(6, "--bbox"), required=True, metavar="X0,Y0,Z0,X1,Y1,Z1")
+    gr.add_argument("--res", type=_floats(3, "--res"), default=[4, 4, 4], metavar="NX,NY,NZ")
+    gr.add_argument("--spp", type=int, default=64, help="rays per capture texel (default 64)")
+    gr.add_argument("-o", "--output", required=True, help="grid file (.npz)")
+    gr.set_defaults(func=cmd_grid, parser=gr)
+
+    for sp in (b, r, c, d, pr, gr):
         sp.add_argument("--variant", choices=("llvm_ad_rgb", "cuda_ad_rgb"),
                         help="Dr.Jit/Mitsuba variant (default: $SHBAKE_VARIANT or llvm_ad_rgb)")
         sp.add_argument("-q", "--quiet", action="store_true", help="print only errors")
@@ -288,7 +352,26 @@ def _sigterm(signum, frame):
     raise KeyboardInterrupt
 
 
+VECTOR_OPTIONS = ("--at", "--bbox", "--axis", "--matrix", "--euler-zyz")
+
+
+def _join_negative_values(argv: list) -> list:
+    """``--at -0.4,0,1`` → ``--at=-0.4,0,1``: argparse would take '-0.4,0,1' for an option."""
+    out, k = [], 0
+    while k < len(argv):
+        a = argv[k]
+        if a in VECTOR_OPTIONS and k + 1 < len(argv) and argv[k + 1][:1] == "-" \
+                and argv[k + 1][1:2].isdigit() | (argv[k + 1][1:2] == "."):
+            out.append(f"{a}={argv[k + 1]}")
+            k += 2
+            continue
+        out.append(a)
+        k += 1
+    return out
+
+
 def main(argv=None) -> int:
+    argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
     args = build_parser().parse_args(argv)
     from shbake.backend import BackendError, set_variant
     from shbake.errors import InputError, OutputError
@@ -304,7 +387,7 @@ def main(argv=None) -> int:
             if not args.quiet:
                 print(f"shbake {args.command}: warning: {w.message}", file=sys.stderr)
         return rc
-    except (InputError, OutputError) as e:
+    except (InputError, OutputError, ValueError) as e:  # ValueError: an API boundary check
         if args.debug:
             raise
         print(f"shbake {args.command}: error: {e}", file=sys.stderr)

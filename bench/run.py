@@ -71,6 +71,13 @@ def decode_only(path: str) -> np.ndarray:
     return OpenEXR.File(path).channels()["RGB"].pixels
 
 
+def dr_eval(x):
+    import drjit as dr
+
+    dr.eval(x)
+    return x
+
+
 def run_subprocess(args) -> None:
     subprocess.run(args, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
@@ -168,12 +175,37 @@ def main(argv=None) -> int:
         row("compare 128x128, 256 spp, l_max 2 (whole)", t_cmp, "the beauty render alone",
             t_render, "split: " + ", ".join(f"{k[:-2]} {v * 1e3:.0f} ms" for k, v in split.items()))
 
+        from shbake.probe import bake_grid, bake_probe
+
+        mi = shbake.backend.mitsuba()
+        cbox = os.path.join(ROOT, "scenes", "cbox.xml")
+        cscene = mi.load_file(cbox, size="128")
+        probe_rays = 2 * 64 * 64 * 64  # capture 128x64, 64 rays per texel
+        t_probe = timed(lambda: bake_probe(cscene, (0.1, 0.0, 0.2), spp=64, l_max=2), reps)
+        render_samples = 128 * 128 * 64
+        t_rend = timed(lambda: dr_eval(mi.render(cscene, spp=64)), reps)
+        rows.append({"work": "probe capture, Cornell box, depth 8 (rays/s)",
+                     "shbake_s": t_probe, "baseline": "mi.render, same scene (samples/s)",
+                     "baseline_s": t_rend, "ratio": (probe_rays / t_probe) / (render_samples / t_rend),
+                     "note": f"{probe_rays / t_probe / 1e6:.2f} M rays/s vs "
+                             f"{render_samples / t_rend / 1e6:.2f} M samples/s; ratio = rate vs rate"})
+        t_grid = timed(lambda: bake_grid(cscene, (-0.5,) * 3 + (0.5,) * 3, res=(3, 3, 3), spp=16), reps)
+        grid_rays = 27 * 2 * 64 * 64 * 16
+        rows.append({"work": "grid 3x3x3 capture (rays/s)", "shbake_s": t_grid,
+                     "baseline": "mi.render, same scene (samples/s)", "baseline_s": t_rend,
+                     "ratio": (grid_rays / t_grid) / (render_samples / t_rend),
+                     "note": f"{grid_rays / t_grid / 1e6:.2f} M rays/s"})
+
         ver = [sys.executable, os.path.join(ROOT, "cli.py"), "--version"]
         row("cold start: `shbake --version`", timed(lambda: run_subprocess(ver), reps),
             "python -c pass", timed(lambda: run_subprocess([sys.executable, "-c", "pass"]), reps))
 
     print(f"{'work':<46} {'shbake':>9}  {'baseline':<40} {'time':>9} {'ratio':>8}")
     for r in rows:
+        if "rays/s" in r["work"]:
+            print(f"{r['work']:<46} {r['shbake_s'] * 1e3:>7.1f}ms  {r['baseline']:<40} "
+                  f"{r['baseline_s'] * 1e3:>7.1f}ms {r['ratio']:>8.2f}  {r['note']}")
+            continue
         if r.get("unit") == "bytes":
             print(f"{r['work']:<46} {r['shbake_s'] / 2**20:>6.0f}MiB  {r['baseline']:<40} "
                   f"{r['baseline_s'] / 2**20:>6.0f}MiB {r['ratio']:>8.2f}  {r['note']}")

@@ -17,6 +17,8 @@ from .errors import InputError, OutputError  # noqa: E402
 from . import formats  # noqa: E402  (the JSON schema module)
 from .formats import read_json, write_json  # noqa: E402
 from .irradiance import a_hat, irradiance_coeffs, quadratic_form  # noqa: E402
+from .probe import (  # noqa: E402
+    Probe, ProbeGrid, bake_grid, bake_probe, load_grid, measure_irradiance, save_grid)
 from .project import project_latlong  # noqa: E402
 from .result import SH  # noqa: E402
 from .rotate import (  # noqa: E402
@@ -28,5 +30,6 @@ __all__ = [
     "n_coeffs", "project_latlong", "quadratic_form", "read_exr", "read_json", "set_variant",
     "sh_eval", "sh_eval_np", "sh_index", "sh_lm", "uv_to_dir", "variant", "write_exr",
     "write_json", "axis_angle", "euler_zyz_to_matrix", "matrix_to_euler_zyz", "rotate_coeffs",
-    "rotation_matrices",
+    "rotation_matrices", "Probe", "ProbeGrid", "bake_grid", "bake_probe", "load_grid",
+    "measure_irradiance", "save_grid",
 ]

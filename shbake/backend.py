@@ -69,14 +69,33 @@ def set_variant(name: str) -> None:
         _variant = name
 
 
+HINT = ("install libLLVM 19 (Debian/Ubuntu: apt-get install libllvm19; Dr.Jit finds it by "
+        "itself) or point DRJIT_LIBLLVM_PATH at a libLLVM-19.so (or newer)")
+
+
+def _named_llvm_major(path: str) -> int | None:
+    """The major version in a libLLVM file name (libLLVM-14.so.1, libLLVM.so.15, ...), if any."""
+    import re
+
+    m = re.search(r"libLLVM[-.](?:so\.)?(\d+)", os.path.basename(path))
+    return int(m.group(1)) if m else None
+
+
 def check_llvm() -> tuple:
-    """Raise :class:`BackendError` unless Dr.Jit's LLVM backend has a libLLVM that works."""
+    """Raise :class:`BackendError` unless Dr.Jit's LLVM backend has a libLLVM that works.
+
+    A DRJIT_LIBLLVM_PATH whose file name says LLVM < 15 is refused before Dr.Jit loads it:
+    Dr.Jit cannot use it anyway, and a process whose Dr.Jit had rejected such a library was seen
+    to hang at exit here (intermittently, in the test suite)."""
+    where = os.environ.get("DRJIT_LIBLLVM_PATH")
+    named = _named_llvm_major(where) if where else None
+    if named is not None and named < 15:
+        raise BackendError(f"DRJIT_LIBLLVM_PATH={where} is libLLVM {named}, which Dr.Jit 1.5 "
+                           f"cannot use (it needs 15 or newer, and 15-16 abort): {HINT}")
     import drjit as dr
 
     ver = tuple(dr.detail.llvm_version())
-    where = os.environ.get("DRJIT_LIBLLVM_PATH")
-    hint = ("install libLLVM 19 (Debian/Ubuntu: apt-get install libllvm19; Dr.Jit finds it by "
-            "itself) or point DRJIT_LIBLLVM_PATH at a libLLVM-19.so (or newer)")
+    hint = HINT
     if ver[0] < 0:
         src = f"DRJIT_LIBLLVM_PATH={where}" if where else "the system library path"
         raise BackendError(f"Dr.Jit could not load libLLVM from {src} (missing, or older than "
@@ -95,13 +114,13 @@ def arrays() -> SimpleNamespace:
         return _arrays
     with LOCK:
         if _arrays is None:
-            import drjit as dr
-
             name = variant()
             if name.startswith("llvm"):
-                check_llvm()
+                check_llvm()  # before anything imports drjit: importing it starts the backend
                 import drjit.llvm.ad as mod
             else:
+                import drjit as dr
+
                 if not dr.has_backend(dr.JitBackend.CUDA):
                     raise BackendError(f"variant {name} needs a CUDA GPU and driver, and Dr.Jit "
                                        f"found none; use llvm_ad_rgb")

@@ -30,6 +30,9 @@ Lat-long image         Mitsuba's ``envmap`` (measured on Mitsuba 3.9.1, pinned b
   inverse              ``u = atan2(x, -z) / 2π  (mod 1)``,  ``v = acos(y) / π``
   between texels       bilinear in (u, v): periodic in u, clamped in v.  The radiance function
                        of an image is *that* interpolant; shbake integrates it exactly.
+  texel footprint      column i: u ∈ [i/W, (i+1)/W]; row j: v ∈ [(j-½)/(H-1), (j+½)/(H-1)] ∩ [0, 1]
+                       (rows 0 and H-1 cover half a row at the poles).  A probe capture
+                       averages radiance uniformly in solid angle over each footprint.
   size                 H >= 3 (``MIN_ROWS``): Mitsuba 3.9.1 maps 2-row images differently (as if
                        the rows sat at v = 0 and v = ½), so shbake refuses them.
 Units                  ``radiance``: the map's values L (W m⁻² sr⁻¹ for a physical map; whatever the
@@ -167,6 +170,26 @@ def dir_to_uv(x, y, z):
 def uv_to_pixel(u, v, width: int, height: int):
     """Continuous pixel coordinates (column, row) of (u, v): integers at texel centres."""
     return u * width - 0.5, v * (height - 1)
+
+
+def sample_footprint(i, j, width: int, height: int, xi_u, xi_v):
+    """Direction uniform in solid angle over the footprint of texel (i, j), from (ξu, ξv) in
+    [0, 1)² (numpy or Dr.Jit arrays): φ uniform over the column, cos θ uniform over the row."""
+    xp = _xp(xi_u)
+    dv = 1.0 / (height - 1)
+    v0 = j * dv - 0.5 * dv
+    v1 = v0 + dv
+    if type(v0).__module__.startswith("drjit"):
+        import drjit as dr
+
+        v0, v1 = dr.maximum(v0, 0.0), dr.minimum(v1, 1.0)
+    else:
+        v0, v1 = np.maximum(v0, 0.0), np.minimum(v1, 1.0)
+    z0, z1 = xp.cos(math.pi * v0), xp.cos(math.pi * v1)
+    z = z0 + (z1 - z0) * xi_v
+    theta = xp.acos(z)
+    phi = (i + xi_u) * (2.0 * math.pi / width)
+    return angles_to_dir(theta, phi)
 
 
 def latlong_directions(width: int, height: int) -> np.ndarray:

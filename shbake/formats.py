@@ -10,6 +10,7 @@ Schema (every key is written; readers need the first eight)::
       "frame": "mitsuba-world-y-up",
       "radiance":   [[r, g, b], ...],      # (l_max+1)² triples, L_lm = ∫ L Y_lm dω
       "irradiance": [[r, g, b], ...],      # E_lm = Â_l L_lm;  E(n) = Σ E_lm Y_lm(n)
+      "std_error":  [[r, g, b], ...],      # probes only: standard error of each radiance coeff.
       "source": {...},                     # input file or array, its size, conversions
       "units": {...},                      # what the two quantities are
       "shbake_version": "x.y.z"
@@ -47,6 +48,8 @@ def to_dict(sh: SH) -> dict:
         "frame": sh.frame,
         "radiance": [[float(v) for v in row] for row in sh.radiance],
         "irradiance": [[float(v) for v in row] for row in sh.irradiance],
+        **({"std_error": [[float(v) for v in row] for row in sh.std_error]}
+           if sh.std_error is not None else {}),
         "source": _jsonable(dict(sh.source)),
         "units": UNITS,
         "shbake_version": __version__,
@@ -96,7 +99,15 @@ def from_dict(data, where: str = "coefficients") -> SH:
                          f"got {rad.shape}")
     if not np.isfinite(rad).all():
         raise InputError(f"{where}: 'radiance' has non-finite values")
-    return SH(radiance=rad, source=data.get("source") or {})
+    se = data.get("std_error")
+    if se is not None:
+        try:
+            se = np.array(se, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise InputError(f"{where}: 'std_error' must be a list of [r, g, b] numbers") from None
+        if se.shape != rad.shape:
+            raise InputError(f"{where}: 'std_error' must have shape {rad.shape}, got {se.shape}")
+    return SH(radiance=rad, source=data.get("source") or {}, std_error=se)
 
 
 def read_json(path) -> SH:
@@ -118,7 +129,8 @@ def table(sh: SH, quantity: str = cv.IRRADIANCE) -> str:
     """A readable table of one quantity's coefficients."""
     coeffs = sh.irradiance if quantity == cv.IRRADIANCE else sh.radiance
     src = dict(sh.source)
-    what = src.get("path") or src.get("name") or src.get("array") or "lighting"
+    what = src.get("path") or src.get("name") or src.get("array") or (
+        f"probe at {tuple(src['position'])} in {src.get('scene')}" if "position" in src else "lighting")
     lines = [f"{what}: l_max {sh.l_max}, {cv.n_coeffs(sh.l_max)} coefficients, frame {sh.frame}, "
              f"basis {sh.basis}, order k = {sh.order}",
              f"{quantity} coefficients" + (" E_lm = A_l L_lm (E(n) = sum E_lm Y_lm(n))"

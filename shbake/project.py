@@ -147,18 +147,21 @@ def column_sums(image: np.ndarray, l_max: int) -> np.ndarray:
     return part.reshape(h, chunks, n_m, 3).sum(axis=1)
 
 
-def project_native(image: np.ndarray, l_max: int) -> np.ndarray:
-    """Coefficients (N, 3) float64 of the image's radiance function in its native frame."""
-    h, w, _ = image.shape
-    s = column_sums(image, l_max)  # (H, 2L+1, 3)
+def project_native(images: np.ndarray, l_max: int) -> np.ndarray:
+    """Coefficients (K, N, 3) float64 of K images (K, H, W, 3) in their native frame.
+
+    Rows are independent in :func:`column_sums`, so K maps are one (K·H)-row kernel launch.
+    """
+    k, h, w, _ = images.shape
+    s = column_sums(images.reshape(k * h, w, 3), l_max).reshape(k, h, 2 * l_max + 1, 3)
     a = theta_weights(h, l_max)  # (H, n_lm)
     phi = phi_factors(w, l_max)
-    out = np.zeros((n_coeffs(l_max), 3))
+    out = np.zeros((k, n_coeffs(l_max), 3))
     for col, (l, m) in enumerate(lm_pairs(l_max)):
         weights = a[:, col] * phi[m]
-        out[sh_index(l, m)] = weights @ s[:, l_max + m]
+        out[:, sh_index(l, m)] = np.einsum("j,kjc->kc", weights, s[:, :, l_max + m])
         if m:
-            out[sh_index(l, -m)] = weights @ s[:, l_max - m]
+            out[:, sh_index(l, -m)] = np.einsum("j,kjc->kc", weights, s[:, :, l_max - m])
     return out
 
 
@@ -196,20 +199,23 @@ def native_to_world(coeffs: np.ndarray, l_max: int) -> np.ndarray:
     with np.errstate(invalid="ignore"):  # NaN pixels are reported by bake(), not here
         for l, r in enumerate(band_matrices(NATIVE_FROM_WORLD, l_max)):
             sl = slice(l * l, (l + 1) ** 2)
-            out[sl] = r.T @ coeffs[sl]
+            out[..., sl, :] = np.einsum("ba,...bc->...ac", r, coeffs[..., sl, :])
     return out
 
 
 @backend.serialized
 def project_latlong(image: np.ndarray, l_max: int) -> np.ndarray:
-    """World-frame radiance coefficients (N, 3) float64 of a lat-long (H, W, 3) float32 image."""
+    """World-frame radiance coefficients (N, 3) float64 of a lat-long (H, W, 3) float32 image,
+    or (K, N, 3) for a stack of K images (K, H, W, 3) of one size (one kernel for all)."""
     img = np.ascontiguousarray(image, dtype=np.float32)
-    if img.ndim != 3 or img.shape[2] != 3:
-        raise ValueError(f"project_latlong(): image must have shape (H, W, 3), got {image.shape}")
-    if img.shape[0] < MIN_ROWS:
+    if img.ndim not in (3, 4) or img.shape[-1] != 3:
+        raise ValueError(f"project_latlong(): image must have shape (H, W, 3) or (K, H, W, 3), "
+                         f"got {image.shape}")
+    if img.shape[-3] < MIN_ROWS:
         raise ValueError(f"project_latlong(): a lat-long map needs at least {MIN_ROWS} rows, "
-                         f"got {img.shape[0]}")
-    return native_to_world(project_native(img, l_max), l_max)
+                         f"got {img.shape[-3]}")
+    out = native_to_world(project_native(img.reshape((-1,) + img.shape[-3:]), l_max), l_max)
+    return out[0] if img.ndim == 3 else out
 
 
 def project_latlong_reference(image: np.ndarray, l_max: int) -> np.ndarray:
@@ -222,11 +228,11 @@ def project_latlong_reference(image: np.ndarray, l_max: int) -> np.ndarray:
     a, phi = theta_weights(h, l_max), phi_factors(w, l_max)
     ph = 2.0 * math.pi * (np.arange(w) + 0.5) / w
     x = np.asarray(image, dtype=np.float64)
-    out = np.zeros((n_coeffs(l_max), 3))
+    out = np.zeros((1, n_coeffs(l_max), 3))
     for col, (l, m) in enumerate(lm_pairs(l_max)):
         for sign, trig in ((1, np.cos), (-1, np.sin)):
             if m == 0 and sign < 0:
                 continue
             weight = a[:, col, None] * (phi[m] * trig(m * ph))[None, :]
-            out[sh_index(l, sign * m)] = np.einsum("ji,jic->c", weight, x)
-    return native_to_world(out, l_max)
+            out[0, sh_index(l, sign * m)] = np.einsum("ji,jic->c", weight, x)
+    return native_to_world(out, l_max)[0]

@@ -26,6 +26,8 @@ class SH:
     ``radiance``: (N, 3) float64, N = (l_max+1)², ``L_lm = ∫ L Y_lm dω`` in the basis, order and
     frame of :mod:`shbake.conventions` (recorded in ``basis``, ``order``, ``frame``).
     ``irradiance``: ``E_lm = Â_l L_lm``.  ``source`` records where the lighting came from.
+    ``std_error``: for Monte-Carlo estimates (probes), the standard error of every radiance
+    coefficient, same shape; None for exact projections.
     """
 
     radiance: np.ndarray
@@ -33,6 +35,7 @@ class SH:
     basis: str = cv.BASIS
     order: str = cv.ORDER
     source: types.MappingProxyType = dataclasses.field(default_factory=dict)
+    std_error: np.ndarray | None = None
 
     def __post_init__(self):
         rad = _frozen(self.radiance)
@@ -40,6 +43,12 @@ class SH:
         if rad.ndim != 2 or rad.shape[1] != 3 or math.isqrt(n) ** 2 != n or n == 0:
             raise ValueError(f"SH(): radiance must have shape ((l_max+1)**2, 3), got {rad.shape}")
         object.__setattr__(self, "radiance", rad)
+        if self.std_error is not None:
+            se = _frozen(self.std_error)
+            if se.shape != rad.shape:
+                raise ValueError(f"SH(): std_error must have the shape of radiance {rad.shape}, "
+                                 f"got {se.shape}")
+            object.__setattr__(self, "std_error", se)
         object.__setattr__(self, "source", types.MappingProxyType(dict(self.source)))
 
     @property
@@ -76,7 +85,8 @@ class SH:
             raise ValueError(f"SH.rotated(): R must have shape (3, 3), got {m.shape}")
         prev = dict(self.source).get("rotation")
         total = m if prev is None else m @ np.array(prev)
-        return dataclasses.replace(self, radiance=rotate_coeffs(self.radiance, m),
+        # rotated standard errors would need the coefficients' covariance: dropped
+        return dataclasses.replace(self, radiance=rotate_coeffs(self.radiance, m), std_error=None,
                                    source=dict(self.source, rotation=total.tolist()))
 
     def truncated(self, l_max: int) -> "SH":
@@ -84,7 +94,9 @@ class SH:
         cv.check_l_max(l_max, "SH.truncated()")
         if l_max > self.l_max:
             raise ValueError(f"SH.truncated(): l_max must be in [0, {self.l_max}], got {l_max}")
-        return dataclasses.replace(self, radiance=self.radiance[: cv.n_coeffs(l_max)])
+        n = cv.n_coeffs(l_max)
+        se = None if self.std_error is None else self.std_error[:n]
+        return dataclasses.replace(self, radiance=self.radiance[:n], std_error=se)
 
     def __repr__(self) -> str:
         return (f"SH(l_max={self.l_max}, frame={self.frame!r}, "

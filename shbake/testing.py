@@ -16,6 +16,8 @@ then::
 * A global shift (a few % brighter) hides in that RMSE when the renders are noisy, so the mean
   relative difference is tested too: per-pixel noise averages out over N pixels, and the check
   allows ``z`` (default 5) standard errors ``sqrt(n_img² + n_ref²) / √N``, plus ``floor``.
+* ``systematic``: an error the image is allowed that does not average out (an approximation's
+  measured error budget, e.g. interpolation plus truncation), added to both limits as it is.
 * On failure the actual image and the difference are written next to the failing test's output
   (its ``tmp_path``) and named in the assertion message.
 * References are regenerated only on request, never by default: ``pytest --shbake-regenerate``
@@ -64,7 +66,8 @@ def write_reference(path, image: np.ndarray, noise: float) -> None:
 
 def assert_image_matches(image, reference, *, noise: float | None = None, mask=None,
                          factor: float = 1.3, z: float = 5.0, floor: float = 1e-3,
-                         output_dir=None, regenerate: bool = False) -> float:
+                         systematic: float = 0.0, output_dir=None,
+                         regenerate: bool = False) -> float:
     """Assert ``image`` matches the stored ``reference`` within its noise (module docstring).
 
     ``noise``: the image's own noise_rel_rmse (default: the reference's).  Returns the measured
@@ -82,18 +85,18 @@ def assert_image_matches(image, reference, *, noise: float | None = None, mask=N
     img = np.asarray(image, np.float32)
     value = metric(img, ref, "rel-rmse", mask)
     expected = math.hypot(ref_noise, ref_noise if noise is None else noise)
-    tol = factor * expected + floor
+    tol = factor * expected + systematic + floor
     m = np.ones(img.shape[:2], bool) if mask is None else np.asarray(mask, bool)
     la, lb = luminance(img)[m], luminance(ref)[m]
     bias = float((la.mean() - lb.mean()) / lb.mean())
-    bias_tol = z * expected / math.sqrt(m.sum()) + floor
+    bias_tol = z * expected / math.sqrt(m.sum()) + systematic + floor
     problems = []
     if value > tol:
         problems.append(f"rel-rmse {value:.4g} > tolerance {tol:.4g} ({factor} x noise "
-                        f"{expected:.4g} + {floor})")
+                        f"{expected:.4g} + systematic {systematic:.4g} + {floor})")
     if abs(bias) > bias_tol:
         problems.append(f"mean relative difference {bias:+.4g} beyond {bias_tol:.4g} ({z} "
-                        f"standard errors + {floor})")
+                        f"standard errors + systematic {systematic:.4g} + {floor})")
     if problems:
         where = ""
         if output_dir is not None:

@@ -100,17 +100,26 @@ def test_existing_output_survives_failure(tmp_path):
     assert r.returncode == 2 and out.read_text() == "precious"
 
 
-def _old_libllvm():
-    cands = sorted(glob.glob("/usr/lib/*/libLLVM-1[456].so*") + glob.glob("/usr/lib/libLLVM-1[456].so*"))
+def _libllvm(versions: str):
+    cands = sorted(glob.glob(f"/usr/lib/*/libLLVM-{versions}.so*") + glob.glob(f"/usr/lib/libLLVM-{versions}.so*"))
     return cands[0] if cands else None
 
 
-@pytest.mark.skipif(_old_libllvm() is None, reason="no libLLVM 14-16 on this machine to try")
+@pytest.mark.skipif(_libllvm("1[56]") is None, reason="no libLLVM 15 or 16 on this machine to try")
 def test_old_libllvm_gives_a_message_not_an_abort(tmp_path):
-    r = run_cli("bake", env={"DRJIT_LIBLLVM_PATH": _old_libllvm()})
+    """Dr.Jit loads libLLVM 15/16 and reports its version; with them its kernels abort the
+    process.  shbake asks drjit.detail.llvm_version() first and stops with a message."""
+    r = run_cli("bake", env={"DRJIT_LIBLLVM_PATH": _libllvm("1[56]")})
     assert r.returncode == 3, (r.returncode, r.stderr)  # an abort would be -6 / 134
-    assert "libllvm19" in r.stderr and "DRJIT_LIBLLVM_PATH" in r.stderr
-    assert "LLVM ERROR" not in r.stderr
+    assert "found libLLVM 1" in r.stderr and "libllvm19" in r.stderr
+    assert "DRJIT_LIBLLVM_PATH" in r.stderr and "LLVM ERROR" not in r.stderr
+
+
+def test_libllvm_named_older_than_15_refused_before_loading(tmp_path):
+    fake = tmp_path / "libLLVM-14.so.1"  # never loaded: the name is enough
+    fake.write_bytes(b"")
+    r = run_cli("bake", env={"DRJIT_LIBLLVM_PATH": str(fake)})
+    assert r.returncode == 3 and "is libLLVM 14" in r.stderr and r.stderr.count("\n") == 1
 
 
 def test_missing_libllvm_gives_a_message(tmp_path):

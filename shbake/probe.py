@@ -1,0 +1,385 @@
+"""Scene probes: SH of the radiance Mitsuba renders at points inside a scene, and probe grids.
+
+Capture.  From a point x, rays go out through the scene's own integrator
+(``integrator.sample``: its interreflections, area lights, envmaps, any emitter).  They form a
+lat-long map in Mitsuba's mapping (:mod:`shbake.conventions`): each texel receives ``spp`` rays
+whose directions are uniform in solid angle over the texel's footprint
+(``conventions.sample_footprint``, stratified in φ), so a texel holds an unbiased estimate of
+the radiance averaged over its footprint.  That map goes through the same exact projection as
+environment maps (:func:`shbake.project.project_latlong`), so there is one projection path. The
+box average and bilinear reconstruction smooth the radiance by about a texel. At the default
+128×64 capture this moves E by < 0.1 % for a soft 14° light and about 0.13 % for a 6° one
+(second order: 4× less per doubling of the height).
+
+Error bars.  The rays of each texel are split into ``batches`` independent groups; each gives a
+lat-long map and a coefficient set.  ``std_error`` is their standard deviation over √batches
+(the estimate of the mean's standard error; with 16 batches it is itself uncertain by ~18 %).
+
+Speed.  Radiance is summed per texel in the tracing kernel, never multiplied by a basis function
+before evaluation (which would re-run the path tracer once per coefficient).  Sums are Dr.Jit
+``block_sum`` in evaluated mode: deterministic, no atomics.  A grid traces its probes in large
+batches of rays, not one probe at a time.
+
+Inside geometry.  A probe is flagged when more than half of 512 rays in evenly spread
+directions hit the back side of a surface: from inside a closed object every ray does.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+
+import numpy as np
+
+from . import backend
+from . import conventions as cv
+from .errors import InputError
+from .project import project_latlong
+from .result import SH
+
+#: Default capture map height (width = 2 × height): see the module docstring for its bias.
+CAPTURE_HEIGHT = 64
+#: Rays per kernel launch (bounds memory: 12 bytes of radiance per ray).
+CHUNK_RAYS = 1 << 22
+INSIDE_RAYS = 512
+INSIDE_FRACTION = 0.5
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Probe:
+    """One probe: its SH (with ``std_error``), position, batch coefficient sets, inside flag."""
+
+    sh: SH
+    position: tuple
+    batches: np.ndarray  # (B, N, 3) coefficient sets of the independent batches
+    backface_fraction: float
+
+    @property
+    def inside(self) -> bool:
+        return self.backface_fraction > INSIDE_FRACTION
+
+    @property
+    def std_error(self) -> np.ndarray:
+        return self.sh.std_error
+
+    def irradiance_at(self, normals) -> np.ndarray:
+        return self.sh.irradiance_at(normals)
+
+    def irradiance_std_error(self, normals) -> np.ndarray:
+        """Standard error of E(n) from the batches (exact propagation, correlations included)."""
+        from .irradiance import irradiance_coeffs
+        from .reconstruct import as_directions, eval_sh
+
+        n = as_directions(normals, "Probe.irradiance_std_error()")
+        per = np.stack([eval_sh(irradiance_coeffs(b), n) for b in self.batches])
+        return per.std(axis=0, ddof=1) / math.sqrt(len(self.batches))
+
+
+def _load(scene):
+    mi = backend.mitsuba()
+    if isinstance(scene, (str, os.PathLike)):
+        path = os.fspath(scene)
+        if not os.path.isfile(path):
+            raise InputError(f"{path}: no such scene file")
+        from .render import _short
+
+        try:
+            return mi.load_file(path), path
+        except Exception as e:
+            raise InputError(f"{path}: Mitsuba could not load the scene ({_short(e)})") from None
+    return scene, getattr(scene, "id", lambda: "scene")()
+
+
+@backend.serialized
+def _capture(scene, positions: np.ndarray, spp: int, height: int, batches: int, seed: int,
+             progress=None) -> np.ndarray:
+    """Lat-long captures, (P, B, H, W, 3) float64 texel means, of P points."""
+    mi = backend.mitsuba()
+    import drjit as dr
+
+    width = 2 * height
+    per_b = spp // batches
+    texels = width * height
+    rays_per_map = texels * per_b
+    n_maps = len(positions) * batches
+    maps_per_chunk = max(1, CHUNK_RAYS // rays_per_map)
+    integrator = scene.integrator()
+    pos = np.ascontiguousarray(positions, dtype=np.float32)
+    px, py, pz = (mi.Float(np.ascontiguousarray(pos[:, k])) for k in range(3))
+    out = np.empty((n_maps, height, width, 3))
+    sampler = mi.load_dict({"type": "independent"})
+    for first in range(0, n_maps, maps_per_chunk):
+        count = min(maps_per_chunk, n_maps - first)
+        n = count * rays_per_map
+        idx = dr.arange(mi.UInt32, n)
+        s = idx % per_b
+        t = (idx // per_b) % texels
+        m = dr.opaque(mi.UInt32, first) + idx // rays_per_map  # map = probe * batches + batch
+        probe = m // batches
+        i, j = t % width, t // width
+        sampler.seed(seed * 1_000_003 + first, n)
+        xi = sampler.next_2d()
+        xu = (mi.Float(s) + xi.x) / per_b  # stratified in φ within the texel
+        d = mi.Vector3f(*cv.sample_footprint(mi.Float(i), mi.Float(j), width, height, xu, xi.y))
+        o = mi.Point3f(dr.gather(mi.Float, px, probe), dr.gather(mi.Float, py, probe),
+                       dr.gather(mi.Float, pz, probe))
+        ray = mi.RayDifferential3f(o, d)
+        radiance, _, _ = integrator.sample(scene, sampler, ray)
+        dr.eval(radiance)
+        sums = [dr.block_sum(radiance[c], per_b, mode="evaluated") for c in range(3)]
+        dr.eval(*sums)
+        block = np.stack([np.asarray(v, dtype=np.float64) for v in sums], -1) / per_b
+        out[first:first + count] = block.reshape(count, height, width, 3)
+        if progress is not None:
+            progress(count * rays_per_map)
+    return out.reshape(len(positions), batches, height, width, 3)
+
+
+@backend.serialized
+def backface_fractions(scene, positions: np.ndarray) -> np.ndarray:
+    """Fraction of INSIDE_RAYS evenly spread rays from each point that hit a back face."""
+    mi = backend.mitsuba()
+    import drjit as dr
+
+    k = np.arange(INSIDE_RAYS) + 0.5  # Fibonacci sphere
+    z = 1 - 2 * k / INSIDE_RAYS
+    r = np.sqrt(1 - z * z)
+    phi = math.pi * (3 - math.sqrt(5)) * k
+    dirs = np.stack([r * np.cos(phi), r * np.sin(phi), z], -1)
+    p = np.repeat(np.asarray(positions, np.float64), INSIDE_RAYS, axis=0)
+    d = np.tile(dirs, (len(positions), 1))
+    ray = mi.Ray3f(mi.Point3f(p.T.astype(np.float32)), mi.Vector3f(d.T.astype(np.float32)))
+    si = scene.ray_intersect(ray)
+    back = si.is_valid() & (dr.dot(si.n, ray.d) > 0)
+    frac = np.asarray(mi.Float(back), dtype=np.float64).reshape(len(positions), INSIDE_RAYS)
+    return frac.mean(axis=1)
+
+
+def _check(spp: int, batches: int, height: int, where: str) -> None:
+    if batches < 2 or spp < batches or spp % batches:
+        raise ValueError(f"{where}: spp must be a multiple of batches ({batches}) and at least "
+                         f"{batches}, got {spp}")
+    if height < cv.MIN_ROWS:
+        raise ValueError(f"{where}: capture height must be >= {cv.MIN_ROWS}, got {height}")
+
+
+def _probes_from_captures(caps, positions, l_max, back, meta) -> list:
+    n_p, n_b = caps.shape[:2]
+    coeffs = project_latlong(caps.reshape((n_p * n_b,) + caps.shape[2:]).astype(np.float32), l_max)
+    coeffs = coeffs.reshape(n_p, n_b, -1, 3)  # every batch map of every probe, one projection
+    out = []
+    for p in range(n_p):
+        per = coeffs[p]
+        mean = per.mean(axis=0)
+        se = per.std(axis=0, ddof=1) / math.sqrt(per.shape[0])
+        src = dict(meta, position=[float(v) for v in positions[p]],
+                   backface_fraction=float(back[p]), inside=bool(back[p] > INSIDE_FRACTION))
+        out.append(Probe(sh=SH(radiance=mean, std_error=se, source=src),
+                         position=tuple(float(v) for v in positions[p]), batches=per,
+                         backface_fraction=float(back[p])))
+    return out
+
+
+def bake_probe(scene, position, spp: int = 256, l_max: int = 2, height: int = CAPTURE_HEIGHT,
+               batches: int = 16, seed: int = 0) -> Probe:
+    """SH of the radiance arriving at ``position`` in ``scene`` (a path or an ``mi.Scene``).
+
+    ``spp`` rays per capture texel (``2·height²·spp`` rays in all), split into ``batches`` for
+    the standard errors.  Returns a :class:`Probe`.
+    """
+    l_max = cv.check_l_max(l_max, "bake_probe()")
+    _check(spp, batches, height, "bake_probe()")
+    sc, name = _load(scene)
+    pos = np.asarray(position, dtype=np.float64).reshape(1, 3)
+    caps = _capture(sc, pos, spp, height, batches, seed)
+    meta = {"scene": name, "spp": spp, "capture": [2 * height, height], "batches": batches,
+            "seed": seed, "projection": "exact-bilinear"}
+    return _probes_from_captures(caps, pos, l_max, backface_fractions(sc, pos), meta)[0]
+
+
+@backend.serialized
+def measure_irradiance(scene, point, normals, spp: int = 1 << 16, seed: int = 7):
+    """Mitsuba's own estimate of E(x, n) = ∫ L(x, ω) max(0, n·ω) dω: ``spp`` cosine-weighted
+    rays per normal through the scene's integrator (E = π · mean L).  No lat-long map, no SH: the
+    independent reference for probes.  Returns (E, standard error), each (len(normals), 3)."""
+    mi = backend.mitsuba()
+    import drjit as dr
+
+    from .reconstruct import as_directions
+
+    sc, _ = _load(scene)
+    ns = as_directions(normals, "measure_irradiance()").reshape(-1, 3)
+    k = len(ns)
+    n = k * spp
+    idx = dr.arange(mi.UInt32, n)
+    which = idx // spp
+    nx, ny, nz = (mi.Float(np.ascontiguousarray(ns[:, a].astype(np.float32))) for a in range(3))
+    normal = mi.Vector3f(dr.gather(mi.Float, nx, which), dr.gather(mi.Float, ny, which),
+                         dr.gather(mi.Float, nz, which))
+    sampler = mi.load_dict({"type": "independent"})
+    sampler.seed(seed, n)
+    local = mi.warp.square_to_cosine_hemisphere(sampler.next_2d())
+    d = mi.Frame3f(normal).to_world(local)
+    o = mi.Point3f(*(float(v) for v in np.asarray(point, float).ravel()))
+    radiance, _, _ = sc.integrator().sample(sc, sampler, mi.RayDifferential3f(o, d))
+    dr.eval(radiance)
+    lum = np.stack([np.asarray(radiance[c], dtype=np.float64) for c in range(3)], -1).reshape(k, spp, 3)
+    return math.pi * lum.mean(axis=1), math.pi * lum.std(axis=1, ddof=1) / math.sqrt(spp)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ProbeGrid:
+    """Probes on a regular grid: ``radiance``/``std_error`` (nx, ny, nz, N, 3), ``inside``
+    (nx, ny, nz) bool, over ``bbox`` = (x0, y0, z0, x1, y1, z1) with ``res`` = (nx, ny, nz)."""
+
+    bbox: tuple
+    res: tuple
+    radiance: np.ndarray
+    std_error: np.ndarray
+    inside: np.ndarray
+    meta: dict
+
+    @property
+    def l_max(self) -> int:
+        return math.isqrt(self.radiance.shape[-2]) - 1
+
+    def positions(self) -> np.ndarray:
+        return grid_positions(self.bbox, self.res)
+
+    def irradiance(self, points, normals) -> np.ndarray:
+        """E at ``points`` (M, 3) for ``normals`` (M, 3): trilinear in space between the
+        probes (flagged probes skipped, weights renormalized), SH in direction.  (M, 3);
+        NaN where all 8 surrounding probes are flagged or the point is outside the bbox."""
+        from .irradiance import irradiance_coeffs
+        from .reconstruct import as_directions
+
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        n = as_directions(normals, "ProbeGrid.irradiance()").reshape(-1, 3)
+        if p.shape != n.shape:
+            raise ValueError(f"ProbeGrid.irradiance(): points and normals must have the same "
+                             f"shape, got {p.shape} and {n.shape}")
+        lo, hi = np.array(self.bbox[:3]), np.array(self.bbox[3:])
+        res = np.array(self.res)
+        f = (p - lo) / np.where(hi > lo, hi - lo, 1.0) * np.maximum(res - 1, 1)
+        outside = np.any((f < -1e-9) | (f > np.maximum(res - 1, 0) + 1e-9), axis=1)
+        f = np.clip(f, 0, np.maximum(res - 1, 0))
+        i0 = np.minimum(np.floor(f).astype(int), np.maximum(res - 2, 0))
+        t = f - i0
+        coeffs = np.zeros((len(p),) + self.radiance.shape[-2:])
+        wsum = np.zeros(len(p))
+        valid = ~self.inside
+        for corner in range(8):
+            off = np.array([(corner >> a) & 1 for a in range(3)])
+            idx = np.minimum(i0 + off, res - 1)
+            w = np.prod(np.where(off, t, 1 - t), axis=1) * valid[idx[:, 0], idx[:, 1], idx[:, 2]]
+            coeffs += w[:, None, None] * self.radiance[idx[:, 0], idx[:, 1], idx[:, 2]]
+            wsum += w
+        with np.errstate(invalid="ignore", divide="ignore"):
+            coeffs /= wsum[:, None, None]
+        e_coeffs = irradiance_coeffs(np.moveaxis(coeffs, 0, 1))  # (N, M, 3)
+        y = _basis_rows(n, self.l_max)  # (M, N)
+        e = np.einsum("mk,kmc->mc", y, e_coeffs)
+        e[(wsum <= 0) | outside] = np.nan
+        return e
+
+    def probe(self, ix: int, iy: int, iz: int) -> SH:
+        return SH(radiance=self.radiance[ix, iy, iz], std_error=self.std_error[ix, iy, iz],
+                  source=dict(self.meta, position=self.positions()[ix, iy, iz].tolist()))
+
+
+def _basis_rows(n: np.ndarray, l_max: int) -> np.ndarray:
+    """The basis at many directions, (M, N) float64, evaluated by Dr.Jit."""
+    from .basis import sh_eval
+
+    t = backend.arrays()
+    with backend.LOCK:
+        import drjit as dr
+
+        ys = sh_eval(*(t.Float64(np.ascontiguousarray(n[:, k])) for k in range(3)), l_max)
+        dr.eval(*ys)
+        return np.stack([np.broadcast_to(np.asarray(v, dtype=np.float64), (len(n),)) for v in ys], -1)
+
+
+def grid_positions(bbox, res) -> np.ndarray:
+    """(nx, ny, nz, 3) probe positions: the bbox corners and evenly spaced points between."""
+    lo, hi = np.asarray(bbox[:3], float), np.asarray(bbox[3:], float)
+    axes = [np.linspace(lo[a], hi[a], res[a]) if res[a] > 1 else np.array([(lo[a] + hi[a]) / 2])
+            for a in range(3)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), -1)
+
+
+def bake_grid(scene, bbox, res=(4, 4, 4), spp: int = 64, l_max: int = 2,
+              height: int = CAPTURE_HEIGHT, batches: int = 16, seed: int = 0,
+              quiet: bool = True) -> ProbeGrid:
+    """Probes on a regular grid over ``bbox``, traced in large vectorized batches."""
+    l_max = cv.check_l_max(l_max, "bake_grid()")
+    _check(spp, batches, height, "bake_grid()")
+    bbox = tuple(float(v) for v in bbox)
+    res = tuple(int(v) for v in res)
+    if len(bbox) != 6 or any(bbox[a + 3] < bbox[a] for a in range(3)):
+        raise ValueError(f"bake_grid(): bbox must be x0,y0,z0,x1,y1,z1 with x0<=x1 etc., got {bbox}")
+    if len(res) != 3 or min(res) < 1:
+        raise ValueError(f"bake_grid(): res must be 3 positive integers, got {res}")
+    sc, name = _load(scene)
+    pos = grid_positions(bbox, res).reshape(-1, 3)
+    from .render import _bar
+
+    total = len(pos) * 2 * height * height * spp
+    bar = _bar(total, "probes", quiet)
+    caps = _capture(sc, pos, spp, height, batches, seed,
+                    progress=(lambda k: bar.update(k)) if bar is not None else None)
+    if bar is not None:
+        bar.close()
+    meta = {"scene": name, "spp": spp, "capture": [2 * height, height], "batches": batches,
+            "seed": seed, "projection": "exact-bilinear"}
+    back = backface_fractions(sc, pos)
+    probes = _probes_from_captures(caps, pos, l_max, back, meta)
+    shape = res + (cv.n_coeffs(l_max), 3)
+    return ProbeGrid(bbox=bbox, res=res,
+                     radiance=np.stack([p.sh.radiance for p in probes]).reshape(shape),
+                     std_error=np.stack([p.sh.std_error for p in probes]).reshape(shape),
+                     inside=np.array([p.inside for p in probes]).reshape(res),
+                     meta=dict(meta, backface_fraction=back.reshape(res).tolist()))
+
+
+GRID_FORMAT = "shbake.grid/1"
+
+
+def save_grid(grid: ProbeGrid, path) -> None:
+    """``.npz``: arrays radiance, std_error, inside, positions, and ``meta`` (JSON: format,
+    frame, basis, order, l_max, bbox, res, spp, capture, ...).  Written atomically."""
+    import json
+
+    from .atomic import atomic_path
+
+    meta = dict(grid.meta, format=GRID_FORMAT, frame=cv.FRAME, basis=cv.BASIS, order=cv.ORDER,
+                l_max=grid.l_max, bbox=list(grid.bbox), res=list(grid.res))
+    with atomic_path(path, suffix=".npz") as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, radiance=grid.radiance, std_error=grid.std_error,
+                                inside=grid.inside, positions=grid.positions(),
+                                meta=np.array(json.dumps(meta)))
+
+
+def load_grid(path) -> ProbeGrid:
+    """Read a grid written by :func:`save_grid` (InputError names what is wrong)."""
+    import json
+
+    path = os.fspath(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            arrays = {k: z[k] for k in ("radiance", "std_error", "inside")}
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except Exception as e:
+        raise InputError(f"{path}: not a shbake probe grid ({type(e).__name__}: {e})") from None
+    if meta.get("format") != GRID_FORMAT:
+        raise InputError(f"{path}: 'format' must be {GRID_FORMAT!r}, got {meta.get('format')!r}")
+    res, n = tuple(meta["res"]), cv.n_coeffs(meta["l_max"])
+    if arrays["radiance"].shape != res + (n, 3) or arrays["inside"].shape != res:
+        raise InputError(f"{path}: arrays do not match res {res} and l_max {meta['l_max']}")
+    keep = {k: v for k, v in meta.items() if k not in ("bbox", "res", "l_max", "format")}
+    return ProbeGrid(bbox=tuple(meta["bbox"]), res=res, radiance=arrays["radiance"],
+                     std_error=arrays["std_error"], inside=arrays["inside"].astype(bool), meta=keep)
