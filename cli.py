@@ -129,7 +129,7 @@ def cmd_bake(args) -> int:
     rot = _rotation(args, args.parser)
     for out in (args.output, args.irradiance_map):
         _check_output(out)
-    sh = shbake.bake(args.input, l_max=args.lmax, layer=args.layer, nan=args.nan,
+    sh = shbake.bake(args.input, l_max=args.lmax, window=args.window, layer=args.layer, nan=args.nan,
                      clamp=args.clamp, clamp_negative=args.clamp_negative,
                      max_pixels=args.max_pixels)
     if rot is not None:
@@ -254,6 +254,36 @@ def _add_probe_args(p) -> None:
     p.add_argument("--seed", type=int, default=0)
 
 
+def cmd_info(args) -> int:
+    from shbake import formats
+    from shbake import window as win
+    from shbake.irradiance import a_hat_per_index
+
+    sh = formats.read_json(args.input)
+    d = dict(sh.diagnostics) if sh.diagnostics is not None else None
+    if d is None:  # e.g. written by another tool: what the coefficients alone can tell
+        mins, dirs, neg = win.minimum(sh.radiance * a_hat_per_index(sh.l_max)[:, None])
+        d = {"min_irradiance": mins, "min_direction": dirs, "negative_fraction": neg,
+             "truncation_rel_rmse": None, "window": {"type": "unknown"}}
+    w = d.get("window") or {}
+    lines = [f"{args.input}: {formats.table(sh).splitlines()[0].split(': ', 1)[1]}",
+             f"  source: {dict(sh.source).get('path') or dict(sh.source).get('name') or dict(sh.source).get('scene', '?')}",
+             "  units: radiance = the map's; irradiance E(n) = integral L max(0, n.w) dw; diffuse: albedo*E/pi",
+             "  min E (R, G, B): " + ", ".join(f"{v:.6g}" for v in d["min_irradiance"])
+             + f" at direction {tuple(round(x, 4) for x in d['min_direction'][1])} (G)",
+             "  sphere fraction with E < 0 (R, G, B): " + ", ".join(f"{100 * v:.2f}%" for v in d["negative_fraction"]),
+             "  truncation error of E (RMS over the sphere / mean E): " + (
+                 f"{100 * d['truncation_rel_rmse']:.3g}% (bands {sh.l_max + 1}..{d.get('l_high')})"
+                 if d.get("truncation_rel_rmse") is not None else "unknown (no higher bands recorded)"),
+             f"  window: {w.get('type', 'none')}" + (
+                 f" ({w['spec']}, weights {', '.join(f'{x:.4g}' for x in w['weights'])}; costs "
+                 f"{100 * w['cost_rel_rmse']:.3g}% RMS of E)" if "weights" in w else "")]
+    if sh.std_error is not None:
+        lines.append(f"  std_error: max {sh.std_error.max():.3g} (|L00| {abs(sh.radiance[0]).max():.4g})")
+    print("\n".join(lines))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from shbake import __version__
 
@@ -273,6 +303,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--irradiance-map", metavar="EXR", help="also write E(n) as a lat-long EXR")
     b.add_argument("--size", type=_size, default=(256, 128), metavar="WxH",
                    help="size of --irradiance-map (default 256x128)")
+    b.add_argument("--window", default="none", metavar="W",
+                   help="deringing: none (default), hann, lanczos, sloan:<lambda>, auto (the weakest "
+                        "window with E >= 0 everywhere)")
     b.add_argument("--layer", metavar="NAME", help="EXR layer to read (e.g. diffuse for diffuse.R/G/B)")
     b.add_argument("--nan", choices=("refuse", "zero"), default="refuse",
                    help="NaN/Inf pixels: refuse the map (default) or set them to 0")
@@ -340,7 +373,13 @@ def build_parser() -> argparse.ArgumentParser:
     gr.add_argument("-o", "--output", required=True, help="grid file (.npz)")
     gr.set_defaults(func=cmd_grid, parser=gr)
 
-    for sp in (b, r, c, d, pr, gr):
+    inf = sub.add_parser("info", help="conventions and diagnostics of a coefficient file",
+                         description="Print a shbake.sh/1 file's conventions, l_max, minimum "
+                                     "irradiance, negative fraction, truncation error and window.")
+    inf.add_argument("input", help="coefficient JSON (shbake.sh/1)")
+    inf.set_defaults(func=cmd_info, parser=inf)
+
+    for sp in (b, r, c, d, pr, gr, inf):
         sp.add_argument("--variant", choices=("llvm_ad_rgb", "cuda_ad_rgb"),
                         help="Dr.Jit/Mitsuba variant (default: $SHBAKE_VARIANT or llvm_ad_rgb)")
         sp.add_argument("-q", "--quiet", action="store_true", help="print only errors")

@@ -87,19 +87,43 @@ def condition(env: LatLong, nan: str = "refuse", clamp: float | None = None,
     return dataclasses.replace(env, image=np.ascontiguousarray(img), source=src)
 
 
-def bake(source=None, l_max: int = 2, *, layer: str | None = None, nan: str = "refuse",
-         clamp: float | None = None, clamp_negative: bool = False,
-         max_pixels: int | None = None) -> SH:
+def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None = None,
+         nan: str = "refuse", clamp: float | None = None, clamp_negative: bool = False,
+         max_pixels: int | None = None, diagnostics: bool = True) -> SH:
     """Project lighting onto real SH up to ``l_max`` exactly (see :mod:`shbake.project`).
 
     ``source``: a lat-long EXR path, an (H, W, 3) float array in Mitsuba's envmap mapping
     (:mod:`shbake.conventions`), a :class:`~shbake.envmap.LatLong`, or None for the built-in
     default sky.  ``layer`` picks an EXR layer; ``nan``, ``clamp``, ``clamp_negative`` are the
-    input policies of :func:`condition`; ``max_pixels`` overrides the pixel limit.  Returns a
-    frozen :class:`~shbake.result.SH`.
+    input policies of :func:`condition`; ``max_pixels`` overrides the pixel limit.  ``window``:
+    none, hann, lanczos, sloan:<λ> or auto (:mod:`shbake.window`).  With ``diagnostics`` the
+    map is projected once to l_high = max(16, 3·l_max) and the result is its exact prefix, so
+    the truncation error is predicted at no second pass.  Returns a frozen
+    :class:`~shbake.result.SH`.
     """
+    from . import window as win
+
     l_max = cv.check_l_max(l_max, "bake()")
+    if window not in ("none", "hann", "lanczos", "auto") and not str(window).startswith("sloan:"):
+        raise ValueError(f"bake(): window must be one of {', '.join(win.WINDOWS)}, got {window!r}")
     env = condition(load(source, layer, max_pixels), nan, clamp, clamp_negative)
-    coeffs = project_latlong(env.image, l_max)
-    _check_finite(env, coeffs)
-    return SH(radiance=coeffs, source=dict(env.source, projection="exact-bilinear"))
+    need_high = diagnostics or window != "none"
+    high = project_latlong(env.image, win.high_order(l_max) if need_high else l_max)
+    _check_finite(env, high)
+    coeffs = high[: cv.n_coeffs(l_max)]
+    diag, info = None, None
+    if window != "none":
+        lam = win.auto_lambda(coeffs) if window == "auto" else None
+        spec = f"sloan:{lam:.6g}" if window == "auto" else window
+        weights = win.window_weights(spec, l_max)
+        info = {"type": window, "spec": spec, "weights": [float(w) for w in weights],
+                "cost_rel_rmse": win.window_cost(high, l_max, weights)}
+        if lam is not None:
+            info["lambda"] = lam
+        coeffs = coeffs * win.per_index(weights)[:, None]
+    if diagnostics:
+        diag = win.diagnose(high, l_max, None if info is None else np.array(info["weights"]))
+        if info is not None:
+            info["unwindowed_min_irradiance"] = win.diagnose(high, l_max)["min_irradiance"]
+    return SH(radiance=coeffs, source=dict(env.source, projection="exact-bilinear"),
+              diagnostics=None if diag is None else dict(diag, window=info or {"type": "none"}))

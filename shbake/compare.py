@@ -38,10 +38,10 @@ import time
 
 import numpy as np
 
-from . import conventions as cv
 from .bake import bake, load
 from .irradiance import a_hat
 from .render import DEFAULT_SCENE, load_scene, render_aov, render_passes
+from .window import high_order
 
 LUMA = np.array([0.2126, 0.7152, 0.0722])  # Rec.709 luminance
 NORMAL_COHERENCE = 0.9985  # |mean normal| >= this: normals spread < ~3° within the pixel
@@ -61,11 +61,6 @@ class Report:
     coverage: np.ndarray
     mask: np.ndarray
     metrics: dict
-
-
-def high_order(l_max: int) -> int:
-    """The order of the reference projection for predicting the truncation error."""
-    return min(cv.L_MAX_LIMIT, max(16, 3 * l_max))
 
 
 def sphere_truncation(radiance: np.ndarray, l_max: int) -> float:

@@ -50,6 +50,7 @@ def to_dict(sh: SH) -> dict:
         "irradiance": [[float(v) for v in row] for row in sh.irradiance],
         **({"std_error": [[float(v) for v in row] for row in sh.std_error]}
            if sh.std_error is not None else {}),
+        **({"diagnostics": _jsonable(dict(sh.diagnostics))} if sh.diagnostics is not None else {}),
         "source": _jsonable(dict(sh.source)),
         "units": UNITS,
         "shbake_version": __version__,
@@ -107,7 +108,10 @@ def from_dict(data, where: str = "coefficients") -> SH:
             raise InputError(f"{where}: 'std_error' must be a list of [r, g, b] numbers") from None
         if se.shape != rad.shape:
             raise InputError(f"{where}: 'std_error' must have shape {rad.shape}, got {se.shape}")
-    return SH(radiance=rad, source=data.get("source") or {}, std_error=se)
+    diag = data.get("diagnostics")
+    if diag is not None and not isinstance(diag, dict):
+        raise InputError(f"{where}: 'diagnostics' must be an object")
+    return SH(radiance=rad, source=data.get("source") or {}, std_error=se, diagnostics=diag)
 
 
 def read_json(path) -> SH:

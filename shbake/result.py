@@ -36,6 +36,7 @@ class SH:
     order: str = cv.ORDER
     source: types.MappingProxyType = dataclasses.field(default_factory=dict)
     std_error: np.ndarray | None = None
+    diagnostics: types.MappingProxyType | None = None  # see shbake.window; recorded by bake()
 
     def __post_init__(self):
         rad = _frozen(self.radiance)
@@ -43,6 +44,8 @@ class SH:
         if rad.ndim != 2 or rad.shape[1] != 3 or math.isqrt(n) ** 2 != n or n == 0:
             raise ValueError(f"SH(): radiance must have shape ((l_max+1)**2, 3), got {rad.shape}")
         object.__setattr__(self, "radiance", rad)
+        if self.diagnostics is not None:
+            object.__setattr__(self, "diagnostics", types.MappingProxyType(dict(self.diagnostics)))
         if self.std_error is not None:
             se = _frozen(self.std_error)
             if se.shape != rad.shape:
@@ -85,8 +88,14 @@ class SH:
             raise ValueError(f"SH.rotated(): R must have shape (3, 3), got {m.shape}")
         prev = dict(self.source).get("rotation")
         total = m if prev is None else m @ np.array(prev)
-        # rotated standard errors would need the coefficients' covariance: dropped
+        # rotated standard errors would need the coefficients' covariance: dropped; the
+        # minimum's direction rotates with the lighting, its value does not change
+        diag = None
+        if self.diagnostics is not None:
+            diag = dict(self.diagnostics)
+            diag["min_direction"] = [list(np.asarray(d) @ m.T) for d in diag["min_direction"]]
         return dataclasses.replace(self, radiance=rotate_coeffs(self.radiance, m), std_error=None,
+                                   diagnostics=diag,
                                    source=dict(self.source, rotation=total.tolist()))
 
     def truncated(self, l_max: int) -> "SH":
@@ -96,7 +105,7 @@ class SH:
             raise ValueError(f"SH.truncated(): l_max must be in [0, {self.l_max}], got {l_max}")
         n = cv.n_coeffs(l_max)
         se = None if self.std_error is None else self.std_error[:n]
-        return dataclasses.replace(self, radiance=self.radiance[:n], std_error=se)
+        return dataclasses.replace(self, radiance=self.radiance[:n], std_error=se, diagnostics=None)
 
     def __repr__(self) -> str:
         return (f"SH(l_max={self.l_max}, frame={self.frame!r}, "

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 import shbake
-from shbake.compare import compare, high_order, sphere_truncation
+from shbake.compare import compare, sphere_truncation
+from shbake.window import high_order
 from shbake.render import SCENES
 from tests.conftest import ROOT, run_cli, sun_map, write_exr
 
