@@ -284,6 +284,18 @@ def cmd_info(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    from shbake import export, formats
+
+    _check_output(args.output)
+    sh = formats.read_json(args.input)
+    export.write(sh, args.to, args.output, frame=args.frame, mirror=args.mirror)
+    if not args.quiet:
+        print(f"shbake: wrote {args.output} ({args.to}, frame "
+              f"{args.frame or export.DEFAULT_FRAME[args.to]})", file=sys.stderr)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from shbake import __version__
 
@@ -379,7 +391,19 @@ def build_parser() -> argparse.ArgumentParser:
     inf.add_argument("input", help="coefficient JSON (shbake.sh/1)")
     inf.set_defaults(func=cmd_info, parser=inf)
 
-    for sp in (b, r, c, d, pr, gr, inf):
+    ex = sub.add_parser("export", help="write 9-term irradiance for an engine",
+                        description="Write the coefficients in a target's own convention "
+                                    "(see README: one table of targets, frames and units).")
+    ex.add_argument("input", help="coefficient JSON (shbake.sh/1)")
+    ex.add_argument("--to", required=True, choices=("gltf", "threejs", "babylon", "filament", "unity",
+                                                     "glsl", "hlsl"))
+    ex.add_argument("-o", "--output", required=True)
+    ex.add_argument("--frame", choices=("y-up", "y-up-left", "z-up"),
+                    help="target frame (default: the target's own; see README)")
+    ex.add_argument("--mirror", choices=("x", "y", "z"), help="mirror one more axis")
+    ex.set_defaults(func=cmd_export, parser=ex)
+
+    for sp in (b, r, c, d, pr, gr, inf, ex):
         sp.add_argument("--variant", choices=("llvm_ad_rgb", "cuda_ad_rgb"),
                         help="Dr.Jit/Mitsuba variant (default: $SHBAKE_VARIANT or llvm_ad_rgb)")
         sp.add_argument("-q", "--quiet", action="store_true", help="print only errors")

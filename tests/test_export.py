@@ -1,0 +1,154 @@
+"""Exports: each target's own irradiance formula, re-implemented here from its documentation
+or shader source (constants as the target prints them), evaluated at random normals in the
+target's frame and compared with shbake's E(n).  Tolerance 1e-5 relative: the targets' printed
+6-digit constants (three.js) and the 9-digit text of sh.txt / shaders."""
+
+import json
+import math
+import re
+
+import numpy as np
+import pytest
+
+import shbake
+from shbake import export
+from tests.conftest import run_cli, sun_map
+
+
+@pytest.fixture(scope="module")
+def sh():
+    return shbake.bake(sun_map(32), l_max=2)
+
+
+@pytest.fixture(scope="module")
+def normals():
+    n = np.random.default_rng(11).normal(size=(200, 3))
+    return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+LEFT = np.diag([1.0, 1.0, -1.0])  # Babylon and Unity are left-handed, +y up
+
+
+def close(got, want, rel=1e-5):
+    return np.abs(got - want).max() <= rel * np.abs(want).max()
+
+
+def test_gltf(sh, normals):
+    d = json.loads(export.export(sh, "gltf"))
+    c = np.array(d["extensions"]["EXT_lights_image_based"]["lights"][0]["irradianceCoefficients"])
+    assert c.shape == (9, 3)
+    x, y, z = normals.T
+    p = math.pi  # the normalization the file states: real orthonormal, Condon–Shortley
+    basis = np.stack([0.5 * np.sqrt(1 / p) + 0 * x, -0.5 * np.sqrt(3 / p) * y, 0.5 * np.sqrt(3 / p) * z,
+                      -0.5 * np.sqrt(3 / p) * x, 0.5 * np.sqrt(15 / p) * x * y,
+                      -0.5 * np.sqrt(15 / p) * y * z, 0.25 * np.sqrt(5 / p) * (3 * z * z - 1),
+                      -0.5 * np.sqrt(15 / p) * x * z, 0.25 * np.sqrt(15 / p) * (x * x - y * y)], -1)
+    assert close(basis @ c, sh.irradiance_at(normals))
+    assert "Condon-Shortley" in d["extensions"]["EXT_lights_image_based"]["lights"][0]["extras"]["normalization"]
+
+
+def test_threejs_getIrradianceAt(sh, normals):
+    coeff = np.array(json.loads(export.export(sh, "threejs"))["sh"]).reshape(9, 3)
+    x, y, z = (normals[:, i:i + 1] for i in range(3))
+    # SphericalHarmonics3.getIrradianceAt (three.js), constants as printed there
+    e = (coeff[0] * 0.886227 + coeff[1] * 2.0 * 0.511664 * y + coeff[2] * 2.0 * 0.511664 * z
+         + coeff[3] * 2.0 * 0.511664 * x + coeff[4] * 2.0 * 0.429043 * x * y
+         + coeff[5] * 2.0 * 0.429043 * y * z + coeff[6] * (0.743125 * z * z - 0.247708)
+         + coeff[7] * 2.0 * 0.429043 * x * z + coeff[8] * 0.429043 * (x * x - y * y))
+    assert close(e, sh.irradiance_at(normals), rel=3e-6 * 10)
+
+
+def test_babylon_computeEnvironmentIrradiance(sh, normals):
+    d = json.loads(export.export(sh, "babylon"))
+    g = {k: np.array(d[k]) for k in ("x", "y", "z", "xx", "yy", "zz", "xy", "yz", "zx")}
+    n = normals @ LEFT.T  # the same directions in Babylon's left-handed frame
+    nx, ny, nz = (n[:, i:i + 1] for i in range(3))
+    # uniforms as Babylon uploads them, then its polynomial shader path
+    c1, cxx_zz, cyy_zz = g["zz"], g["xx"] - g["zz"], g["yy"] - g["zz"]
+    a1 = cyy_zz * ny + g["y"]
+    a2 = g["yz"] * nz + a1
+    b1 = g["zx"] * nz + g["x"]
+    b2 = g["xy"] * ny + b1
+    b3 = cxx_zz * nx + b2
+    t1 = g["z"] * nz + c1
+    t2 = a2 * ny + t1
+    t3 = b3 * nx + t2
+    assert close(math.pi * t3, sh.irradiance_at(normals))  # Babylon's value is E/π
+    assert np.allclose(np.array(d["fromArray"]), [d[k] for k in ("x", "y", "z", "xx", "yy", "zz", "yz", "zx", "xy")])
+
+
+def test_filament_sh_txt(sh, normals):
+    text = export.export(sh, "filament")
+    rows = [[float(v) for v in re.match(r"\(([^)]*)\);", ln).group(1).split(",")] for ln in text.splitlines()]
+    f = np.array(rows)
+    assert "// L00, irradiance, pre-scaled base" in text.splitlines()[0]
+    x, y, z = (normals[:, i:i + 1] for i in range(3))
+    # Filament's Irradiance_SphericalHarmonics (its shader), without the final max(..., 0)
+    e = (f[0] + f[1] * y + f[2] * z + f[3] * x + f[4] * (y * x) + f[5] * (y * z)
+         + f[6] * (3.0 * z * z - 1.0) + f[7] * (z * x) + f[8] * (x * x - y * y))
+    assert close(math.pi * e, sh.irradiance_at(normals))
+
+
+def test_unity_ShadeSH9(sh, normals):
+    d = json.loads(export.export(sh, "unity"))
+    v = {k: np.array(x) for k, x in d["shaderVectors"].items()}
+    shl2 = np.array(d["sh"])
+    assert shl2.shape == (3, 9)
+    n = normals @ LEFT.T
+    n4 = np.concatenate([n, np.ones((len(n), 1))], 1)
+    vb = np.stack([n[:, 0] * n[:, 1], n[:, 1] * n[:, 2], n[:, 2] * n[:, 2], n[:, 2] * n[:, 0]], -1)
+    vc = n[:, 0] ** 2 - n[:, 1] ** 2
+    out = np.stack([n4 @ v[f"unity_SHA{c}"] + vb @ v[f"unity_SHB{c}"] for c in "rgb"], -1)
+    out += v["unity_SHC"][None, :3] * vc[:, None]
+    assert close(math.pi * out, sh.irradiance_at(normals))
+    # the vectors follow Unity's documented SphericalHarmonicsL2 → shader mapping
+    assert np.allclose(v["unity_SHAr"], [shl2[0, 3], shl2[0, 1], shl2[0, 2], shl2[0, 0] - shl2[0, 6]])
+
+
+@pytest.mark.parametrize("target", ["glsl", "hlsl"])
+def test_shader_snippets(sh, normals, target):
+    text = export.export(sh, target)
+    assert f"{'vec3' if target == 'glsl' else 'float3'} shbake_irradiance(" in text
+    expr = re.search(r"return (.*);", text, re.S).group(1)
+    expr = re.sub(r"\b(?:vec3|float3)\(", "V(", expr).replace("n.x", "nx").replace("n.y", "ny").replace("n.z", "nz")
+    env = {"V": lambda *a: np.array(a), "nx": normals[:, :1], "ny": normals[:, 1:2], "nz": normals[:, 2:3]}
+    assert close(eval("(" + expr + ")", env), sh.irradiance_at(normals), rel=1e-7 * 20)
+
+
+def test_frames_and_mirror(sh, normals):
+    """In any frame M, the exported E at M·n equals shbake's E at n (checked through glTF's
+    formula, which is shbake's basis)."""
+    for frame, mirror in [("z-up", None), ("y-up", "x"), ("y-up-left", "y")]:
+        m = export.frame_matrix(frame, mirror)
+        e9 = np.array(json.loads(export.export(sh, "gltf", frame, mirror))["extensions"]
+                      ["EXT_lights_image_based"]["lights"][0]["irradianceCoefficients"])
+        got = shbake.SH(radiance=e9 / shbake.irradiance.a_hat_per_index(2)[:, None]).irradiance_at(normals @ m.T)
+        assert close(got, sh.irradiance_at(normals)), (frame, mirror)
+
+
+def test_high_order_truncates_with_warning_and_low_order_pads(normals):
+    big = shbake.bake(sun_map(32), l_max=4)
+    with pytest.warns(export.TruncationWarning, match="l_max 4 truncated to 2"):
+        text = export.export(big, "filament")
+    assert text == export.export(big.truncated(2), "filament")
+    one = big.truncated(1)
+    f = np.array([[float(v) for v in re.match(r"\(([^)]*)\);", ln).group(1).split(",")]
+                  for ln in export.export(one, "filament").splitlines()])
+    assert np.all(f[4:] == 0) and np.allclose(f[:4] * math.pi / export.A[:4, None],
+                                              shbake.irradiance_coeffs(one.radiance))
+
+
+def test_export_cli(tmp_path, sh):
+    src = tmp_path / "e.json"
+    shbake.write_json(shbake.bake(sun_map(16), l_max=3), src)
+    out = tmp_path / "sh.txt"
+    r = run_cli("export", src, "--to", "filament", "-o", out)
+    assert r.returncode == 0 and "l_max 3 truncated to 2" in r.stderr and len(out.read_text().splitlines()) == 9
+    r = run_cli("export", src, "--to", "nope", "-o", out)
+    assert r.returncode == 2 and "choose from 'gltf', 'threejs', 'babylon'" in r.stderr
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "shbake.sh/1"}')
+    r = run_cli("export", bad, "--to", "gltf", "-o", tmp_path / "x.gltf")
+    assert r.returncode == 2 and str(bad) in r.stderr and not (tmp_path / "x.gltf").exists()
+    r = run_cli("info", bad)
+    assert r.returncode == 2 and str(bad) in r.stderr
