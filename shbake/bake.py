@@ -75,7 +75,7 @@ def condition(env: LatLong, nan: str = "refuse", clamp: float | None = None,
         if src["clamped_above"]:
             img = np.minimum(img, np.float32(clamp))
     if img.min(initial=0.0) < 0:  # one fast reduction; count only when there is something
-        neg = int(np.count_nonzero(img < 0))
+        neg = sum(int(np.count_nonzero(img[r:r + 256] < 0)) for r in range(0, img.shape[0], 256))
         where = src.get("path") or src.get("array") or "map"
         if clamp_negative:
             src["negative_clamped"] = neg
@@ -97,7 +97,7 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
     default sky.  ``layer`` picks an EXR layer; ``nan``, ``clamp``, ``clamp_negative`` are the
     input policies of :func:`condition`; ``max_pixels`` overrides the pixel limit.  ``window``:
     none, hann, lanczos, sloan:<λ> or auto (:mod:`shbake.window`).  With ``diagnostics`` the
-    map is projected once to l_high = max(16, 3·l_max) and the result is its exact prefix, so
+    map is projected once to l_high = max(8, 2·l_max + 4) and the result is its exact prefix, so
     the truncation error is predicted at no second pass.  Returns a frozen
     :class:`~shbake.result.SH`.
     """
@@ -108,7 +108,7 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
         raise ValueError(f"bake(): window must be one of {', '.join(win.WINDOWS)}, got {window!r}")
     env = condition(load(source, layer, max_pixels), nan, clamp, clamp_negative)
     need_high = diagnostics or window != "none"
-    high = project_latlong(env.image, win.high_order(l_max) if need_high else l_max)
+    high = project_latlong(env.image, win.diagnostic_order(l_max) if need_high else l_max)
     _check_finite(env, high)
     coeffs = high[: cv.n_coeffs(l_max)]
     diag, info = None, None

@@ -45,6 +45,9 @@ from .conventions import MIN_ROWS, NATIVE_FROM_WORLD, n_coeffs, sh_index
 
 #: Threads the column-sum kernel aims for (rows × column chunks).
 _TARGET_THREADS = 8192
+#: Pixels per launch: Dr.Jit copies its input, so large maps go in row blocks of about this
+#: many pixels (12 MiB of float32 RGB), not all at once (which would double their memory).
+_PIXELS_PER_LAUNCH = 1 << 20
 
 
 def _sinc(x: np.ndarray) -> np.ndarray:
@@ -81,12 +84,16 @@ def theta_weights(height: int, l_max: int, nodes: int | None = None) -> np.ndarr
     z, s = np.cos(theta), np.sin(theta)
     q = legendre_q(z, l_max)
     pairs = lm_pairs(l_max)
-    f = np.stack([q[l, m] * s ** m for l, m in pairs], axis=-1) * s[..., None]  # (cells, n, n_lm)
-    lower = np.einsum("q,cqk->ck", w * (1.0 - t), f) * dtheta  # weight of the cell's top row j
-    upper = np.einsum("q,cqk->ck", w * t, f) * dtheta  # ... and of its bottom row j+1
+    w_top, w_bottom = w * (1.0 - t) * dtheta, w * t * dtheta  # weights of rows j and j+1
     a = np.zeros((height, len(pairs)))
-    a[:-1] += lower
-    a[1:] += upper
+    s_m = s.copy()  # sin^(m+1) θ: the Legendre factor sin^m and the area element sin θ
+    for m in range(l_max + 1):
+        for l in range(m, l_max + 1):  # one (cells, n) array at a time: memory stays small
+            f = q[l, m] * s_m
+            col = pairs.index((l, m))
+            a[:-1, col] += f @ w_top
+            a[1:, col] += f @ w_bottom
+        s_m = s_m * s
     return a
 
 
@@ -97,6 +104,15 @@ def lm_pairs(l_max: int) -> tuple:
 
 
 def column_sums(image: np.ndarray, l_max: int) -> np.ndarray:
+    """Row blocks of :func:`_column_sums` (fixed partition: deterministic, bounded memory)."""
+    h, w, _ = image.shape
+    rows = max(1, _PIXELS_PER_LAUNCH // w)
+    if h <= rows:
+        return _column_sums(image, l_max)
+    return np.concatenate([_column_sums(image[r:r + rows], l_max) for r in range(0, h, rows)])
+
+
+def _column_sums(image: np.ndarray, l_max: int) -> np.ndarray:
     """S[j, m + l_max, c] = Σ_i T[j, i, c] · {sin |m|φ_i (m<0), 1 (m=0), cos mφ_i (m>0)}.
 
     One Dr.Jit kernel over all pixels (float32 products, float32 running sums over at most

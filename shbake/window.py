@@ -9,7 +9,8 @@ higher bands.
   the best point, keep the best, halve r, 30 times (r from 2° to ~1e-9 rad).
 * The negative fraction is the share of those evenly spread points (each stands for 4π/16384
   sr) where E < 0.
-* Truncation: with coefficients to l_high > l_max from the same projection, the RMS over the
+* Truncation: with coefficients to l_high = max(8, 2·l_max + 4) > l_max from the same projection
+  (:func:`diagnostic_order`), the RMS over the
   sphere of E_{<=l_high} - E_{<=l_max} is sqrt(Σ_{l_max<l<=l_high} Â_l² Σ_m |L_lm|² / 4π)
   (orthonormality), relative to the mean E = Â_0 L_00 / (2√π).
 
@@ -47,10 +48,21 @@ WINDOWS = ("none", "hann", "lanczos", "sloan:<lambda>", "auto")
 
 
 def high_order(l_max: int) -> int:
-    """The order of the projection that predicts the truncation error of bands <= l_max."""
+    """The reference order of ``shbake compare`` (which renders anyway): max(16, 3·l_max)."""
     from .conventions import L_MAX_LIMIT
 
     return min(L_MAX_LIMIT, max(16, 3 * l_max))
+
+
+def diagnostic_order(l_max: int) -> int:
+    """The order every bake projects to for its truncation figure: max(8, 2·l_max + 4).
+
+    Â_l falls like l^-2.5, so for l_max 2 the bands above 8 hold at most ~4 % of the truncation
+    MSE even for a point-like sun (Σ Â_l²(2l+1) over l = 9..16 vs 3..8), i.e. the figure is
+    low by at most ~2 %; at 16 bands the projection of a 4096×2048 map took 3× as long."""
+    from .conventions import L_MAX_LIMIT
+
+    return min(L_MAX_LIMIT, max(8, 2 * l_max + 4))
 
 
 def diagnose(high: np.ndarray, l_max: int, weights: np.ndarray | None = None) -> dict:
