@@ -202,6 +202,11 @@ def test_interrupt_leaves_no_partial_file_and_keeps_the_old_one(tmp_path):
     out = tmp_path / "out"
     out.mkdir()
     keep = out / "env.json"
+    # Warm up first (bytecode and the l_max 32 kernels): a signal that lands while a cold process
+    # is still importing arrives before the command line's handlers exist (seen once here).
+    warm = run_cli("bake", env, "--lmax", "32", "-o", tmp_path / "warm.json", "--irradiance-map",
+                   tmp_path / "warm.exr", "--size", "64x32", "-q")
+    assert warm.returncode == 0, warm.stderr
     keep.write_text("old")
     for sig in (signal.SIGINT, signal.SIGTERM):
         # A long bake: an l_max 32 irradiance map (pixels × 1089 terms), computed before either
