@@ -122,10 +122,49 @@ def _check_output(path: str | None) -> None:
         raise OutputError(f"{path}: cannot write (no write permission in {folder})")
 
 
+def cmd_bake_many(args) -> int:
+    from shbake import batch
+    from shbake.errors import OutputError
+
+    if args.irradiance_map:
+        args.parser.error("--irradiance-map takes one input")
+    if _rotation(args, args.parser) is not None:
+        args.parser.error("rotation options take one input (rotate the JSON files afterwards)")
+    if not args.output:
+        args.parser.error("several inputs need -o OUTPUT_FOLDER")
+    if os.path.exists(args.output) and not os.path.isdir(args.output):
+        raise OutputError(f"{args.output}: not a folder (several inputs write one JSON each)")
+    parent = os.path.dirname(os.path.abspath(args.output))
+    if not os.path.isdir(parent):
+        raise OutputError(f"{args.output}: cannot create (folder {parent} does not exist)")
+    os.makedirs(args.output, exist_ok=True)
+    bar = None
+    if not args.quiet and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(args.input), desc="maps", unit="map", leave=False)
+    options = {"l_max": args.lmax, "window": args.window, "layer": args.layer, "nan": args.nan,
+               "clamp": args.clamp, "clamp_negative": args.clamp_negative,
+               "max_pixels": args.max_pixels}
+    results = batch.bake_many(args.input, args.output, jobs=args.jobs, scheduler=args.scheduler,
+                              options=options, progress=(lambda r: bar.update(1)) if bar else None)
+    if bar is not None:
+        bar.close()
+    if not args.quiet:
+        sys.stdout.write(batch.summary(results))
+    failed = [r for r in results if not r.ok]
+    for r in failed:
+        print(f"shbake bake: error: {r.error}", file=sys.stderr)
+    return 1 if failed else 0
+
+
 def cmd_bake(args) -> int:
     import shbake
     from shbake import formats
 
+    if len(args.input) > 1 or args.jobs != 1 or args.scheduler:
+        return cmd_bake_many(args)
+    args.input = args.input[0] if args.input else None
     rot = _rotation(args, args.parser)
     for out in (args.output, args.irradiance_map):
         _check_output(out)
@@ -134,11 +173,22 @@ def cmd_bake(args) -> int:
                      max_pixels=args.max_pixels)
     if rot is not None:
         sh = sh.rotated(rot)
-    if args.irradiance_map:
-        w, h = args.size
-        shbake.write_exr(args.irradiance_map, sh.irradiance_map(w, h))
+    import contextlib
+
+    from shbake.atomic import atomic_path
+
+    # Both outputs are staged in temporary files and renamed together at the end, so an
+    # interrupt leaves either both new files or neither.
+    with contextlib.ExitStack() as stage:
+        if args.irradiance_map:
+            w, h = args.size
+            tmp = stage.enter_context(atomic_path(args.irradiance_map, suffix=".exr"))
+            shbake.write_exr(tmp, sh.irradiance_map(w, h))
+        if args.output:
+            tmp = stage.enter_context(atomic_path(args.output))
+            with open(tmp, "w", encoding="utf-8") as fh:
+                fh.write(formats.dumps(sh))
     if args.output:
-        formats.write_json(sh, args.output)
         if not args.quiet:
             print(f"shbake: wrote {args.output} (l_max {sh.l_max}, {shbake.n_coeffs(sh.l_max)} "
                   f"RGB coefficients)", file=sys.stderr)
@@ -308,9 +358,14 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Project a lat-long EXR map, read as Mitsuba's envmap reads "
                                    "it, onto real SH exactly. Without INPUT: the built-in "
                                    "default sky (Mitsuba's sunsky).")
-    b.add_argument("input", nargs="?", help="lat-long EXR (2:1); omit for the default sky")
-    b.add_argument("-o", "--output", help="write the coefficients as JSON (shbake.sh/1) here; "
-                                          "without it, print a table")
+    b.add_argument("input", nargs="*", help="lat-long EXR (2:1); omit for the default sky; "
+                                            "several: one JSON each in the -o folder")
+    b.add_argument("-o", "--output", help="write the coefficients as JSON (shbake.sh/1) here "
+                                          "(a folder for several inputs); without it, print a table")
+    b.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="bake several inputs in N worker processes (default 1)")
+    b.add_argument("--scheduler", metavar="ADDRESS",
+                   help="bake several inputs on a Dask cluster (tcp://host:8786; pip install 'shbake[dask]')")
     b.add_argument("--lmax", type=_lmax, default=2, help="highest band (default 2: 9 coefficients)")
     b.add_argument("--irradiance-map", metavar="EXR", help="also write E(n) as a lat-long EXR")
     b.add_argument("--size", type=_size, default=(256, 128), metavar="WxH",
@@ -404,15 +459,47 @@ def build_parser() -> argparse.ArgumentParser:
     ex.set_defaults(func=cmd_export, parser=ex)
 
     for sp in (b, r, c, d, pr, gr, inf, ex):
-        sp.add_argument("--variant", choices=("llvm_ad_rgb", "cuda_ad_rgb"),
-                        help="Dr.Jit/Mitsuba variant (default: $SHBAKE_VARIANT or llvm_ad_rgb)")
+        sp.add_argument("--variant", choices=("auto", "llvm_ad_rgb", "cuda_ad_rgb"),
+                        help="Dr.Jit/Mitsuba variant (default: $SHBAKE_VARIANT or auto: CUDA "
+                             "where Dr.Jit finds a GPU, else LLVM)")
         sp.add_argument("-q", "--quiet", action="store_true", help="print only errors")
         sp.add_argument("--debug", action="store_true", help="show tracebacks")
     return p
 
 
-def _sigterm(signum, frame):
-    raise KeyboardInterrupt
+_interrupted = False
+_deferred = True  # until the C extensions a command needs are loaded
+
+
+def _on_signal(signum, frame):
+    """SIGINT/SIGTERM: remember it, then unwind (atomic outputs clean up their temp files).
+
+    While extensions load (drjit, mitsuba) the signal is only remembered: raising inside a C
+    extension's initialization crashed the process here (SIGSEGV)."""
+    global _interrupted
+    _interrupted = True
+    if not _deferred:
+        raise KeyboardInterrupt
+
+
+NEEDS_DRJIT = {"bake", "rotate", "compare", "probe", "grid", "info", "export", "diff"}
+NEEDS_MITSUBA = {"compare", "probe", "grid"}
+
+
+def _load_extensions(args) -> None:
+    """Load what the command will need while signals are deferred, then let them through."""
+    global _deferred
+
+    from shbake import backend
+
+    if args.command in NEEDS_DRJIT and not getattr(args, "scheduler", None):
+        if args.command in NEEDS_MITSUBA or (args.command == "bake" and not args.input):
+            backend.mitsuba()  # the variant's extension too (after the libLLVM checks)
+        else:
+            backend.arrays()
+    _deferred = False
+    if _interrupted:
+        raise KeyboardInterrupt
 
 
 VECTOR_OPTIONS = ("--at", "--bbox", "--axis", "--matrix", "--euler-zyz")
@@ -434,15 +521,33 @@ def _join_negative_values(argv: list) -> list:
 
 
 def main(argv=None) -> int:
+    # First of all, so that an interrupt during start-up is handled like any other.  An
+    # interrupt inside a C extension's initialization can surface as another exception, so the
+    # flag, not the exception type, decides.
+    signal.signal(signal.SIGINT, _on_signal)
+    signal.signal(signal.SIGTERM, _on_signal)
+    try:
+        rc = _main(argv)
+    except BaseException:
+        if not _interrupted:
+            raise
+        rc = EXIT_INTERRUPT
+    if _interrupted:
+        print("shbake: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPT
+    return rc
+
+
+def _main(argv=None) -> int:
     argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
     args = build_parser().parse_args(argv)
     from shbake.backend import BackendError, set_variant
     from shbake.errors import InputError, OutputError
 
-    signal.signal(signal.SIGTERM, _sigterm)
     try:
         if args.variant:
             set_variant(args.variant)
+        _load_extensions(args)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             rc = args.func(args)
@@ -465,7 +570,6 @@ def main(argv=None) -> int:
         sys.stderr.flush()
         os._exit(EXIT_BACKEND)
     except KeyboardInterrupt:
-        print(f"shbake {args.command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPT
 
 

@@ -196,6 +196,35 @@ def main(argv=None) -> int:
                      "ratio": (grid_rays / t_grid) / (render_samples / t_rend),
                      "note": f"{grid_rays / t_grid / 1e6:.2f} M rays/s"})
 
+        n_maps = 12 if args.quick else 50
+        mdir = os.path.join(tmp, "maps")
+        os.makedirs(mdir)
+        small = make_map(512, rng)
+        for k in range(n_maps):  # distinct maps: each rolled, so no two files are the same
+            write_zip(os.path.join(mdir, f"m{k:02d}.exr"), np.ascontiguousarray(np.roll(small, 7 * k, axis=1)))
+        maps = sorted(os.path.join(mdir, f) for f in os.listdir(mdir))
+
+        def batch(jobs):
+            out = os.path.join(tmp, f"out{jobs}")
+            run_subprocess([sys.executable, os.path.join(ROOT, "cli.py"), "bake", *maps, "-o", out,
+                            "--jobs", str(jobs), "-q"])
+
+        t1, t2 = timed(lambda: batch(1), 1), timed(lambda: batch(2), 1)
+        row(f"`shbake bake` {n_maps} maps 1024x512, --jobs 2", t2, "--jobs 1", t1,
+            "ratio = speed-up of 2 processes on 2 cores; issue 8 asks >= 1.6x (50 maps)")
+
+        one = [sys.executable, os.path.join(ROOT, "cli.py"), "bake", maps[0], "-q", "-o",
+               os.path.join(tmp, "one.json")]
+
+        def cold():  # an empty Dr.Jit kernel cache: a fresh HOME (the cache is ~/.drjit)
+            home = tempfile.mkdtemp(dir=tmp)
+            subprocess.run(one, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                           env=dict(os.environ, HOME=home))
+
+        row("first bake in a new process, empty kernel cache", timed(cold, 1),
+            "the same with a warm cache", timed(lambda: run_subprocess(one), reps),
+            "ratio < 1: the share of a cold start that is kernel compilation")
+
         ver = [sys.executable, os.path.join(ROOT, "cli.py"), "--version"]
         row("cold start: `shbake --version`", timed(lambda: run_subprocess(ver), reps),
             "python -c pass", timed(lambda: run_subprocess([sys.executable, "-c", "pass"]), reps))

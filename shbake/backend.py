@@ -4,8 +4,8 @@
   with libLLVM 14, 15 and 16 (Debian 12's defaults).  libLLVM 19 works.  :func:`arrays` checks
   ``drjit.detail.llvm_version()`` before shbake's first kernel and raises :class:`BackendError`
   with what to install instead of letting the process abort.
-* The variant is ``llvm_ad_rgb`` unless ``SHBAKE_VARIANT`` or :func:`set_variant` says otherwise
-  (``cuda_ad_rgb`` where a GPU is present).  Nothing in shbake needs CUDA.
+* The variant is ``SHBAKE_VARIANT`` or :func:`set_variant`'s; by default (``auto``)
+  ``cuda_ad_rgb`` where Dr.Jit finds a CUDA GPU, else ``llvm_ad_rgb``.  Nothing needs CUDA.
 * Dr.Jit gives wrong symbolic sums when several Python threads record kernels at once, so every
   public entry point that runs kernels holds :data:`LOCK` (see :func:`serialized`).
 """
@@ -19,7 +19,7 @@ from types import SimpleNamespace
 
 #: Lowest libLLVM major version Dr.Jit 1.5 is known to work with here (14-16 abort).
 MIN_LLVM_MAJOR = 19
-DEFAULT_VARIANT = "llvm_ad_rgb"
+DEFAULT_VARIANT = "auto"
 VARIANTS = ("llvm_ad_rgb", "cuda_ad_rgb")
 
 #: Serializes every call that records or launches Dr.Jit kernels.
@@ -48,19 +48,34 @@ def variant() -> str:
     """The Mitsuba/Dr.Jit variant shbake uses."""
     global _variant
     if _variant is None:
-        _variant = os.environ.get("SHBAKE_VARIANT", DEFAULT_VARIANT)
-        _check_variant_name(_variant)
+        name = os.environ.get("SHBAKE_VARIANT", DEFAULT_VARIANT)
+        if name == "auto":
+            name = "cuda_ad_rgb" if _has_cuda() else "llvm_ad_rgb"
+        _check_variant_name(name)
+        _variant = name
     return _variant
+
+
+def _has_cuda() -> bool:
+    """Whether Dr.Jit finds a CUDA device (the libLLVM name check runs first: importing drjit
+    starts its LLVM backend too)."""
+    _check_llvm_name()
+    import drjit as dr
+
+    return bool(dr.has_backend(dr.JitBackend.CUDA))
 
 
 def _check_variant_name(name: str) -> None:
     if name not in VARIANTS:
-        raise ValueError(f"set_variant(): variant must be one of {', '.join(VARIANTS)}, got {name!r}")
+        raise ValueError(f"set_variant(): variant must be one of auto, {', '.join(VARIANTS)}, "
+                         f"got {name!r}")
 
 
 def set_variant(name: str) -> None:
     """Choose the variant (``llvm_ad_rgb`` or ``cuda_ad_rgb``) before the first bake."""
     global _variant
+    if name == "auto":
+        name = "cuda_ad_rgb" if _has_cuda() else "llvm_ad_rgb"
     _check_variant_name(name)
     with LOCK:
         if _arrays is not None and name != _variant:
@@ -81,17 +96,22 @@ def _named_llvm_major(path: str) -> int | None:
     return int(m.group(1)) if m else None
 
 
+def _check_llvm_name():
+    where = os.environ.get("DRJIT_LIBLLVM_PATH")
+    named = _named_llvm_major(where) if where else None
+    if named is not None and named < 15:
+        raise BackendError(f"DRJIT_LIBLLVM_PATH={where} is libLLVM {named}, which Dr.Jit 1.5 "
+                           f"cannot use (it needs 15 or newer, and 15-16 abort): {HINT}")
+    return where
+
+
 def check_llvm() -> tuple:
     """Raise :class:`BackendError` unless Dr.Jit's LLVM backend has a libLLVM that works.
 
     A DRJIT_LIBLLVM_PATH whose file name says LLVM < 15 is refused before Dr.Jit loads it:
     Dr.Jit cannot use it anyway, and a process whose Dr.Jit had rejected such a library was seen
     to hang at exit here (intermittently, in the test suite)."""
-    where = os.environ.get("DRJIT_LIBLLVM_PATH")
-    named = _named_llvm_major(where) if where else None
-    if named is not None and named < 15:
-        raise BackendError(f"DRJIT_LIBLLVM_PATH={where} is libLLVM {named}, which Dr.Jit 1.5 "
-                           f"cannot use (it needs 15 or newer, and 15-16 abort): {HINT}")
+    where = _check_llvm_name()
     import drjit as dr
 
     ver = tuple(dr.detail.llvm_version())
@@ -125,6 +145,11 @@ def arrays() -> SimpleNamespace:
                     raise BackendError(f"variant {name} needs a CUDA GPU and driver, and Dr.Jit "
                                        f"found none; use llvm_ad_rgb")
                 import drjit.cuda.ad as mod
+            threads = os.environ.get("SHBAKE_THREADS")
+            if threads:
+                import drjit as dr
+
+                dr.set_thread_count(int(threads))
             _arrays = SimpleNamespace(Float=mod.Float, Float64=mod.Float64, UInt32=mod.UInt32,
                                       Int32=mod.Int32, Bool=mod.Bool, Array3f=mod.Array3f,
                                       TensorXf=mod.TensorXf, module=mod)

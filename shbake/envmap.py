@@ -218,7 +218,8 @@ def read_exr(path, any_aspect: bool = False, layer: str | None = None,
         printed = []
         try:
             with _captured_fds() as printed:
-                exr = OpenEXR.File(path, header_only=header_only)
+                threads = int(os.environ.get("SHBAKE_THREADS", "-1"))
+                exr = OpenEXR.File(path, header_only=header_only, num_threads=threads)
                 n_parts = len(exr.parts)
                 if n_parts == 1:
                     return exr.header(), (None if header_only else exr.channels())

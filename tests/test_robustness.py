@@ -196,39 +196,50 @@ def test_fuzzed_exrs_bake_or_fail_cleanly(tmp_path, rng):
 
 
 def test_interrupt_leaves_no_partial_file_and_keeps_the_old_one(tmp_path):
-    """SIGINT and SIGTERM during a long command: exit 130, the existing output untouched, no
-    temporary files left in the target folder."""
+    """SIGINT and SIGTERM during a long bake: never a partial file, never a destroyed one.
+    Each run ends either interrupted (exit 130, the old output untouched, no temporary files) or,
+    if it won the race with the signal, complete (exit 0, complete new outputs); at least one of
+    the runs must really have been interrupted."""
     env = write_exr(tmp_path / "sun.exr", {"RGB": sun_map(64)})
     out = tmp_path / "out"
     out.mkdir()
     keep = out / "env.json"
-    # Warm up first (bytecode and the l_max 32 kernels): a signal that lands while a cold process
-    # is still importing arrives before the command line's handlers exist (seen once here).
+    # Warm up first (bytecode and the l_max 32 kernels), so start-up does not eat the delay.
     warm = run_cli("bake", env, "--lmax", "32", "-o", tmp_path / "warm.json", "--irradiance-map",
                    tmp_path / "warm.exr", "--size", "64x32", "-q")
     assert warm.returncode == 0, warm.stderr
-    keep.write_text("old")
+    sizes = ["1024x512", "2048x1024", "4096x2048", "8192x4096"]
+    start, outcomes = 0, []
     for sig in (signal.SIGINT, signal.SIGTERM):
         # A long bake: an l_max 32 irradiance map (pixels × 1089 terms), computed before either
-        # output is written.  How long depends on the kernel cache, so grow it until the
-        # process is still running when the signal comes.
-        for size in ("1024x512", "2048x1024", "4096x2048", "8192x4096"):
+        # output is written; grow it until the process is still running when the signal comes.
+        for k in range(start, len(sizes)):
+            keep.write_text("old")
+            for f in out.iterdir():
+                if f.name != "env.json":
+                    f.unlink()
             p = subprocess.Popen([sys.executable, os.path.join(ROOT, "cli.py"), "bake", env,
                                   "--lmax", "32", "-o", str(keep), "--irradiance-map",
-                                  str(out / "irr.exr"), "--size", size],
+                                  str(out / "irr.exr"), "--size", sizes[k]],
                                  stderr=subprocess.PIPE, text=True)
             time.sleep(1.5)
             if p.poll() is None:
+                start = k  # the next signal starts from here
                 break
             p.communicate()
-            keep.write_text("old")  # it finished: restore the scene and try a longer one
-            (out / "irr.exr").unlink()
         else:
             pytest.fail("could not make a bake last 1.5 s")
         p.send_signal(sig)
-        _, err = p.communicate(timeout=120)
-        assert p.returncode == 130, (sig, p.returncode, err)
-        assert keep.read_text() == "old" and sorted(os.listdir(out)) == ["env.json"], os.listdir(out)
+        _, err = p.communicate(timeout=300)
+        outcomes.append(p.returncode)
+        if p.returncode == 130:
+            assert keep.read_text() == "old" and sorted(os.listdir(out)) == ["env.json"], os.listdir(out)
+        else:  # the bake finished just before the signal: its outputs must be whole
+            assert p.returncode == 0, (sig, p.returncode, err)
+            assert shbake.read_json(keep).l_max == 32 and shbake.read_exr(out / "irr.exr").height > 0
+            assert sorted(os.listdir(out)) == ["env.json", "irr.exr"]
+        start = min(start + 1, len(sizes) - 1)  # more margin for the next signal
+    assert 130 in outcomes, outcomes
 
 
 def test_exr_outputs_are_bit_identical(tmp_path):
@@ -263,3 +274,17 @@ def test_kernels_run_under_the_lock(monkeypatch, rng):
     sh.rotated(shbake.axis_angle([0, 1, 0], 30))
     shbake.rotation_matrices(np.eye(3), 2)
     assert len(seen) >= 5 and all(seen)
+
+
+def test_interrupt_during_start_up_is_clean(tmp_path):
+    """A signal that arrives while the process is still importing exits 130 too, without a
+    traceback and without output."""
+    out = tmp_path / "o.json"
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        p = subprocess.Popen([sys.executable, os.path.join(ROOT, "cli.py"), "bake", "-o", str(out)],
+                             stderr=subprocess.PIPE, text=True)
+        time.sleep(0.15)  # inside imports or the default sky, long before the bake finishes
+        p.send_signal(sig)
+        _, err = p.communicate(timeout=120)
+        assert p.returncode == 130, (sig, p.returncode, err)
+        assert "Traceback" not in err and not out.exists()

@@ -1,0 +1,99 @@
+"""Batch baking: several maps per invocation, failing files reported while the rest bake,
+identical outputs whatever runs them (in process, --jobs 2, a Dask LocalCluster), and the GPU
+variant, which skips cleanly without CUDA."""
+
+import filecmp
+import os
+
+import numpy as np
+import pytest
+
+import shbake
+from shbake.batch import bake_many
+from tests.conftest import run_cli, sun_map, write_exr
+
+
+@pytest.fixture(scope="module")
+def maps(tmp_path_factory):
+    d = tmp_path_factory.mktemp("maps")
+    paths = [write_exr(d / f"m{k}.exr", {"RGB": sun_map(32, sun=(np.cos(k), 0.3 + 0.1 * k, np.sin(k)))})
+             for k in range(5)]
+    bad = d / "broken.exr"
+    bad.write_bytes(b"not an exr")
+    return paths, str(bad)
+
+
+def _same(dir_a, dir_b, names):
+    return all(filecmp.cmp(os.path.join(dir_a, n), os.path.join(dir_b, n), shallow=False) for n in names)
+
+
+def test_cli_batch_jobs_and_failures(maps, tmp_path):
+    paths, bad = maps
+    out1, out2 = tmp_path / "o1", tmp_path / "o2"
+    r1 = run_cli("bake", *paths, bad, "-o", out1, "--jobs", "1")
+    r2 = run_cli("bake", *paths, bad, "-o", out2, "--jobs", "2")
+    for r in (r1, r2):
+        assert r.returncode == 1, r.stderr  # some failed
+        assert "6 maps: 5 baked, 1 failed" in r.stdout and "broken.exr" in r.stdout
+        assert r.stderr.count("\n") == 1 and "not an OpenEXR file" in r.stderr
+    names = [f"m{k}.json" for k in range(5)]
+    assert sorted(os.listdir(out1)) == names == sorted(os.listdir(out2))
+    assert _same(out1, out2, names)  # bit-identical across --jobs
+    # and identical to single-map bakes
+    single = tmp_path / "single.json"
+    assert run_cli("bake", paths[2], "-o", single, "-q").returncode == 0
+    assert filecmp.cmp(single, out1 / "m2.json", shallow=False)
+    ok = run_cli("bake", *paths, "-o", tmp_path / "o3", "--jobs", "2", "-q")
+    assert ok.returncode == 0 and ok.stdout == ""
+
+
+def test_batch_usage_errors(maps, tmp_path):
+    paths, _ = maps
+    r = run_cli("bake", *paths[:2])
+    assert r.returncode == 2 and "need -o OUTPUT_FOLDER" in r.stderr
+    r = run_cli("bake", *paths[:2], "-o", tmp_path / "o", "--irradiance-map", tmp_path / "i.exr")
+    assert r.returncode == 2 and "--irradiance-map takes one input" in r.stderr
+    same = tmp_path / "dup"
+    same.mkdir()
+    dup = write_exr(same / "m0.exr", {"RGB": sun_map(16)})
+    r = run_cli("bake", paths[0], dup, "-o", tmp_path / "o4")
+    assert r.returncode == 2 and "same output name" in r.stderr
+
+
+def test_dask_local_cluster_identical(maps, tmp_path):
+    distributed = pytest.importorskip("distributed", reason="the shbake[dask] extra is not installed")
+    paths, bad = maps
+    local = bake_many(paths + [bad], tmp_path / "local", jobs=1)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        with distributed.Client(cluster) as client:
+            remote = bake_many(paths + [bad], tmp_path / "dask", scheduler=client)
+            # the command line's --scheduler path, to the same cluster
+            r = run_cli("bake", *paths, "-o", tmp_path / "cli", "--scheduler", cluster.scheduler_address, "-q")
+    assert [o.ok for o in remote] == [o.ok for o in local] == [True] * 5 + [False]
+    assert remote[-1].error == local[-1].error
+    names = [f"m{k}.json" for k in range(5)]
+    assert _same(tmp_path / "local", tmp_path / "dask", names)
+    assert r.returncode == 0, r.stderr
+    assert _same(tmp_path / "local", tmp_path / "cli", names)
+
+
+def test_cuda_variant_runs_the_same_code_where_there_is_a_gpu(tmp_path):
+    import drjit as dr
+
+    if not dr.has_backend(dr.JitBackend.CUDA):
+        pytest.skip("no CUDA device: the cuda_ad_rgb path needs one (nothing else does)")
+    img = sun_map(32)
+    r = run_cli("bake", write_exr(tmp_path / "s.exr", {"RGB": img}), "-o", tmp_path / "g.json",
+                "--variant", "cuda_ad_rgb", "-q")
+    assert r.returncode == 0, r.stderr
+    assert np.allclose(shbake.read_json(tmp_path / "g.json").radiance, shbake.bake(img).radiance,
+                       rtol=1e-5, atol=1e-6)
+
+
+def test_variant_auto_and_names():
+    from shbake import backend
+
+    assert backend.variant() in backend.VARIANTS  # auto resolved to a concrete variant
+    with pytest.raises(ValueError, match=r"variant must be one of auto, llvm_ad_rgb, cuda_ad_rgb, got 'x'"):
+        backend.set_variant("x")
