@@ -45,9 +45,10 @@ from .conventions import MIN_ROWS, NATIVE_FROM_WORLD, n_coeffs, sh_index
 
 #: Threads the column-sum kernel aims for (rows × column chunks).
 _TARGET_THREADS = 8192
-#: Pixels per launch: Dr.Jit copies its input, so large maps go in row blocks of about this
-#: many pixels (12 MiB of float32 RGB), not all at once (which would double their memory).
-_PIXELS_PER_LAUNCH = 1 << 20
+#: Pixels per launch: maps above this go in row blocks (bounded working set for huge maps).
+#: Up to 4096×4096 is one launch: each launch re-records the loop, and with 1 << 20 a 4096×2048
+#: map took 8 launches and ~40 % longer; smaller blocks did not lower the peak memory (measured).
+_PIXELS_PER_LAUNCH = 1 << 24
 
 
 def _sinc(x: np.ndarray) -> np.ndarray:
