@@ -39,9 +39,8 @@ import time
 import numpy as np
 
 from .bake import bake, load
-from .irradiance import a_hat
 from .render import DEFAULT_SCENE, load_scene, render_aov, render_passes
-from .window import high_order
+from .window import high_order, window_cost
 
 LUMA = np.array([0.2126, 0.7152, 0.0722])  # Rec.709 luminance
 NORMAL_COHERENCE = 0.9985  # |mean normal| >= this: normals spread < ~3° within the pixel
@@ -61,15 +60,6 @@ class Report:
     coverage: np.ndarray
     mask: np.ndarray
     metrics: dict
-
-
-def sphere_truncation(radiance: np.ndarray, l_max: int) -> float:
-    """Relative RMS over the sphere of E_{<=l_high} - E_{<=l_max} (luminance), see module doc."""
-    lum = radiance @ LUMA
-    tail = sum(a_hat(l) ** 2 * float(np.sum(lum[l * l:(l + 1) ** 2] ** 2))
-               for l in range(l_max + 1, math.isqrt(len(lum))))
-    mean_e = a_hat(0) * lum[0] / (2.0 * math.sqrt(math.pi))
-    return math.sqrt(tail / (4.0 * math.pi)) / mean_e
 
 
 def compare(source=None, scene=DEFAULT_SCENE, l_max: int = 2, spp: int = 256, size: int = 128,
@@ -109,7 +99,7 @@ def compare(source=None, scene=DEFAULT_SCENE, l_max: int = 2, spp: int = 256, si
         "noise_rel_rmse": noise,
         "excess_rel_rmse": math.sqrt(max(0.0, rel_rmse ** 2 - noise ** 2)),
         "predicted_truncation_rel_rmse": float(np.sqrt(np.mean((s - h) ** 2)) / mean_gt),
-        "predicted_truncation_rel_rmse_sphere": sphere_truncation(high.radiance, l_max),
+        "predicted_truncation_rel_rmse_sphere": window_cost(high.radiance, l_max, np.ones(l_max + 1)),
         "l_max": l_max, "l_high": high.l_max, "spp": spp, "passes": passes, "seed": seed,
         "size": size, "pixels": int(mask.sum()), "scene": os.fspath(scene),
         "source": dict(env.source), "mask_rule": f"alpha == 1 in every pass and |mean normal| "

@@ -142,11 +142,9 @@ def backface_fractions(scene, positions: np.ndarray) -> np.ndarray:
     mi = backend.mitsuba()
     import drjit as dr
 
-    k = np.arange(INSIDE_RAYS) + 0.5  # Fibonacci sphere
-    z = 1 - 2 * k / INSIDE_RAYS
-    r = np.sqrt(1 - z * z)
-    phi = math.pi * (3 - math.sqrt(5)) * k
-    dirs = np.stack([r * np.cos(phi), r * np.sin(phi), z], -1)
+    from .window import fibonacci_sphere
+
+    dirs = fibonacci_sphere(INSIDE_RAYS)
     p = np.repeat(np.asarray(positions, np.float64), INSIDE_RAYS, axis=0)
     d = np.tile(dirs, (len(positions), 1))
     ray = mi.Ray3f(mi.Point3f(p.T.astype(np.float32)), mi.Vector3f(d.T.astype(np.float32)))
@@ -252,7 +250,7 @@ class ProbeGrid:
         probes (flagged probes skipped, weights renormalized), SH in direction.  (M, 3);
         NaN where all 8 surrounding probes are flagged or the point is outside the bbox."""
         from .irradiance import irradiance_coeffs
-        from .reconstruct import as_directions
+        from .reconstruct import as_directions, basis_matrix
 
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         n = as_directions(normals, "ProbeGrid.irradiance()").reshape(-1, 3)
@@ -278,7 +276,7 @@ class ProbeGrid:
         with np.errstate(invalid="ignore", divide="ignore"):
             coeffs /= wsum[:, None, None]
         e_coeffs = irradiance_coeffs(np.moveaxis(coeffs, 0, 1))  # (N, M, 3)
-        y = _basis_rows(n, self.l_max)  # (M, N)
+        y = basis_matrix(n, self.l_max)  # (M, N)
         e = np.einsum("mk,kmc->mc", y, e_coeffs)
         e[(wsum <= 0) | outside] = np.nan
         return e
@@ -286,19 +284,6 @@ class ProbeGrid:
     def probe(self, ix: int, iy: int, iz: int) -> SH:
         return SH(radiance=self.radiance[ix, iy, iz], std_error=self.std_error[ix, iy, iz],
                   source=dict(self.meta, position=self.positions()[ix, iy, iz].tolist()))
-
-
-def _basis_rows(n: np.ndarray, l_max: int) -> np.ndarray:
-    """The basis at many directions, (M, N) float64, evaluated by Dr.Jit."""
-    from .basis import sh_eval
-
-    t = backend.arrays()
-    with backend.LOCK:
-        import drjit as dr
-
-        ys = sh_eval(*(t.Float64(np.ascontiguousarray(n[:, k])) for k in range(3)), l_max)
-        dr.eval(*ys)
-        return np.stack([np.broadcast_to(np.asarray(v, dtype=np.float64), (len(n),)) for v in ys], -1)
 
 
 def grid_positions(bbox, res) -> np.ndarray:

@@ -32,6 +32,18 @@ def as_directions(dirs, where: str) -> np.ndarray:
 
 
 @backend.serialized
+def basis_matrix(dirs: np.ndarray, l_max: int) -> np.ndarray:
+    """The basis at many unit directions (M, 3) → (M, N) float64, evaluated by Dr.Jit."""
+    t = backend.arrays()
+    import drjit as dr
+
+    d = np.asarray(dirs, dtype=np.float64).reshape(-1, 3)
+    ys = sh_eval(*(t.Float64(np.ascontiguousarray(d[:, k])) for k in range(3)), l_max)
+    dr.eval(*ys)
+    return np.stack([np.broadcast_to(np.asarray(v, dtype=np.float64), (len(d),)) for v in ys], -1)
+
+
+@backend.serialized
 def eval_sh(coeffs: np.ndarray, dirs: np.ndarray) -> np.ndarray:
     """Σ_k coeffs[k] Y_k(d) for unit directions (..., 3) → (..., C) float64 (C channels)."""
     t = backend.arrays()

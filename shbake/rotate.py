@@ -28,7 +28,8 @@ import math
 import numpy as np
 
 from . import backend
-from .basis import sh_eval, sh_eval_np, sphere_rule
+from .basis import sh_eval_np, sphere_rule
+from .reconstruct import basis_matrix
 from .conventions import n_coeffs
 
 #: Tolerance for accepting a matrix as a rotation (orthonormal, det +1).
@@ -123,17 +124,11 @@ def rotation_matrices(r, l_max: int) -> list:
     m = m.reshape(-1, 3, 3)
     d, wy = _rule(l_max)
     pts = np.einsum("rij,qj->rqi", m, d).reshape(-1, 3)  # R σ_q for every rotation
-    t = backend.arrays()
-    import drjit as dr
-
-    ys = sh_eval(*(t.Float64(np.ascontiguousarray(pts[:, i])) for i in range(3)), l_max)
-    dr.eval(*ys)
     nq = d.shape[0]
+    y = basis_matrix(pts, l_max).reshape(len(m), nq, -1)  # all rotations in one kernel
     out = []
     for l in range(l_max + 1):
-        rows = [np.broadcast_to(np.asarray(ys[k], dtype=np.float64), (pts.shape[0],))
-                .reshape(-1, nq) for k in range(l * l, (l + 1) ** 2)]
-        ya = np.stack(rows, axis=1)  # (n, 2l+1, Q): Y_la(R σ_q)
+        ya = np.swapaxes(y[:, :, l * l:(l + 1) ** 2], 1, 2)  # (n, 2l+1, Q): Y_la(R σ_q)
         block = ya @ wy[:, l * l:(l + 1) ** 2]  # Σ_q Y_la(Rσ_q) w_q Y_lb(σ_q)
         out.append(block[0] if single else block)
     return out

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import shbake
-from shbake.compare import compare, sphere_truncation
-from shbake.window import high_order
+from shbake.compare import compare
+from shbake.window import high_order, window_cost
 from shbake.render import SCENES
 from tests.conftest import ROOT, run_cli, sun_map, write_exr
 
@@ -79,7 +79,7 @@ def test_sphere_prediction_formula_against_brute_force(sunny):
     e_hi, e_lo = high.irradiance_at(d) @ lum, high.truncated(2).irradiance_at(d) @ lum
     mse = np.sum(w * (e_hi - e_lo) ** 2) / (4 * math.pi)
     mean = np.sum(w * e_hi) / (4 * math.pi)
-    assert sphere_truncation(high.radiance, 2) == pytest.approx(math.sqrt(mse) / mean, rel=1e-9)
+    assert window_cost(high.radiance, 2, np.ones(3)) == pytest.approx(math.sqrt(mse) / mean, rel=1e-9)
 
 
 def test_second_convex_shape_ellipsoid(sunny):
