@@ -492,7 +492,8 @@ def _load_extensions(args) -> None:
 
     from shbake import backend
 
-    if args.command in NEEDS_DRJIT and not getattr(args, "scheduler", None):
+    workers = getattr(args, "scheduler", None) or getattr(args, "jobs", 1) != 1
+    if args.command in NEEDS_DRJIT and not workers:  # with workers, only they bake
         if args.command in NEEDS_MITSUBA or (args.command == "bake" and not args.input):
             backend.mitsuba()  # the variant's extension too (after the libLLVM checks)
         else:
