@@ -71,8 +71,8 @@ def _floats(n: int, what: str):
 
 
 def _add_rotation_args(p, required: bool) -> None:
-    g = p.add_argument_group("rotation (as Mitsuba's envmap to_world; values may start with '-': "
-                             "write --matrix=-0.5,...)")
+    g = p.add_argument_group("rotation (as Mitsuba's envmap to_world; values may start with '-', "
+                             "as in --matrix -0.5,... or --matrix=-0.5,...)")
     g.add_argument("--axis", type=_floats(3, "--axis"), metavar="X,Y,Z",
                    help="rotation axis (normalized), with --angle")
     g.add_argument("--angle", type=float, metavar="DEG", help="rotation angle in degrees about --axis")

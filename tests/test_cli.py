@@ -161,6 +161,9 @@ def test_rotate_matrix_and_euler(tmp_path, env_exr):
     # a matrix starting with '-' (a rotation by 180° about y)
     r = run_cli("rotate", a, "-o", b, "--matrix=-1,0,0,0,1,0,0,0,-1", "-q")
     assert r.returncode == 0, r.stderr
+    r = run_cli("rotate", a, "-o", c, "--matrix", "-1,0,0,0,1,0,0,0,-1", "-q")  # without '='
+    assert r.returncode == 0, r.stderr
+    assert np.array_equal(shbake.read_json(b).radiance, shbake.read_json(c).radiance)
 
 
 @pytest.mark.parametrize("args,pattern", [
