@@ -109,22 +109,15 @@ def _rotation(args, parser):
 
 def _check_output(path: str | None) -> None:
     """Fail before any work if an output cannot be written (missing folder, no permission)."""
-    from shbake.errors import OutputError
+    from shbake.atomic import check_writable
 
-    if path is None:
-        return
-    folder = os.path.dirname(os.path.abspath(path)) or "."
-    if os.path.isdir(path):
-        raise OutputError(f"{path}: cannot write (is a directory)")
-    if not os.path.isdir(folder):
-        raise OutputError(f"{path}: cannot write (folder {folder} does not exist)")
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise OutputError(f"{path}: cannot write (no write permission in {folder})")
+    if path is not None:
+        check_writable(path)
 
 
 def cmd_bake_many(args) -> int:
     from shbake import batch
-    from shbake.errors import OutputError
+    from shbake.atomic import make_folder
 
     if args.irradiance_map:
         args.parser.error("--irradiance-map takes one input")
@@ -132,12 +125,7 @@ def cmd_bake_many(args) -> int:
         args.parser.error("rotation options take one input (rotate the JSON files afterwards)")
     if not args.output:
         args.parser.error("several inputs need -o OUTPUT_FOLDER")
-    if os.path.exists(args.output) and not os.path.isdir(args.output):
-        raise OutputError(f"{args.output}: not a folder (several inputs write one JSON each)")
-    parent = os.path.dirname(os.path.abspath(args.output))
-    if not os.path.isdir(parent):
-        raise OutputError(f"{args.output}: cannot create (folder {parent} does not exist)")
-    os.makedirs(args.output, exist_ok=True)
+    make_folder(args.output)  # several inputs write one JSON each there
     bar = None
     if not args.quiet and sys.stderr.isatty():
         from tqdm import tqdm

@@ -11,6 +11,7 @@ import numpy as np
 from . import conventions as cv
 from .envmap import LatLong, from_array, read_exr
 from .errors import InputError
+from .irradiance import a_hat_per_index
 from .project import project_latlong
 from .result import SH
 
@@ -124,6 +125,7 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
     if diagnostics:
         diag = win.diagnose(high, l_max, None if info is None else np.array(info["weights"]))
         if info is not None:
-            info["unwindowed_min_irradiance"] = win.diagnose(high, l_max)["min_irradiance"]
+            raw_e = high[: cv.n_coeffs(l_max)] * a_hat_per_index(l_max)[:, None]
+            info["unwindowed_min_irradiance"] = win.minimum(raw_e)[0]  # the minimum alone
     return SH(radiance=coeffs, source=dict(env.source, projection="exact-bilinear"),
               diagnostics=None if diag is None else dict(diag, window=info or {"type": "none"}))

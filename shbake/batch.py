@@ -76,16 +76,18 @@ def _init_worker(variant: str, threads: int) -> None:
 
 def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | None = None,
               progress=None) -> list:
+    from .atomic import make_folder
+
     """Bake every map in ``paths`` into ``out_dir``; returns their :class:`Outcome` in order.
 
     ``progress(outcome)`` is called as each file finishes (in completion order).
     """
-    from . import backend  # noqa: F401  (the variant workers inherit)
+    from . import backend
 
     options = dict(options or {})
     paths = [os.fspath(p) for p in paths]
     outs = output_paths(paths, out_dir)
-    os.makedirs(os.fspath(out_dir), exist_ok=True)
+    make_folder(out_dir)
     done = progress or (lambda outcome: None)
     if jobs < 1:
         raise ValueError(f"bake_many(): jobs must be >= 1, got {jobs}")

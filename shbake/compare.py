@@ -117,19 +117,11 @@ def write_report(report: Report, folder) -> list:
     atomic; the folder is created if its parent exists).  Returns the paths written."""
     import json
 
-    from .atomic import write_text
+    from .atomic import make_folder, write_text
     from .envmap import write_exr
-    from .errors import OutputError
     from .sheet import render_sheet, write_png
 
-    folder = os.fspath(folder)
-    parent = os.path.dirname(os.path.abspath(folder))
-    if not os.path.isdir(parent):
-        raise OutputError(f"{folder}: cannot create report folder (parent {parent} does not exist)")
-    try:
-        os.makedirs(folder, exist_ok=True)
-    except OSError as e:
-        raise OutputError(f"{folder}: cannot create report folder ({e.strerror})") from None
+    folder = make_folder(folder)
     paths = {name: os.path.join(folder, name) for name in
              ("groundtruth.exr", "sh.exr", "error.exr", "sheet.png", "metrics.json")}
     write_exr(paths["groundtruth.exr"], report.groundtruth)

@@ -77,17 +77,11 @@ class Probe:
 
 
 def _load(scene):
-    mi = backend.mitsuba()
+    """(mi.Scene, its name) from a path or an already loaded scene."""
     if isinstance(scene, (str, os.PathLike)):
-        path = os.fspath(scene)
-        if not os.path.isfile(path):
-            raise InputError(f"{path}: no such scene file")
-        from .render import _short
+        from .render import load_file
 
-        try:
-            return mi.load_file(path), path
-        except Exception as e:
-            raise InputError(f"{path}: Mitsuba could not load the scene ({_short(e)})") from None
+        return load_file(scene), os.fspath(scene)
     return scene, getattr(scene, "id", lambda: "scene")()
 
 

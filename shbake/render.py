@@ -34,22 +34,28 @@ def _short(msg: str, limit: int = 200) -> str:
     return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
+def load_file(path, **params):
+    """mi.load_file with substitutions; a missing or broken scene is one InputError line."""
+    mi = backend.mitsuba()
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise InputError(f"{path}: no such scene file")
+    try:
+        return mi.load_file(path, **params)
+    except Exception as e:  # Mitsuba raises RuntimeError with a multi-line report
+        raise InputError(f"{path}: Mitsuba could not load the scene ({_short(e)})") from None
+
+
 @backend.serialized
 def load_scene(path, image: np.ndarray, spp: int, size: int):
     """Load a scene XML with ``$envmap`` = ``image`` (H, W, 3), ``$spp`` and ``$size``."""
     from .envmap import write_exr
 
-    mi = backend.mitsuba()
     path = os.fspath(path)
-    if not os.path.isfile(path):
-        raise InputError(f"{path}: no such scene file")
     with tempfile.TemporaryDirectory(prefix="shbake-") as tmp:
         env = os.path.join(tmp, "envmap.exr")
         write_exr(env, image, compression="NO")
-        try:
-            scene = mi.load_file(path, envmap=env, spp=str(int(spp)), size=str(int(size)))
-        except Exception as e:  # Mitsuba raises RuntimeError with a multi-line report
-            raise InputError(f"{path}: Mitsuba could not load the scene ({_short(e)})") from None
+        scene = load_file(path, envmap=env, spp=str(int(spp)), size=str(int(size)))
     if not scene.emitters():
         raise InputError(f"{path}: the scene has no emitter (it must use $envmap)")
     return scene
