@@ -176,6 +176,7 @@ def cmd_bake(args) -> int:
             tmp = stage.enter_context(atomic_path(args.output))
             with open(tmp, "w", encoding="utf-8") as fh:
                 fh.write(formats.dumps(sh))
+    _commit()
     if args.output:
         if not args.quiet:
             print(f"shbake: wrote {args.output} (l_max {sh.l_max}, {shbake.n_coeffs(sh.l_max)} "
@@ -456,7 +457,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 _interrupted = False
-_deferred = True  # until the C extensions a command needs are loaded
+_deferred = True  # until the C extensions a command needs are loaded, and again once committed
+_committed = False
 
 
 def _on_signal(signum, frame):
@@ -468,6 +470,14 @@ def _on_signal(signum, frame):
     _interrupted = True
     if not _deferred:
         raise KeyboardInterrupt
+
+
+def _commit() -> None:
+    """The command's outputs are in place: from now on a signal no longer changes the outcome
+    (a SIGINT that came after the last rename turned a complete bake into exit -2 here)."""
+    global _deferred, _committed
+    _deferred = True
+    _committed = True
 
 
 NEEDS_DRJIT = {"bake", "rotate", "compare", "probe", "grid", "info", "export", "diff"}
@@ -513,6 +523,8 @@ def main(argv=None) -> int:
     # First of all, so that an interrupt during start-up is handled like any other.  An
     # interrupt inside a C extension's initialization can surface as another exception, so the
     # flag, not the exception type, decides.
+    global _interrupted, _deferred, _committed
+    _interrupted, _deferred, _committed = False, True, False
     signal.signal(signal.SIGINT, _on_signal)
     signal.signal(signal.SIGTERM, _on_signal)
     try:
@@ -521,7 +533,7 @@ def main(argv=None) -> int:
         if not _interrupted:
             raise
         rc = EXIT_INTERRUPT
-    if _interrupted:
+    if _interrupted and not _committed:
         print("shbake: interrupted", file=sys.stderr)
         return EXIT_INTERRUPT
     return rc
@@ -540,6 +552,7 @@ def _main(argv=None) -> int:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             rc = args.func(args)
+        _commit()
         for w in caught:
             if not args.quiet:
                 print(f"shbake {args.command}: warning: {w.message}", file=sys.stderr)
