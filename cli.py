@@ -130,6 +130,7 @@ def cmd_bake_many(args) -> int:
     if not args.quiet and sys.stderr.isatty():
         from tqdm import tqdm
 
+        tqdm.monitor_interval = 0  # no monitor thread: workers can then be forked (batch.start_method)
         bar = tqdm(total=len(args.input), desc="maps", unit="map", leave=False)
     options = {"l_max": args.lmax, "window": args.window, "layer": args.layer, "nan": args.nan,
                "clamp": args.clamp, "clamp_negative": args.clamp_negative,

@@ -1,8 +1,8 @@
 """Batch baking: many maps in one invocation, on local worker processes or a Dask cluster.
 
 * One worker function, :func:`bake_file` (bake + atomic JSON write), runs everywhere: in this
-  process (``jobs=1``), in ``jobs`` worker processes (``spawn``: each imports shbake and loads
-  its kernels once, then bakes many maps; Dr.Jit's kernels take the map size as a parameter, so
+  process (``jobs=1``), in ``jobs`` worker processes (forked or spawned, :func:`start_method`;
+  each loads its kernels once, then bakes many maps; Dr.Jit's kernels take the map size as a parameter, so
   maps of any size share them), or on the workers of a Dask cluster (``scheduler``: an address
   such as ``tcp://host:8786``, or a ``distributed.Client``; needs the ``shbake[dask]`` extra on
   the client and the workers).
@@ -69,20 +69,43 @@ def bake_file(path: str, output: str, options: dict) -> Outcome:
 
 def _init_worker(variant: str, threads: int) -> None:
     """Each of ``jobs`` workers on ``jobs`` cores uses ``threads`` threads (decode and kernels),
-    so workers do not fight over cores."""
+    so workers do not fight over cores.  A forked worker drops the parent's signal handlers
+    (the command line's defer interrupts): a worker stops at once, like a spawned one."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     os.environ["SHBAKE_VARIANT"] = variant
     os.environ["SHBAKE_THREADS"] = str(threads)
 
 
+def start_method() -> str:
+    """How ``jobs`` workers start: ``fork`` where that is safe, else ``spawn``.
+
+    A forked worker inherits the imported interpreter (numpy, OpenEXR, shbake) and starts
+    about 0.2 s sooner than a spawned one, which is a tenth of a 50-map batch (bench/run.py).
+    It is safe only while this process has not loaded Dr.Jit (its thread pool and JIT state do
+    not survive a fork) and runs no other Python thread; the command line's parent never loads
+    Dr.Jit when workers bake.  Anywhere else (an API caller that has baked already, other
+    threads, not Linux) workers are spawned: slower to start, same results.
+    """
+    import sys
+    import threading
+
+    if sys.platform.startswith("linux") and "drjit" not in sys.modules \
+            and threading.active_count() == 1:
+        return "fork"
+    return "spawn"
+
+
 def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | None = None,
               progress=None) -> list:
-    from .atomic import make_folder
-
     """Bake every map in ``paths`` into ``out_dir``; returns their :class:`Outcome` in order.
 
     ``progress(outcome)`` is called as each file finishes (in completion order).
     """
     from . import backend
+    from .atomic import make_folder
 
     options = dict(options or {})
     paths = [os.fspath(p) for p in paths]
@@ -102,7 +125,11 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
     import concurrent.futures as cf
     import multiprocessing
 
-    ctx = multiprocessing.get_context("spawn")  # never fork a process that runs Dr.Jit threads
+    import sys
+
+    ctx = multiprocessing.get_context(start_method())
+    for stream in (sys.stdout, sys.stderr):  # a forked child would write buffered text again
+        stream.flush()
     results = [None] * len(paths)
     variant = os.environ.get("SHBAKE_VARIANT", backend.DEFAULT_VARIANT)  # resolved by workers
     threads = max(1, (os.cpu_count() or 1) // jobs)

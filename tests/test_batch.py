@@ -4,13 +4,17 @@ variant, which skips cleanly without CUDA."""
 
 import filecmp
 import os
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
 
 import shbake
 from shbake.batch import bake_many
-from tests.conftest import run_cli, sun_map, write_exr
+from tests.conftest import ROOT, run_cli, sun_map, write_exr
 
 
 @pytest.fixture(scope="module")
@@ -45,6 +49,51 @@ def test_cli_batch_jobs_and_failures(maps, tmp_path):
     assert filecmp.cmp(single, out1 / "m2.json", shallow=False)
     ok = run_cli("bake", *paths, "-o", tmp_path / "o3", "--jobs", "2", "-q")
     assert ok.returncode == 0 and ok.stdout == ""
+
+
+def test_spawned_workers_give_the_same_files(maps, tmp_path):
+    """This process has loaded Dr.Jit, so its workers are spawned (the command line above forks
+    them): both start methods must write the same bytes as the in-process bake."""
+    from shbake.batch import start_method
+
+    paths, _ = maps
+    bake_many(paths, tmp_path / "one", jobs=1)  # loads Dr.Jit here
+    assert start_method() == "spawn"
+    bake_many(paths, tmp_path / "two", jobs=2)
+    assert _same(tmp_path / "one", tmp_path / "two", [f"m{k}.json" for k in range(5)])
+
+
+def test_start_method_forks_only_a_process_without_drjit_or_threads():
+    code = ("import threading, sys; from shbake.batch import start_method; a = start_method(); "
+            "t = threading.Thread(target=lambda: __import__('time').sleep(0.5)); t.start(); "
+            "b = start_method(); t.join(); import drjit; print(a, b, start_method())")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert r.stdout.split() == ["fork", "spawn", "spawn"], r.stderr
+
+
+def test_interrupted_batch_leaves_whole_files_only(tmp_path):
+    """SIGINT/SIGTERM to a --jobs 2 batch: exit 130, no temporary files, and every JSON that is
+    there is complete (maps that were baking finish; the rest are not started)."""
+    d = tmp_path / "maps"
+    d.mkdir()
+    img = sun_map(128)
+    paths = [write_exr(d / f"m{k:03d}.exr", {"RGB": np.roll(img, k, axis=1)}) for k in range(300)]
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        out = tmp_path / f"out{sig}"
+        p = subprocess.Popen([sys.executable, os.path.join(ROOT, "cli.py"), "bake", *paths, "-o",
+                              str(out), "--jobs", "2", "-q"], stderr=subprocess.PIPE, text=True)
+        deadline = time.time() + 60
+        while time.time() < deadline and not (out.exists() and len(os.listdir(out)) >= 3):
+            time.sleep(0.02)
+        p.send_signal(sig)
+        _, err = p.communicate(timeout=120)
+        assert p.returncode == 130, (sig, p.returncode, err)
+        assert err.strip() == "shbake: interrupted", err
+        names = os.listdir(out)
+        assert all(n.endswith(".json") for n in names), names  # no temporary files
+        assert 3 <= len(names) < 300
+        for n in names:
+            assert shbake.read_json(out / n).l_max == 2
 
 
 def test_batch_usage_errors(maps, tmp_path):
