@@ -278,7 +278,7 @@ def cmd_grid(args) -> int:
     _check_output(args.output)
     g = bake_grid(args.scene, args.bbox, res=tuple(int(v) for v in args.res), spp=args.spp,
                   l_max=args.lmax, height=args.height, batches=args.batches, seed=args.seed,
-                  quiet=args.quiet)
+                  quiet=args.quiet, scheduler=args.scheduler)
     save_grid(g, args.output)
     if not args.quiet:
         print(f"shbake: wrote {args.output} ({g.res[0]}x{g.res[1]}x{g.res[2]} probes, "
@@ -428,6 +428,9 @@ def build_parser() -> argparse.ArgumentParser:
     gr.add_argument("--res", type=_floats(3, "--res"), default=[4, 4, 4], metavar="NX,NY,NZ")
     gr.add_argument("--spp", type=int, default=64, help="rays per capture texel (default 64)")
     gr.add_argument("-o", "--output", required=True, help="grid file (.npz)")
+    gr.add_argument("--scheduler", metavar="ADDRESS",
+                    help="trace the grid's batches of rays on a Dask cluster (tcp://host:8786); "
+                         "its workers must read SCENE at the same path (pip install 'shbake[dask]')")
     gr.set_defaults(func=cmd_grid, parser=gr)
 
     inf = sub.add_parser("info", help="conventions and diagnostics of a coefficient file",

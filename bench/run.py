@@ -209,7 +209,14 @@ def main(argv=None) -> int:
             run_subprocess([sys.executable, os.path.join(ROOT, "cli.py"), "bake", *maps, "-o", out,
                             "--jobs", str(jobs), "-q"])
 
-        t1, t2 = timed(lambda: batch(1), 1), timed(lambda: batch(2), 1)
+        t1s, t2s = [], []
+        batch(1), batch(2)  # warm-up
+        for _ in range(reps):  # alternated, so drift on a shared machine hits both alike
+            for f, ts in ((lambda: batch(1), t1s), (lambda: batch(2), t2s)):
+                t0 = time.perf_counter()
+                f()
+                ts.append(time.perf_counter() - t0)
+        t1, t2 = statistics.median(t1s), statistics.median(t2s)
         row(f"`shbake bake` {n_maps} maps 1024x512, --jobs 2", t2, "--jobs 1", t1,
             "ratio = speed-up of 2 processes on 2 cores; issue 8 asks >= 1.6x (50 maps)")
 

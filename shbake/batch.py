@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import time
@@ -147,13 +148,24 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
     return results
 
 
-def _on_dask(paths, outs, options, scheduler, done) -> list:
+@contextlib.contextmanager
+def dask_client(scheduler):
+    """(client, as_completed) for a Dask address or an existing ``distributed.Client``; a
+    client made here is closed on leaving."""
     try:
         from distributed import Client, as_completed
     except ImportError:
         raise ValueError("--scheduler needs Dask: pip install 'shbake[dask]'") from None
     client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
     try:
+        yield client, as_completed
+    finally:
+        if client is not scheduler:
+            client.close()
+
+
+def _on_dask(paths, outs, options, scheduler, done) -> list:
+    with dask_client(scheduler) as (client, as_completed):
         futures = client.map(bake_file, paths, outs, [options] * len(paths), pure=False)
         index = {f.key: k for k, f in enumerate(futures)}
         results = [None] * len(paths)
@@ -161,9 +173,6 @@ def _on_dask(paths, outs, options, scheduler, done) -> list:
             results[index[f.key]] = f.result()
             done(results[index[f.key]])
         return results
-    finally:
-        if client is not scheduler:
-            client.close()
 
 
 def summary(results) -> str:

@@ -85,10 +85,21 @@ def _load(scene):
     return scene, getattr(scene, "id", lambda: "scene")()
 
 
+def _chunks(n_maps: int, rays_per_map: int) -> list:
+    """(first, count) runs of whole maps, at most CHUNK_RAYS rays each (one map if it is larger).
+
+    The sampler is seeded per chunk, so every runner (this process, Dask workers) must trace
+    these same chunks to trace the same rays: the split depends on the capture settings only,
+    never on the number of probes or of workers."""
+    per = max(1, CHUNK_RAYS // rays_per_map)
+    return [(f, min(per, n_maps - f)) for f in range(0, n_maps, per)]
+
+
 @backend.serialized
 def _capture(scene, positions: np.ndarray, spp: int, height: int, batches: int, seed: int,
-             progress=None) -> np.ndarray:
-    """Lat-long captures, (P, B, H, W, 3) float64 texel means, of P points."""
+             first: int, count: int) -> np.ndarray:
+    """Lat-long captures, (count, H, W, 3) float64 texel means, of maps first..first+count-1
+    (map m = batch m % batches of probe m // batches), in one launch."""
     mi = backend.mitsuba()
     import drjit as dr
 
@@ -96,38 +107,91 @@ def _capture(scene, positions: np.ndarray, spp: int, height: int, batches: int, 
     per_b = spp // batches
     texels = width * height
     rays_per_map = texels * per_b
-    n_maps = len(positions) * batches
-    maps_per_chunk = max(1, CHUNK_RAYS // rays_per_map)
     integrator = scene.integrator()
     pos = np.ascontiguousarray(positions, dtype=np.float32)
     px, py, pz = (mi.Float(np.ascontiguousarray(pos[:, k])) for k in range(3))
-    out = np.empty((n_maps, height, width, 3))
     sampler = mi.load_dict({"type": "independent"})
-    for first in range(0, n_maps, maps_per_chunk):
-        count = min(maps_per_chunk, n_maps - first)
-        n = count * rays_per_map
-        idx = dr.arange(mi.UInt32, n)
-        s = idx % per_b
-        t = (idx // per_b) % texels
-        m = dr.opaque(mi.UInt32, first) + idx // rays_per_map  # map = probe * batches + batch
-        probe = m // batches
-        i, j = t % width, t // width
-        sampler.seed(seed * 1_000_003 + first, n)
-        xi = sampler.next_2d()
-        xu = (mi.Float(s) + xi.x) / per_b  # stratified in φ within the texel
-        d = mi.Vector3f(*cv.sample_footprint(mi.Float(i), mi.Float(j), width, height, xu, xi.y))
-        o = mi.Point3f(dr.gather(mi.Float, px, probe), dr.gather(mi.Float, py, probe),
-                       dr.gather(mi.Float, pz, probe))
-        ray = mi.RayDifferential3f(o, d)
-        radiance, _, _ = integrator.sample(scene, sampler, ray)
-        dr.eval(radiance)
-        sums = [dr.block_sum(radiance[c], per_b, mode="evaluated") for c in range(3)]
-        dr.eval(*sums)
-        block = np.stack([np.asarray(v, dtype=np.float64) for v in sums], -1) / per_b
-        out[first:first + count] = block.reshape(count, height, width, 3)
-        if progress is not None:
-            progress(count * rays_per_map)
-    return out.reshape(len(positions), batches, height, width, 3)
+    n = count * rays_per_map
+    idx = dr.arange(mi.UInt32, n)
+    s = idx % per_b
+    t = (idx // per_b) % texels
+    m = dr.opaque(mi.UInt32, first) + idx // rays_per_map
+    probe = m // batches
+    i, j = t % width, t // width
+    sampler.seed(seed * 1_000_003 + first, n)
+    xi = sampler.next_2d()
+    xu = (mi.Float(s) + xi.x) / per_b  # stratified in φ within the texel
+    d = mi.Vector3f(*cv.sample_footprint(mi.Float(i), mi.Float(j), width, height, xu, xi.y))
+    o = mi.Point3f(dr.gather(mi.Float, px, probe), dr.gather(mi.Float, py, probe),
+                   dr.gather(mi.Float, pz, probe))
+    ray = mi.RayDifferential3f(o, d)
+    radiance, _, _ = integrator.sample(scene, sampler, ray)
+    dr.eval(radiance)
+    sums = [dr.block_sum(radiance[c], per_b, mode="evaluated") for c in range(3)]
+    dr.eval(*sums)
+    block = np.stack([np.asarray(v, dtype=np.float64) for v in sums], -1) / per_b
+    return block.reshape(count, height, width, 3)
+
+
+def _chunk_coefficients(scene, positions, spp, height, batches, seed, l_max, first, count):
+    """SH of one chunk's capture maps, (count, N, 3): what a local run and a Dask task compute."""
+    caps = _capture(scene, positions, spp, height, batches, seed, first, count)
+    return project_latlong(caps.astype(np.float32), l_max)
+
+
+_SCENES: dict = {}
+
+
+def _worker_scene(path: str):
+    """A scene file loaded once per worker process (and again if the file changes)."""
+    st = os.stat(path) if os.path.exists(path) else None
+    key = (os.path.realpath(path), st and (st.st_mtime_ns, st.st_size))
+    with backend.LOCK:
+        if key not in _SCENES:
+            from .render import load_file
+
+            _SCENES.clear()
+            _SCENES[key] = load_file(path)
+        return _SCENES[key]
+
+
+def _remote_chunk(path, positions, spp, height, batches, seed, l_max, first, count):
+    return _chunk_coefficients(_worker_scene(path), positions, spp, height, batches, seed,
+                               l_max, first, count)
+
+
+def _remote_backface(path, positions):
+    return backface_fractions(_worker_scene(path), positions)
+
+
+def _coefficients(scene, positions, spp, height, batches, seed, l_max, scheduler=None,
+                  progress=None):
+    """Every batch map of every probe projected, (P, B, N, 3), and the probes' back-face
+    fractions (P,).  ``scene`` is an ``mi.Scene`` (local) or, with ``scheduler``, a path."""
+    rays_per_map = 2 * height * height * (spp // batches)
+    chunks = _chunks(len(positions) * batches, rays_per_map)
+    out = np.empty((len(positions) * batches, cv.n_coeffs(l_max), 3))
+    done = progress or (lambda rays: None)
+    if scheduler is None:
+        for first, count in chunks:
+            out[first:first + count] = _chunk_coefficients(scene, positions, spp, height, batches,
+                                                           seed, l_max, first, count)
+            done(count * rays_per_map)
+        back = backface_fractions(scene, positions)
+    else:
+        from .batch import dask_client
+
+        with dask_client(scheduler) as (client, as_completed):
+            futures = {client.submit(_remote_chunk, scene, positions, spp, height, batches, seed, l_max,
+                                     first, count, pure=False): (first, count)
+                       for first, count in chunks}
+            back_f = client.submit(_remote_backface, scene, positions, pure=False)
+            for f in as_completed(list(futures)):
+                first, count = futures[f]
+                out[first:first + count] = f.result()
+                done(count * rays_per_map)
+            back = back_f.result()
+    return out.reshape(len(positions), batches, -1, 3), back
 
 
 @backend.serialized
@@ -156,13 +220,11 @@ def _check(spp: int, batches: int, height: int, where: str) -> None:
         raise ValueError(f"{where}: capture height must be >= {cv.MIN_ROWS}, got {height}")
 
 
-def _probes_from_captures(caps, positions, l_max, back, meta) -> list:
-    n_p, n_b = caps.shape[:2]
-    coeffs = project_latlong(caps.reshape((n_p * n_b,) + caps.shape[2:]).astype(np.float32), l_max)
-    coeffs = coeffs.reshape(n_p, n_b, -1, 3)  # every batch map of every probe, one projection
+def _probes_from_coefficients(coeffs, positions, back, meta) -> list:
+    """Probes from the (P, B, N, 3) coefficient sets of their independent batches."""
     out = []
-    for p in range(n_p):
-        per = coeffs[p]
+    for p in range(coeffs.shape[0]):
+        per = coeffs[p].astype(np.float64)
         mean = per.mean(axis=0)
         se = per.std(axis=0, ddof=1) / math.sqrt(per.shape[0])
         src = dict(meta, position=[float(v) for v in positions[p]],
@@ -184,10 +246,10 @@ def bake_probe(scene, position, spp: int = 256, l_max: int = 2, height: int = CA
     _check(spp, batches, height, "bake_probe()")
     sc, name = _load(scene)
     pos = np.asarray(position, dtype=np.float64).reshape(1, 3)
-    caps = _capture(sc, pos, spp, height, batches, seed)
+    coeffs, back = _coefficients(sc, pos, spp, height, batches, seed, l_max)
     meta = {"scene": name, "spp": spp, "capture": [2 * height, height], "batches": batches,
             "seed": seed, "projection": "exact-bilinear"}
-    return _probes_from_captures(caps, pos, l_max, backface_fractions(sc, pos), meta)[0]
+    return _probes_from_coefficients(coeffs, pos, back, meta)[0]
 
 
 @backend.serialized
@@ -290,8 +352,14 @@ def grid_positions(bbox, res) -> np.ndarray:
 
 def bake_grid(scene, bbox, res=(4, 4, 4), spp: int = 64, l_max: int = 2,
               height: int = CAPTURE_HEIGHT, batches: int = 16, seed: int = 0,
-              quiet: bool = True) -> ProbeGrid:
-    """Probes on a regular grid over ``bbox``, traced in large vectorized batches."""
+              quiet: bool = True, scheduler=None) -> ProbeGrid:
+    """Probes on a regular grid over ``bbox``, traced in large vectorized batches.
+
+    ``scheduler``: a Dask address (``tcp://host:8786``) or ``distributed.Client``; the batches
+    of rays (chunks of CHUNK_RAYS) are then traced and projected by the cluster's workers, which
+    load ``scene`` (a path they can read) once each.  The result is identical to a local run:
+    same chunks, same seeds, same code.
+    """
     l_max = cv.check_l_max(l_max, "bake_grid()")
     _check(spp, batches, height, "bake_grid()")
     bbox = tuple(float(v) for v in bbox)
@@ -300,20 +368,27 @@ def bake_grid(scene, bbox, res=(4, 4, 4), spp: int = 64, l_max: int = 2,
         raise ValueError(f"bake_grid(): bbox must be x0,y0,z0,x1,y1,z1 with x0<=x1 etc., got {bbox}")
     if len(res) != 3 or min(res) < 1:
         raise ValueError(f"bake_grid(): res must be 3 positive integers, got {res}")
-    sc, name = _load(scene)
+    if scheduler is None:
+        sc, name = _load(scene)
+    elif isinstance(scene, (str, os.PathLike)):
+        name, sc = os.fspath(scene), os.path.abspath(os.fspath(scene))  # the workers load sc
+        if not os.path.isfile(sc):
+            raise InputError(f"{os.fspath(scene)}: no such scene file")
+    else:
+        raise ValueError(f"bake_grid(): with a scheduler, scene must be a path the workers can "
+                         f"read, got {type(scene).__name__}")
     pos = grid_positions(bbox, res).reshape(-1, 3)
     from .render import _bar
 
     total = len(pos) * 2 * height * height * spp
     bar = _bar(total, "probes", quiet)
-    caps = _capture(sc, pos, spp, height, batches, seed,
-                    progress=(lambda k: bar.update(k)) if bar is not None else None)
+    coeffs, back = _coefficients(sc, pos, spp, height, batches, seed, l_max, scheduler=scheduler,
+                                 progress=(lambda k: bar.update(k)) if bar is not None else None)
     if bar is not None:
         bar.close()
     meta = {"scene": name, "spp": spp, "capture": [2 * height, height], "batches": batches,
             "seed": seed, "projection": "exact-bilinear"}
-    back = backface_fractions(sc, pos)
-    probes = _probes_from_captures(caps, pos, l_max, back, meta)
+    probes = _probes_from_coefficients(coeffs, pos, back, meta)
     shape = res + (cv.n_coeffs(l_max), 3)
     return ProbeGrid(bbox=bbox, res=res,
                      radiance=np.stack([p.sh.radiance for p in probes]).reshape(shape),

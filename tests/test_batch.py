@@ -127,6 +127,36 @@ def test_dask_local_cluster_identical(maps, tmp_path):
     assert _same(tmp_path / "local", tmp_path / "cli", names)
 
 
+def test_dask_probe_grid_identical_to_local(tmp_path):
+    """A probe grid traced by a 2-worker LocalCluster equals the local one bit for bit.  The
+    capture settings make chunks of 32 maps of 3 batches each, so chunks straddle probes and
+    the grid needs two of them: what makes results identical is that the chunks (and their
+    seeds) depend on the capture settings only."""
+    distributed = pytest.importorskip("distributed", reason="the shbake[dask] extra is not installed")
+    from shbake.probe import _chunks, bake_grid, load_grid
+    from shbake.render import SCENES
+
+    cbox = os.path.join(SCENES, "cbox.xml")
+    kw = dict(bbox=(-0.5, -0.5, -0.3, 0.5, 0.5, 0.3), res=(2, 2, 3), spp=48, batches=3, l_max=2)
+    assert _chunks(12 * 3, 2 * 64 * 64 * 16) == [(0, 32), (32, 4)]
+    local = bake_grid(cbox, **kw)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        with distributed.Client(cluster) as client:
+            remote = bake_grid(cbox, scheduler=client, **kw)
+            with pytest.raises(ValueError, match="with a scheduler, scene must be a path"):
+                bake_grid(shbake.probe._load(cbox)[0], scheduler=client, **kw)
+            r = run_cli("grid", cbox, "--bbox", "-0.5,-0.5,-0.3,0.5,0.5,0.3", "--res", "2,2,3",
+                        "--spp", "48", "--batches", "3", "-o", tmp_path / "g.npz", "-q",
+                        "--scheduler", cluster.scheduler_address)
+    for g in (remote, load_grid(tmp_path / "g.npz")):
+        assert np.array_equal(g.radiance, local.radiance)
+        assert np.array_equal(g.std_error, local.std_error)
+        assert np.array_equal(g.inside, local.inside)
+        assert {k: g.meta[k] for k in local.meta} == local.meta
+    assert r.returncode == 0, r.stderr
+
+
 def test_cuda_variant_runs_the_same_code_where_there_is_a_gpu(tmp_path):
     import drjit as dr
 
