@@ -134,7 +134,8 @@ def cmd_bake_many(args) -> int:
         bar = tqdm(total=len(args.input), desc="maps", unit="map", leave=False)
     options = {"l_max": args.lmax, "window": args.window, "layer": args.layer, "nan": args.nan,
                "clamp": args.clamp, "clamp_negative": args.clamp_negative,
-               "max_pixels": args.max_pixels}
+               "max_pixels": args.max_pixels, "layout": args.layout, "flip": args.flip,
+               "mirror": args.mirror}
     results = batch.bake_many(args.input, args.output, jobs=args.jobs, scheduler=args.scheduler,
                               options=options, progress=(lambda r: bar.update(1)) if bar else None)
     if bar is not None:
@@ -151,15 +152,19 @@ def cmd_bake(args) -> int:
     import shbake
     from shbake import formats
 
-    if len(args.input) > 1 or args.jobs != 1 or args.scheduler:
+    faces = args.layout == "faces"
+    if faces and len(args.input) != 6:
+        args.parser.error(f"--layout faces takes 6 inputs (+X -X +Y -Y +Z -Z), got {len(args.input)}")
+    if (len(args.input) > 1 and not faces) or args.jobs != 1 or args.scheduler:
         return cmd_bake_many(args)
-    args.input = args.input[0] if args.input else None
+    args.input = args.input if faces else args.input[0] if args.input else None
     rot = _rotation(args, args.parser)
     for out in (args.output, args.irradiance_map):
         _check_output(out)
     sh = shbake.bake(args.input, l_max=args.lmax, window=args.window, layer=args.layer, nan=args.nan,
                      clamp=args.clamp, clamp_negative=args.clamp_negative,
-                     max_pixels=args.max_pixels)
+                     max_pixels=args.max_pixels, layout=args.layout, flip=args.flip,
+                     mirror=args.mirror)
     if rot is not None:
         sh = sh.rotated(rot)
     import contextlib
@@ -178,11 +183,15 @@ def cmd_bake(args) -> int:
             with open(tmp, "w", encoding="utf-8") as fh:
                 fh.write(formats.dumps(sh))
     _commit()
+    src = dict(sh.source)
+    chose = f", layout {src['layout']} (auto)" if src.get("layout_chosen") == "auto" else ""
     if args.output:
         if not args.quiet:
             print(f"shbake: wrote {args.output} (l_max {sh.l_max}, {shbake.n_coeffs(sh.l_max)} "
-                  f"RGB coefficients)", file=sys.stderr)
+                  f"RGB coefficients{chose})", file=sys.stderr)
     else:
+        if chose and not args.quiet:
+            print(f"shbake: {chose[2:]}", file=sys.stderr)
         sys.stdout.write(formats.table(sh))
     return 0
 
@@ -286,6 +295,32 @@ def cmd_grid(args) -> int:
     return 0
 
 
+def _add_layout_args(p) -> None:
+    p.add_argument("--layout", default="auto",
+                   choices=("auto", "latlong", "hcross", "vcross", "faces", "angular"),
+                   help="how the image holds the sphere: auto (default: 2:1 lat-long, 4:3 hcross, "
+                        "3:4 vcross), faces (six files px nx py ny pz nz), angular (Debevec)")
+    p.add_argument("--flip", action="store_true",
+                   help="cube faces are stored bottom row first")
+
+
+def cmd_convert(args) -> int:
+    from shbake import layouts
+
+    if args.layout != "faces" and len(args.input) != 1:
+        args.parser.error("convert takes one input (six with --layout faces)")
+    if args.to != "faces":
+        _check_output(args.output)
+    info = layouts.convert(args.input if args.layout == "faces" else args.input[0], args.to,
+                           args.output, size=args.size, layout=args.layout, layer=args.layer,
+                           flip=args.flip)
+    _commit()
+    if not args.quiet:
+        print(f"shbake: wrote {args.output} ({info['from']} -> {info['to']}, size {info['size']}, "
+              f"{info['pixel_type']})", file=sys.stderr)
+    return 0
+
+
 def _add_probe_args(p) -> None:
     p.add_argument("scene", help="Mitsuba scene XML (its own integrator is used)")
     p.add_argument("--lmax", type=_lmax, default=2, help="highest band (default 2)")
@@ -370,6 +405,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--clamp-negative", action="store_true", help="set negative pixel values to 0")
     b.add_argument("--max-pixels", type=int, metavar="N",
                    help="refuse larger maps (default $SHBAKE_MAX_PIXELS or 2^27)")
+    _add_layout_args(b)
+    b.add_argument("--mirror", choices=("x", "y", "z"),
+                   help="the file's directions are mirrored in this axis (cmgen's default cube "
+                        "output: x; a left-handed D3D cube: z)")
     b.set_defaults(func=cmd_bake, parser=b)
     _add_rotation_args(b, required=False)
 
@@ -433,6 +472,21 @@ def build_parser() -> argparse.ArgumentParser:
                          "its workers must read SCENE at the same path (pip install 'shbake[dask]')")
     gr.set_defaults(func=cmd_grid, parser=gr)
 
+    cv_ = sub.add_parser("convert", help="convert an environment between layouts",
+                         description="Resample an environment into another layout (bilinear, "
+                                     "supersampled when shrinking); chromaticities, pixel type "
+                                     "and header attributes are kept; the output is atomic.")
+    cv_.add_argument("input", nargs="+", help="EXR (six files with --layout faces)")
+    cv_.add_argument("--to", required=True, choices=("latlong", "hcross", "vcross", "faces", "angular"))
+    cv_.add_argument("-o", "--output", required=True,
+                     help="output EXR (a folder for --to faces: px.exr ... nz.exr)")
+    cv_.add_argument("--size", type=int, metavar="N",
+                     help="face size (cube layouts), height (latlong) or diameter (angular); "
+                          "default: about as many pixels as the input")
+    cv_.add_argument("--layer", metavar="NAME", help="EXR layer to read")
+    _add_layout_args(cv_)
+    cv_.set_defaults(func=cmd_convert, parser=cv_)
+
     inf = sub.add_parser("info", help="conventions and diagnostics of a coefficient file",
                          description="Print a shbake.sh/1 file's conventions, l_max, minimum "
                                      "irradiance, negative fraction, truncation error and window.")
@@ -451,7 +505,7 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--mirror", choices=("x", "y", "z"), help="mirror one more axis")
     ex.set_defaults(func=cmd_export, parser=ex)
 
-    for sp in (b, r, c, d, pr, gr, inf, ex):
+    for sp in (b, r, c, d, pr, gr, cv_, inf, ex):
         sp.add_argument("--variant", choices=("auto", "llvm_ad_rgb", "cuda_ad_rgb"),
                         help="Dr.Jit/Mitsuba variant (default: $SHBAKE_VARIANT or auto: CUDA "
                              "where Dr.Jit finds a GPU, else LLVM)")
@@ -484,7 +538,7 @@ def _commit() -> None:
     _committed = True
 
 
-NEEDS_DRJIT = {"bake", "rotate", "compare", "probe", "grid", "info", "export", "diff"}
+NEEDS_DRJIT = {"bake", "rotate", "compare", "probe", "grid", "info", "export", "diff", "convert"}
 NEEDS_MITSUBA = {"compare", "probe", "grid"}
 
 

@@ -9,10 +9,9 @@ import warnings
 import numpy as np
 
 from . import conventions as cv
-from .envmap import LatLong, from_array, read_exr
+from .envmap import LatLong, from_array
 from .errors import InputError
 from .irradiance import a_hat_per_index
-from .project import project_latlong
 from .result import SH
 
 
@@ -23,18 +22,33 @@ class NegativePixelsWarning(UserWarning):
 NAN_POLICIES = ("refuse", "zero")
 
 
-def load(source, layer: str | None = None, max_pixels: int | None = None) -> LatLong:
-    """A decoded lat-long map from a path, an (H, W, 3) array, a LatLong, or None (default sky)."""
+def load(source, layer: str | None = None, max_pixels: int | None = None, layout: str = "auto",
+         flip: bool = False):
+    """A decoded environment (LatLong, CubeMap or AngularMap, :mod:`shbake.layouts`) from a
+    path (six paths for ``layout="faces"``), an array ((H, W, 3) image or (6, N, N, 3) faces),
+    a decoded environment, or None (default sky)."""
+    from . import layouts
+
     if source is None:
         from .sky import default_sky
 
         return default_sky()
-    if isinstance(source, LatLong):
-        return source
-    if isinstance(source, (str, os.PathLike)):
-        return read_exr(source, layer=layer, max_pixels_=max_pixels)
+    if isinstance(source, (LatLong, layouts.CubeMap, layouts.AngularMap)):
+        return layouts._finish(source, flip)
+    if isinstance(source, (str, os.PathLike)) or (
+            isinstance(source, (list, tuple)) and all(isinstance(p, (str, os.PathLike)) for p in source)):
+        return layouts.read(source, layout, layer=layer, max_pixels=max_pixels, flip=flip)
     if isinstance(source, np.ndarray) or hasattr(source, "__array__"):
-        return from_array(np.asarray(source))
+        arr = np.asarray(source)
+        if layout == "auto":
+            if arr.ndim == 4:
+                layout = "faces"
+            elif arr.ndim == 3:
+                layout = layouts.detect(arr.shape[1], arr.shape[0], "array")
+            else:
+                return from_array(arr)  # its error message
+        env = from_array(arr) if layout == "latlong" else layouts.from_image(arr, layout)
+        return layouts._finish(env, flip)
     raise TypeError(f"bake(): source must be a path, an (H, W, 3) array or None, "
                     f"got {type(source).__name__}")
 
@@ -46,8 +60,10 @@ def _check_finite(env: LatLong, coeffs: np.ndarray) -> None:
     bad = ~np.isfinite(env.image)
     first = np.argwhere(bad)[0]
     where = env.source.get("path") or env.source.get("array") or "map"
-    raise InputError(f"{where}: {int(bad.sum())} non-finite (NaN or Inf) pixel values, first at "
-                     f"row {first[0]}, column {first[1]}")
+    at = f"row {first[-3]}, column {first[-2]}"
+    if bad.ndim == 4:
+        at = f"face {cv.CUBE_FACES[first[0]]}, " + at
+    raise InputError(f"{where}: {int(bad.sum())} non-finite (NaN or Inf) pixel values, first at {at}")
 
 
 def condition(env: LatLong, nan: str = "refuse", clamp: float | None = None,
@@ -90,12 +106,17 @@ def condition(env: LatLong, nan: str = "refuse", clamp: float | None = None,
 
 def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None = None,
          nan: str = "refuse", clamp: float | None = None, clamp_negative: bool = False,
-         max_pixels: int | None = None, diagnostics: bool = True) -> SH:
-    """Project lighting onto real SH up to ``l_max`` exactly (see :mod:`shbake.project`).
+         max_pixels: int | None = None, diagnostics: bool = True, layout: str = "auto",
+         flip: bool = False, mirror: str | None = None) -> SH:
+    """Project lighting onto real SH up to ``l_max`` exactly (see :mod:`shbake.project` and
+    :mod:`shbake.texels`).
 
-    ``source``: a lat-long EXR path, an (H, W, 3) float array in Mitsuba's envmap mapping
-    (:mod:`shbake.conventions`), a :class:`~shbake.envmap.LatLong`, or None for the built-in
-    default sky.  ``layer`` picks an EXR layer; ``nan``, ``clamp``, ``clamp_negative`` are the
+    ``source``: an EXR path (six for ``layout="faces"``), an (H, W, 3) float array in Mitsuba's
+    envmap mapping (:mod:`shbake.conventions`) or another layout, (6, N, N, 3) cube faces, a
+    decoded environment, or None for the built-in default sky.  ``layout``: auto, latlong,
+    hcross, vcross, faces, angular (:mod:`shbake.layouts`); ``flip`` reads cube faces bottom
+    row first; ``mirror`` ("x", "y", "z") reflects the file's directions.  ``layer`` picks an
+    EXR layer; ``nan``, ``clamp``, ``clamp_negative`` are the
     input policies of :func:`condition`; ``max_pixels`` overrides the pixel limit.  ``window``:
     none, hann, lanczos, sloan:<λ> or auto (:mod:`shbake.window`).  With ``diagnostics`` the
     map is projected once to l_high = max(8, 2·l_max + 4) and the result is its exact prefix, so
@@ -107,10 +128,18 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
     l_max = cv.check_l_max(l_max, "bake()")
     if window not in ("none", "hann", "lanczos", "auto") and not str(window).startswith("sloan:"):
         raise ValueError(f"bake(): window must be one of {', '.join(win.WINDOWS)}, got {window!r}")
-    env = condition(load(source, layer, max_pixels), nan, clamp, clamp_negative)
+    from .layouts import mirror as reflect
+    from .layouts import project
+
+    if mirror not in (None, "x", "y", "z"):
+        raise ValueError(f"bake(): mirror must be x, y or z, got {mirror!r}")
+    env = condition(load(source, layer, max_pixels, layout, flip), nan, clamp, clamp_negative)
     need_high = diagnostics or window != "none"
-    high = project_latlong(env.image, win.diagnostic_order(l_max) if need_high else l_max)
+    high = project(env, win.diagnostic_order(l_max) if need_high else l_max)
     _check_finite(env, high)
+    if mirror:
+        high = reflect(high, mirror)
+        env = dataclasses.replace(env, source=dict(env.source, mirror=mirror))
     coeffs = high[: cv.n_coeffs(l_max)]
     diag, info = None, None
     if window != "none":
@@ -127,5 +156,6 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
         if info is not None:
             raw_e = high[: cv.n_coeffs(l_max)] * a_hat_per_index(l_max)[:, None]
             info["unwindowed_min_irradiance"] = win.minimum(raw_e)[0]  # the minimum alone
-    return SH(radiance=coeffs, source=dict(env.source, projection="exact-bilinear"),
+    kind = {"latlong": "exact-bilinear"}.get(env.source.get("layout", "latlong"), "exact-texel")
+    return SH(radiance=coeffs, source=dict(env.source, projection=kind),
               diagnostics=None if diag is None else dict(diag, window=info or {"type": "none"}))

@@ -35,6 +35,38 @@ Lat-long image         Mitsuba's ``envmap`` (measured on Mitsuba 3.9.1, pinned b
                        averages radiance uniformly in solid angle over each footprint.
   size                 H >= 3 (``MIN_ROWS``): Mitsuba 3.9.1 maps 2-row images differently (as if
                        the rows sat at v = 0 and v = ½), so shbake refuses them.
+Cube map               The OpenGL / KTX / glTF cube map [3]: faces in the order +X, -X, +Y, -Y,
+                       +Z, -Z (files ``px nx py ny pz nz``), each N×N, row 0 at the top.
+  texel (i, j)         ``s = (i + ½) / N``, ``t = (j + ½) / N``;  ``sc = 2s - 1``, ``tc = 2t - 1``
+  face table           (OpenGL 4.6 §8.13, Table 8.19: the face is the major axis ``ma``)
+                       ``+X: d ∝ ( 1, -tc, -sc)   -X: d ∝ (-1, -tc,  sc)``
+                       ``+Y: d ∝ (sc,   1,  tc)   -Y: d ∝ (sc,  -1, -tc)``
+                       ``+Z: d ∝ (sc, -tc,   1)   -Z: d ∝ (-sc, -tc, -1)``
+                       i.e. ``sc = d[sc_axis]·sc_sign / |ma|`` etc. (``CUBE_TABLE``).  Seen from
+                       inside, the faces are mirror images (the cube's frame is left-handed):
+                       the convention, not a bug.  Other conventions: ``--mirror x|y|z``
+                       (a reflection of every direction: cmgen's default output is ``x``, a
+                       D3D left-handed cube used in this right-handed world is ``z``) and
+                       ``--flip`` (every face stored bottom row first).
+  texel radiance       constant over the texel (box); its solid angle in closed form,
+                       ``Ω = F(a1,b1) - F(a0,b1) - F(a1,b0) + F(a0,b0)``,
+                       ``F(a, b) = atan2(a b, √(1 + a² + b²))`` over (sc, tc) ∈ [a0,a1]×[b0,b1].
+  crosses              N = W/4 (``hcross``, 4:3) or W/3 (``vcross``, 3:4); cells (column, row):
+                       ::
+
+                         hcross:        [+Y]                 vcross:      [+Y]
+                                  [-X]  [+Z]  [+X]  [-Z]            [-X]  [+Z]  [+X]
+                                        [-Y]                              [-Y]
+                                                                          [-Z] rotated 180°
+
+                       every other face upright, so neighbouring faces meet edge to edge.
+Angular map            Debevec's light-probe format [4]: an N×N image, the sphere in the
+                       inscribed circle.  ``u = 2(i + ½)/N - 1``, ``v = 1 - 2(j + ½)/N``,
+                       ``r = √(u² + v²)``, ``θ = π r`` from **+z** (the centre), so
+                       ``d = (u/r · sin θ, v/r · sin θ, cos θ)``; inverse
+                       ``(u, v) = (x, y) · acos(z) / (π √(x² + y²))``.  r = 1 is -z.  Pixels
+                       whose centre is outside the circle are ignored; the radiance is constant
+                       over each pixel's part of the disc; ``dω = π sin(π r) / r · du dv``.
 Units                  ``radiance``: the map's values L (W m⁻² sr⁻¹ for a physical map; whatever the
                        file holds otherwise), coefficients ``L_lm = ∫ L Y_lm dω``.
                        ``irradiance``: ``E(n) = ∫ L(ω) max(0, n·ω) dω`` (W m⁻²), coefficients
@@ -54,6 +86,9 @@ References
 [1] R. Ramamoorthi, P. Hanrahan. An Efficient Representation for Irradiance Environment Maps.
     SIGGRAPH 2001.
 [2] R. Green. Spherical Harmonic Lighting: The Gritty Details. GDC 2003.
+[3] The OpenGL Graphics System, version 4.6 (Core Profile), §8.13 Cube Map Texture Selection,
+    Table 8.19; the KTX 2.0 specification (cube faces +X, -X, +Y, -Y, +Z, -Z, origin top-left).
+[4] P. Debevec. Light Probe Image Gallery, "angular map" format (www.pauldebevec.com/Probes).
 """
 
 from __future__ import annotations
@@ -221,3 +256,95 @@ def latlong_lookup(image: np.ndarray, x, y, z) -> np.ndarray:
     img = img.astype(np.float64)
     return ((1 - fv) * ((1 - fu) * img[r0, c0] + fu * img[r0, c1])
             + fv * ((1 - fu) * img[r1, c0] + fu * img[r1, c1]))
+
+
+# ----------------------------------------------------------------------------------------------
+# Cube maps (OpenGL / KTX / glTF) and angular maps (Debevec).  numpy in, numpy out.
+# ----------------------------------------------------------------------------------------------
+CUBE_FACES = ("+X", "-X", "+Y", "-Y", "+Z", "-Z")
+CUBE_FILES = ("px", "nx", "py", "ny", "pz", "nz")
+#: Per face: (major axis, its sign, (sc axis, sign), (tc axis, sign)): OpenGL 4.6 Table 8.19.
+CUBE_TABLE = (
+    (0, +1, (2, -1), (1, -1)),
+    (0, -1, (2, +1), (1, -1)),
+    (1, +1, (0, +1), (2, +1)),
+    (1, -1, (0, +1), (2, -1)),
+    (2, +1, (0, +1), (1, -1)),
+    (2, -1, (0, -1), (1, -1)),
+)
+#: Cross layouts: size in faces (columns, rows), and per face (column, row, rotated 180°).
+CROSSES = {
+    "hcross": ((4, 3), ((2, 1, False), (0, 1, False), (1, 0, False), (1, 2, False),
+                        (1, 1, False), (3, 1, False))),
+    "vcross": ((3, 4), ((2, 1, False), (0, 1, False), (1, 0, False), (1, 2, False),
+                        (1, 1, False), (1, 3, True))),
+}
+
+
+def cube_face_matrix(face: int) -> np.ndarray:
+    """M_f with ``d ∝ M_f (sc, tc, 1)`` on face f: a signed permutation (see the table)."""
+    major, sign, (sa, ss), (ta, ts) = CUBE_TABLE[face]
+    m = np.zeros((3, 3))
+    m[sa, 0], m[ta, 1], m[major, 2] = ss, ts, sign
+    return m
+
+
+def cube_texel_centres(n: int) -> np.ndarray:
+    """(sc, tc) of the texel centres of an n×n face: (n,) values 2(i + ½)/n - 1 (same for rows)."""
+    return (2.0 * np.arange(n) + 1.0) / n - 1.0
+
+
+def cube_to_dir(face, sc, tc):
+    """Unit world directions (..., 3) of face coordinates (sc, tc) ∈ [-1, 1]² on ``face``."""
+    face = np.asarray(face)
+    sc, tc = np.broadcast_arrays(np.asarray(sc, np.float64), np.asarray(tc, np.float64))
+    face = np.broadcast_to(face, sc.shape)
+    mats = np.stack([cube_face_matrix(f) for f in range(6)])[face]  # (..., 3, 3)
+    d = np.einsum("...ij,...j->...i", mats, np.stack([sc, tc, np.ones_like(sc)], -1))
+    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def dir_to_cube(x, y, z):
+    """(face, sc, tc) of unit directions: the face is the major axis (ties go to x, then y)."""
+    r = np.stack(np.broadcast_arrays(*(np.asarray(c, np.float64) for c in (x, y, z))), -1)
+    a = np.abs(r)
+    major = np.where((a[..., 0] >= a[..., 1]) & (a[..., 0] >= a[..., 2]), 0,
+                     np.where(a[..., 1] >= a[..., 2], 1, 2))
+    ma = np.take_along_axis(r, major[..., None], -1)[..., 0]
+    face = 2 * major + (ma < 0)
+    table = np.array([[t[2][0], t[2][1], t[3][0], t[3][1]] for t in CUBE_TABLE])[face]
+    sc = np.take_along_axis(r, table[..., 0:1], -1)[..., 0] * table[..., 1] / np.abs(ma)
+    tc = np.take_along_axis(r, table[..., 2:3], -1)[..., 0] * table[..., 3] / np.abs(ma)
+    return face, sc, tc
+
+
+def cube_texel_solid_angles(n: int) -> np.ndarray:
+    """(n, n) solid angles of an n×n face's texels, in closed form (the table's F)."""
+    e = np.linspace(-1.0, 1.0, n + 1)
+    a, b = np.meshgrid(e, e)  # [row, column]: b = tc along rows, a = sc along columns
+    f = np.arctan2(a * b, np.sqrt(1.0 + a * a + b * b))
+    return f[1:, 1:] - f[1:, :-1] - f[:-1, 1:] + f[:-1, :-1]
+
+
+def angular_to_dir(u, v):
+    """Unit directions (..., 3) of angular-map coordinates (u, v), r = √(u² + v²) <= 1."""
+    u, v = np.broadcast_arrays(np.asarray(u, np.float64), np.asarray(v, np.float64))
+    r = np.hypot(u, v)
+    theta = math.pi * np.minimum(r, 1.0)
+    k = np.where(r > 0, np.sin(theta) / np.where(r > 0, r, 1.0), math.pi)
+    return np.stack([u * k, v * k, np.cos(theta)], -1)
+
+
+def dir_to_angular(x, y, z):
+    """Angular-map (u, v) of unit directions: (x, y) · acos(z) / (π √(x² + y²))."""
+    x, y, z = np.broadcast_arrays(*(np.asarray(c, np.float64) for c in (x, y, z)))
+    rho = np.hypot(x, y)
+    k = np.where(rho > 0, np.arccos(np.clip(z, -1.0, 1.0)) / (math.pi * np.where(rho > 0, rho, 1.0)),
+                 0.0)
+    return x * k, y * k
+
+
+def angular_pixel_uv(n: int) -> tuple:
+    """(u, v), each (n,), of the pixel centres of an n×n angular map: u by column, v by row."""
+    c = (2.0 * np.arange(n) + 1.0) / n - 1.0
+    return c, -c

@@ -135,7 +135,8 @@ def _channels_to_rgb(path: str, channels: dict, layer: str | None) -> tuple[np.n
                      f"(has {', '.join(sorted(channels))})")
 
 
-def _check_header(path: str, header: dict, any_aspect: bool, layer: str | None, limit: int):
+def _check_header(path: str, header: dict, any_aspect: bool, layer: str | None, limit: int,
+                  size_check=None):
     """Refuse what the header alone shows to be unusable, before any pixel is allocated."""
     lo, hi = (np.asarray(v, dtype=np.int64) for v in header["dataWindow"])
     w, h = (int(v) for v in (hi - lo + 1))
@@ -144,7 +145,9 @@ def _check_header(path: str, header: dict, any_aspect: bool, layer: str | None, 
     if w * h > limit:
         raise InputError(f"{path}: {w}x{h} = {w * h} pixels is over the limit of {limit} (raise it "
                          f"with --max-pixels or SHBAKE_MAX_PIXELS)")
-    if not any_aspect:
+    if size_check is not None:
+        size_check(w, h)
+    elif not any_aspect:
         check_latlong_size(w, h, path)
     names = [c.name for c in header.get("channels", [])]
     plain = {"R", "G", "B"} <= set(names) or "Y" in names
@@ -191,12 +194,14 @@ def _reason(printed: str, exc: Exception) -> str:
 
 
 def read_exr(path, any_aspect: bool = False, layer: str | None = None,
-             max_pixels_: int | None = None) -> LatLong:
+             max_pixels_: int | None = None, size_check=None, keep_header: bool = False) -> LatLong:
     """Decode a lat-long EXR (see the module docstring).  Bad input raises :class:`InputError`.
 
     ``any_aspect=True`` reads any RGB image (a render, a mask) without the lat-long checks;
     ``layer`` picks a layer ("diffuse" for diffuse.R/G/B); files over ``max_pixels_``
-    (default :func:`max_pixels`) are refused from their header, before pixels are allocated."""
+    (default :func:`max_pixels`) are refused from their header, before pixels are allocated.
+    ``size_check(w, h)`` replaces the lat-long size check (other layouts, :mod:`shbake.layouts`);
+    ``keep_header`` puts the file's header under ``source["header"]`` (not JSON: drop it)."""
     import OpenEXR
 
     path = os.fspath(path)
@@ -222,7 +227,7 @@ def read_exr(path, any_aspect: bool = False, layer: str | None = None,
                 exr = OpenEXR.File(path, header_only=header_only, num_threads=threads)
                 n_parts = len(exr.parts)
                 if n_parts == 1:
-                    return exr.header(), (None if header_only else exr.channels())
+                    return dict(exr.header()), (None if header_only else exr.channels())
         except Exception as e:  # the binding raises RuntimeError/ValueError with OpenEXR's text
             raise InputError(f"{path}: cannot decode EXR ({_reason(''.join(printed), e)})") from None
         if n_parts == 0:
@@ -231,13 +236,13 @@ def read_exr(path, any_aspect: bool = False, layer: str | None = None,
                          f"lat-long files")
 
     header, _ = decode(header_only=True)
-    _check_header(path, header, any_aspect, layer, limit)
+    _check_header(path, header, any_aspect or size_check is not None, layer, limit, size_check)
     header, channels = decode(header_only=False)
     pixels, used = _channels_to_rgb(path, channels, layer)
     src = {"path": path, "channels": used, "pixel_type": str(pixels.dtype),
            "compression": str(header.get("compression", "")).split(".")[-1]}
     chroma = header.get("chromaticities")
-    image = validate_image(pixels, path, latlong=not any_aspect)
+    image = validate_image(pixels, path, latlong=not any_aspect and size_check is None)
     if chroma is not None and not _is_rec709(chroma):
         m = chroma_to_rec709(chroma).astype(np.float32)
         image = np.ascontiguousarray(image @ m.T)
@@ -246,6 +251,8 @@ def read_exr(path, any_aspect: bool = False, layer: str | None = None,
         src["chromaticities"] = [round(float(c), 6) for c in chroma]
         src["converted_to"] = "rec709"
     src["width"], src["height"] = image.shape[1], image.shape[0]
+    if keep_header:
+        src["header"] = header
     return LatLong(image=image, source=src)
 
 
@@ -256,11 +263,15 @@ def from_array(image, name: str = "array") -> LatLong:
                                       "height": img.shape[0]})
 
 
-def write_exr(path, image: np.ndarray, compression: str = "ZIP", attributes: dict | None = None):
-    """Write an (H, W, 3) float32 EXR atomically (temporary file in the target folder, rename)."""
+def write_exr(path, image: np.ndarray, compression: str = "ZIP", attributes: dict | None = None,
+              pixel_type: str = "float32"):
+    """Write an (H, W, 3) float32 (or ``pixel_type="float16"``) EXR atomically (temporary file
+    in the target folder, then rename)."""
     import OpenEXR
 
-    img = np.ascontiguousarray(np.asarray(image, dtype=np.float32))
+    if pixel_type not in ("float32", "float16"):
+        raise ValueError(f"write_exr(): pixel_type must be float32 or float16, got {pixel_type!r}")
+    img = np.ascontiguousarray(np.asarray(image, dtype=pixel_type))
     if img.ndim != 3 or img.shape[2] != 3:
         raise ValueError(f"write_exr(): image must have shape (H, W, 3), got {img.shape}")
     comp = getattr(OpenEXR, f"{compression.upper()}_COMPRESSION")

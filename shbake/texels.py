@@ -1,0 +1,199 @@
+"""Exact projection of cube maps and angular maps: the SH basis integrated over every texel.
+
+A texel's radiance is constant over its footprint on the sphere (:mod:`shbake.conventions`), so
+
+    L_lm = Σ_texels L_texel · T_lm(texel),   T_lm(texel) = ∫_texel Y_lm(ω) dω,
+
+with no resampling.  ``T`` is computed by a Gauss–Legendre product rule in the texel's own
+plane coordinates, q×q nodes per texel, with the Jacobian of the mapping:
+
+* cube face, canonical frame ``d = (sc, tc, 1)/ρ``, ``ρ² = 1 + sc² + tc²``: ``dω = dsc dtc / ρ³``
+  [1, eq. for the projected area].  Each texel's node weights are then scaled so that they sum
+  to the texel's solid angle in closed form, ``Ω = Σ ± atan2(a b, √(1 + a² + b²))`` over its
+  corners [1], so a constant map is exact to rounding.  The six faces are the canonical face
+  under the signed permutations M_f of the face table, so only one face's ``T`` is computed and
+  ``L = Σ_f B(M_f) Σ_texels T · L_f`` with the exact band matrices ``Y_l(M d) = B_l(M) Y_l(d)``
+  (:func:`shbake.project.band_matrices`).
+* angular map [2], ``θ = π r``: ``dω = π sin(π r)/r du dv``; nodes outside the disc have no
+  weight, and pixels whose centre is outside it are ignored.
+
+The integrand is smooth on a texel (Y_l varies on a scale of 1/l), so the rule converges
+exponentially in q; :func:`nodes_per_texel` picks q from the texel size and l_max (fitted: the
+table agrees with a 30-node rule to 1e-11).  ``tests/test_layouts.py`` checks the projection
+against a dense reference that evaluates all six faces directly in another parametrization.
+At the rim of an angular map the integrand has a kink, so there the rule converges slowly:
+about 1e-5 of |L00| at n = 16 and 4e-7 at n = 64 (against a rule with twice the nodes).
+
+References
+----------
+[1] R. Driscoll, "Cubemap texel solid angle" (2012): ∫∫ (1 + x² + y²)^(-3/2) dx dy
+    = atan2(x y, √(1 + x² + y²)), the closed form used in ``conventions.cube_texel_solid_angles``.
+[2] P. Debevec, Light Probe Image Gallery, angular map format.
+[3] R. Green, Spherical Harmonic Lighting: The Gritty Details, GDC 2003 (the basis, §"SH
+    projection" as a sum over texels weighted by their solid angle).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+
+from . import backend
+from . import conventions as cv
+from .basis import sh_eval
+
+#: Largest cached canonical-face table (bytes); bigger ones are recomputed per call.
+CACHE_BYTES = 256 << 20
+#: Float64 values per kernel launch (bounds memory: one array per coefficient).
+_VALUES_PER_LAUNCH = 1 << 22
+
+
+def nodes_per_texel(n: int, l_max: int) -> int:
+    """q for an n×n face or angular map at l_max: ``ceil(2.5 + 0.9 (l_max + 8) h)``, h = 2/n the
+    texel width, at most 32.  Fitted so that the canonical face's table agrees with a 30-node
+    rule to 1e-11 for n = 1..256 and l_max = 2..16 (the integrand's nearest complex
+    singularities shrink the rule's convergence radius as texels grow and as l grows)."""
+    return min(32, math.ceil(2.5 + 0.9 * (l_max + 8) * (2.0 / n)))
+
+
+@backend.serialized
+def _integrate(kind: str, n: int, l_max: int, q: int, row0: int, rows: int, cols: int) -> tuple:
+    """(T, Σw): T (N, rows, cols) the basis integrated over the texels in rows row0.. and
+    columns 0..cols-1 of the canonical cube face (kind "cube") or of an angular map
+    ("angular"), and the node weights' sums (rows, cols).  One Dr.Jit Float64 kernel; the
+    per-texel sums are block sums (no atomics: deterministic)."""
+    t = backend.arrays()
+    import drjit as dr
+
+    xs, ws = np.polynomial.legendre.leggauss(q)
+    xs, ws = (xs + 1.0) / 2.0, ws / 2.0  # on [0, 1]
+    qq = q * q
+    idx = dr.arange(t.UInt32, rows * cols * qq)
+    node = idx % qq
+    texel = idx // qq
+    col = texel % dr.opaque(t.UInt32, cols)
+    row = dr.opaque(t.UInt32, row0) + texel // dr.opaque(t.UInt32, cols)
+    gx, gw = t.Float64(xs), t.Float64(ws)
+    ka, kb = node % q, node // q
+    h = 2.0 / n
+    a = -1.0 + (t.Float64(col) + dr.gather(t.Float64, gx, ka)) * h  # sc, or u
+    b = -1.0 + (t.Float64(row) + dr.gather(t.Float64, gx, kb)) * h  # tc, or -v
+    w = dr.gather(t.Float64, gw, ka) * dr.gather(t.Float64, gw, kb) * (h * h)
+    if kind == "cube":
+        inv = dr.rsqrt(1.0 + a * a + b * b)
+        x, y, z = a * inv, b * inv, inv
+        w = w * inv * inv * inv
+    else:
+        u, v = a, -b
+        r = dr.sqrt(u * u + v * v)
+        s, c = dr.sincos(math.pi * dr.minimum(r, 1.0))
+        k = dr.select(r > 0, s / dr.maximum(r, 1e-300), math.pi)
+        x, y, z = u * k, v * k, c
+        w = dr.select(r <= 1.0, w * (math.pi * k), 0.0)
+    ys = sh_eval(x, y, z, l_max)
+    sums = [dr.block_sum(w * yk, qq, mode="evaluated") for yk in ys]
+    wsum = dr.block_sum(w, qq, mode="evaluated")
+    dr.eval(*sums, wsum)
+    table = np.stack([np.asarray(v, dtype=np.float64) for v in sums]).reshape(-1, rows, cols)
+    return table, np.asarray(wsum, dtype=np.float64).reshape(rows, cols)
+
+
+@functools.lru_cache(maxsize=None)
+def _mirror_signs(l_max: int) -> tuple:
+    """Per-index signs of Y_k under x → -x and under y → -y (diagonal band matrices)."""
+    from .project import band_matrices
+
+    out = []
+    for axis in (0, 1):
+        m = np.eye(3)
+        m[axis, axis] = -1.0
+        out.append(np.concatenate([np.diag(b) for b in band_matrices(m, l_max)]))
+    return tuple(out)
+
+
+def _table_rows(kind: str, n: int, l_max: int):
+    """Yield (row indices, T (N, len(rows), n)) covering the whole n×n table.
+
+    Only the top-left quadrant is integrated: mirroring a column (sc or u → -sc) is x → -x and
+    mirroring a row is y → -y, both of which only flip the signs of some Y_k."""
+    q = nodes_per_texel(n, l_max)
+    half = (n + 1) // 2
+    per = max(1, _VALUES_PER_LAUNCH // (cv.n_coeffs(l_max) * half * q * q))
+    sx, sy = _mirror_signs(l_max)
+    omega = cv.cube_texel_solid_angles(n) if kind == "cube" else None
+    if kind == "angular":
+        u, v = cv.angular_pixel_uv(n)
+        outside = np.hypot(u[None, :], v[:, None]) > 1.0  # [row, column]
+    mirror_cols = n - 1 - np.arange(half, n)
+    for r0 in range(0, half, per):
+        rows = min(per, half - r0)
+        table, wsum = _integrate(kind, n, l_max, q, r0, rows, half)
+        if kind == "cube":  # node weights scaled to the closed-form solid angle of each texel
+            table *= (omega[r0:r0 + rows, :half] / wsum)[None]
+        else:
+            table[:, outside[r0:r0 + rows, :half]] = 0.0
+        top = np.concatenate([table, table[:, :, mirror_cols] * sx[:, None, None]], axis=2)
+        idx = np.arange(r0, r0 + rows)
+        yield idx, top
+        low = idx < n - half  # rows with a mirror image in the bottom half
+        if low.any():
+            yield n - 1 - idx[low], top[:, low] * sy[:, None, None]
+
+
+@functools.lru_cache(maxsize=4)
+def _cached_table(kind: str, n: int, l_max: int) -> np.ndarray:
+    out = np.empty((cv.n_coeffs(l_max), n, n))
+    for rows, t in _table_rows(kind, n, l_max):
+        out[:, rows] = t
+    return out
+
+
+def _tables(kind: str, n: int, l_max: int):
+    """(row indices, T) blocks: from the cache when the table is small enough."""
+    if cv.n_coeffs(l_max) * n * n * 8 <= CACHE_BYTES:
+        yield np.arange(n), _cached_table(kind, n, l_max)
+    else:
+        yield from _table_rows(kind, n, l_max)
+
+
+def texel_integrals(kind: str, n: int, l_max: int) -> np.ndarray:
+    """The whole table T (N, n, n): ∫ Y_k dω over each texel of the canonical cube face
+    (``kind="cube"``, d = (sc, tc, 1)/ρ) or of an n×n angular map (``"angular"``)."""
+    if kind not in ("cube", "angular"):
+        raise ValueError(f"texel_integrals(): kind must be cube or angular, got {kind!r}")
+    return _cached_table(kind, n, l_max).copy()
+
+
+def project_cube(faces: np.ndarray, l_max: int) -> np.ndarray:
+    """World-frame radiance coefficients (N, 3) float64 of a cube map (6, n, n, 3), faces in
+    the order +X, -X, +Y, -Y, +Z, -Z of :mod:`shbake.conventions`."""
+    from .project import band_matrices
+
+    f = np.asarray(faces)
+    if f.ndim != 4 or f.shape[0] != 6 or f.shape[1] != f.shape[2] or f.shape[3] != 3:
+        raise ValueError(f"project_cube(): faces must have shape (6, n, n, 3), got {f.shape}")
+    n = f.shape[1]
+    per_face = np.zeros((cv.n_coeffs(l_max), 6, 3))
+    for rows, table in _tables("cube", n, l_max):
+        block = f[:, rows].reshape(6, -1, 3).astype(np.float64)
+        per_face += np.tensordot(table.reshape(len(table), -1), block, axes=([1], [1]))
+    out = np.zeros((cv.n_coeffs(l_max), 3))
+    for face in range(6):
+        for l, b in enumerate(band_matrices(cv.cube_face_matrix(face), l_max)):
+            sl = slice(l * l, (l + 1) ** 2)
+            out[sl] += b @ per_face[sl, face]
+    return out
+
+
+def project_angular(image: np.ndarray, l_max: int) -> np.ndarray:
+    """World-frame radiance coefficients (N, 3) float64 of an angular map (n, n, 3)."""
+    img = np.asarray(image)
+    if img.ndim != 3 or img.shape[0] != img.shape[1] or img.shape[2] != 3:
+        raise ValueError(f"project_angular(): image must have shape (n, n, 3), got {img.shape}")
+    out = np.zeros((cv.n_coeffs(l_max), 3))
+    for rows, table in _tables("angular", img.shape[0], l_max):
+        block = img[rows].reshape(-1, 3).astype(np.float64)
+        out += table.reshape(len(table), -1) @ block
+    return out
