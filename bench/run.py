@@ -117,6 +117,18 @@ def main(argv=None) -> int:
         row(f"bake() of a ZIP {2 * big}x{big} EXR, in process", t_bake, "decoding it alone",
             t_dec, "ratio >= 1/1.5 = 0.67 means bake <= 1.5x decode (issue 2)")
 
+        # the same lighting as a cube map (hcross, faces of about the same texel count)
+        from shbake import layouts
+
+        n_face = 256 if args.quick else 512
+        small = make_map(512, rng)  # upsampled (1 sample a texel): quick to make
+        cross = layouts.resample(layouts.from_image(small, "latlong"), "hcross", n_face)
+        cpath = write_zip(os.path.join(tmp, "cross.exr"), cross)
+        t_cube = timed(lambda: shbake.bake(cpath, l_max=2), reps)
+        row(f"bake() of a ZIP hcross EXR, 6x{n_face}^2 faces, in process", t_cube,
+            "decoding it alone", timed(lambda: decode_only(cpath), reps),
+            "exact per-texel projection to l_high 8 (the texel table is cached after the warm-up)")
+
         cli = [sys.executable, os.path.join(ROOT, "cli.py"), "bake", path, "-q",
                "-o", os.path.join(tmp, "out.json")]
         dec = [sys.executable, "-c", f"import OpenEXR; OpenEXR.File({path!r}).channels()"]

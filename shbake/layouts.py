@@ -20,8 +20,9 @@ row first.
 
 Converting (:func:`convert`) samples the source's radiance function with bilinear filtering
 (lat-long: Mitsuba's interpolant; cube: within each face, clamped at its edges; angular: pixels
-outside the circle have no weight) at k×k points in every target texel, k = ⌈√(source
-pixels / target pixels)⌉ (1..8), and averages them.
+outside the circle have no weight).  When the target has fewer pixels than the source, every
+target texel averages k×k samples, k = ⌈2√(source pixels / target pixels)⌉ (at most 16: the
+factor 2 covers the lat-long's denser texels near its poles); otherwise k = 1.
 """
 
 from __future__ import annotations
@@ -321,7 +322,8 @@ def resample(env, layout: str, size: int | None = None) -> np.ndarray:
         raise ValueError(f"convert: size {size} is too small for {layout}")
     cube = layout in CUBE_LAYOUTS
     shape = (6 * size, size) if cube else (size, 2 * size) if layout == "latlong" else (size, size)
-    k = int(min(8, max(1, math.ceil(math.sqrt(env.image[..., 0].size / (shape[0] * shape[1]))))))
+    ratio = env.image[..., 0].size / (shape[0] * shape[1])
+    k = 1 if ratio <= 1 else int(min(16, math.ceil(2 * math.sqrt(ratio))))
     out = np.zeros(shape + (3,))
     per = max(1, (1 << 20) // (shape[1] * k * k))
     for r0 in range(0, shape[0], per):

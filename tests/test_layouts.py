@@ -272,3 +272,20 @@ def test_layout_errors_are_one_line(tmp_path):
     cross = write_exr(tmp_path / "x.exr", {"RGB": np.ones((6, 8, 3), np.float32)})
     r = run_cli("bake", cross, "-o", tmp_path / "x.json")
     assert r.returncode == 0 and "layout hcross (auto)" in r.stderr
+
+
+def test_convert_supersamples_when_shrinking_and_writes_atomically(tmp_path):
+    """Columns alternating 0 and 2 (period 2 texels) shrunk to 8-px faces: supersampling
+    (16×16 here) averages them to 1 within 0.05 (measured 0.03; point samples are 0..2).  A missing output
+    folder is one error line and no file; --to faces leaves six faces and nothing else."""
+    img = np.zeros((256, 512, 3), np.float32)
+    img[:, ::2] = 2.0
+    src = write_exr(tmp_path / "stripes.exr", {"RGB": img})
+    env = layouts.read(src)
+    cross = layouts.resample(env, "hcross", 8)
+    faces = layouts.faces_from_cross(cross, "hcross")
+    assert abs(faces.mean() - 1) < 0.01 and np.abs(faces - 1).max() < 0.05
+    r = run_cli("convert", src, "--to", "hcross", "-o", tmp_path / "nope" / "x.exr")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and not (tmp_path / "nope").exists()
+    r = run_cli("convert", src, "--to", "faces", "-o", tmp_path / "f", "--size", "4", "-q")
+    assert r.returncode == 0 and sorted(os.listdir(tmp_path / "f")) == sorted(f"{f}.exr" for f in cv.CUBE_FILES)
