@@ -39,6 +39,7 @@ import time
 import numpy as np
 
 from .bake import bake, load
+from .errors import InputError
 from .render import DEFAULT_SCENE, load_scene, render_aov, render_passes
 from .window import high_order, window_cost
 
@@ -68,6 +69,10 @@ def compare(source=None, scene=DEFAULT_SCENE, l_max: int = 2, spp: int = 256, si
     timings = {}
     t0 = time.perf_counter()
     env = load(source)
+    if env.source.get("layout", "latlong") != "latlong":
+        where = env.source.get("path", "input")
+        raise InputError(f"{where}: compare renders with Mitsuba's envmap, which is lat-long; this "
+                         f"is a {env.source['layout']} map (shbake convert {where} --to latlong)")
     high = bake(env, l_max=high_order(l_max))
     sh = high.truncated(l_max)  # a lower l_max is an exact prefix of a higher one
     timings["projection_s"] = time.perf_counter() - t0

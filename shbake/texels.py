@@ -114,7 +114,7 @@ def _mirror_signs(l_max: int) -> tuple:
 
 
 def _table_rows(kind: str, n: int, l_max: int):
-    """Yield (row indices, T (N, len(rows), n)) covering the whole n×n table.
+    """Yield (row slice, T (N, rows, n)) blocks covering the whole n×n table.
 
     Only the top-left quadrant is integrated: mirroring a column (sc or u → -sc) is x → -x and
     mirroring a row is y → -y, both of which only flip the signs of some Y_k."""
@@ -126,7 +126,6 @@ def _table_rows(kind: str, n: int, l_max: int):
     if kind == "angular":
         u, v = cv.angular_pixel_uv(n)
         outside = np.hypot(u[None, :], v[:, None]) > 1.0  # [row, column]
-    mirror_cols = n - 1 - np.arange(half, n)
     for r0 in range(0, half, per):
         rows = min(per, half - r0)
         table, wsum = _integrate(kind, n, l_max, q, r0, rows, half)
@@ -134,12 +133,12 @@ def _table_rows(kind: str, n: int, l_max: int):
             table *= (omega[r0:r0 + rows, :half] / wsum)[None]
         else:
             table[:, outside[r0:r0 + rows, :half]] = 0.0
-        top = np.concatenate([table, table[:, :, mirror_cols] * sx[:, None, None]], axis=2)
-        idx = np.arange(r0, r0 + rows)
-        yield idx, top
-        low = idx < n - half  # rows with a mirror image in the bottom half
-        if low.any():
-            yield n - 1 - idx[low], top[:, low] * sy[:, None, None]
+        right = table[:, :, :n - half][:, :, ::-1] * sx[:, None, None]  # columns n-1-i
+        top = np.concatenate([table, right], axis=2)
+        yield slice(r0, r0 + rows), top
+        low = min(rows, n - half - r0)  # rows of this block with a mirror image below
+        if low > 0:
+            yield slice(n - r0 - low, n - r0), top[:, :low][:, ::-1] * sy[:, None, None]
 
 
 @functools.lru_cache(maxsize=4)
@@ -151,9 +150,9 @@ def _cached_table(kind: str, n: int, l_max: int) -> np.ndarray:
 
 
 def _tables(kind: str, n: int, l_max: int):
-    """(row indices, T) blocks: from the cache when the table is small enough."""
+    """(row slice, T) blocks: from the cache when the table is small enough."""
     if cv.n_coeffs(l_max) * n * n * 8 <= CACHE_BYTES:
-        yield np.arange(n), _cached_table(kind, n, l_max)
+        yield slice(0, n), _cached_table(kind, n, l_max)
     else:
         yield from _table_rows(kind, n, l_max)
 

@@ -289,3 +289,20 @@ def test_convert_supersamples_when_shrinking_and_writes_atomically(tmp_path):
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and not (tmp_path / "nope").exists()
     r = run_cli("convert", src, "--to", "faces", "-o", tmp_path / "f", "--size", "4", "-q")
     assert r.returncode == 0 and sorted(os.listdir(tmp_path / "f")) == sorted(f"{f}.exr" for f in cv.CUBE_FILES)
+
+
+def test_batch_of_crosses_and_compare_refuses_them(tmp_path):
+    """Several crosses bake in one batch (layout auto per file); compare, which renders with
+    Mitsuba's lat-long envmap, refuses a cross with the conversion to run."""
+    env = layouts.from_image(sun_map(32), "latlong")
+    paths = []
+    for k, to in enumerate(("hcross", "vcross")):
+        paths.append(write_exr(tmp_path / f"c{k}.exr", {"RGB": layouts.resample(env, to, 16)}))
+    r = run_cli("bake", *paths, "-o", tmp_path / "out", "--jobs", "2")
+    assert r.returncode == 0 and "2 maps: 2 baked, 0 failed" in r.stdout, r.stderr
+    a, b = (shbake.read_json(tmp_path / "out" / f"c{k}.json") for k in (0, 1))
+    assert a.source["layout"] == "hcross" and b.source["layout"] == "vcross"
+    assert np.abs(a.radiance - b.radiance).max() < 1e-6 * np.abs(a.radiance[0]).max()
+    r = run_cli("compare", paths[0], "-o", tmp_path / "rep")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
+    assert "compare renders with Mitsuba's envmap, which is lat-long; this is a hcross map" in r.stderr
