@@ -379,12 +379,14 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
 
-    b = sub.add_parser("bake", help="project a lat-long EXR (or the default sky) onto SH",
-                       description="Project a lat-long EXR map, read as Mitsuba's envmap reads "
-                                   "it, onto real SH exactly. Without INPUT: the built-in "
-                                   "default sky (Mitsuba's sunsky).")
-    b.add_argument("input", nargs="*", help="lat-long EXR (2:1); omit for the default sky; "
-                                            "several: one JSON each in the -o folder")
+    b = sub.add_parser("bake", help="project an EXR environment (or the default sky) onto SH",
+                       description="Project an EXR environment onto real SH exactly: a lat-long "
+                                   "map read as Mitsuba's envmap reads it, a cube map (cross or "
+                                   "six faces) or an angular map, texel by texel. Without INPUT: "
+                                   "the built-in default sky (Mitsuba's sunsky).")
+    b.add_argument("input", nargs="*", help="EXR (2:1 lat-long, 4:3/3:4 cross, or see --layout); "
+                                            "omit for the default sky; several: one JSON each "
+                                            "in the -o folder; six with --layout faces")
     b.add_argument("-o", "--output", help="write the coefficients as JSON (shbake.sh/1) here "
                                           "(a folder for several inputs); without it, print a table")
     b.add_argument("--jobs", type=int, default=1, metavar="N",

@@ -306,3 +306,20 @@ def test_batch_of_crosses_and_compare_refuses_them(tmp_path):
     r = run_cli("compare", paths[0], "-o", tmp_path / "rep")
     assert r.returncode == 2 and r.stderr.count("\n") == 1
     assert "compare renders with Mitsuba's envmap, which is lat-long; this is a hcross map" in r.stderr
+
+
+def test_convert_from_faces_round_trip(tmp_path):
+    """faces → hcross → faces through the command line returns the same texels (a cube to a
+    cube of the same size samples every texel at its centre)."""
+    env = layouts.from_image(sun_map(32), "latlong")
+    faces = layouts.resample(env, "faces", 8)
+    paths = [write_exr(tmp_path / f"{n}.exr", {"RGB": f}) for n, f in zip(cv.CUBE_FILES, faces)]
+    r = run_cli("convert", *paths, "--layout", "faces", "--to", "hcross", "-o", tmp_path / "x.exr", "-q")
+    assert r.returncode == 0, r.stderr
+    r = run_cli("convert", tmp_path / "x.exr", "--to", "faces", "-o", tmp_path / "back", "-q")
+    assert r.returncode == 0, r.stderr
+    back = np.stack([shbake.read_exr(tmp_path / "back" / f"{n}.exr", any_aspect=True).image
+                     for n in cv.CUBE_FILES])
+    assert np.allclose(back, faces, rtol=1e-6, atol=1e-7)
+    r = run_cli("convert", *paths[:2], "--to", "hcross", "-o", tmp_path / "y.exr")
+    assert r.returncode == 2 and "convert takes one input (six with --layout faces)" in r.stderr
