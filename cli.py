@@ -155,6 +155,8 @@ def cmd_bake(args) -> int:
     faces = args.layout == "faces"
     if faces and len(args.input) != 6:
         args.parser.error(f"--layout faces takes 6 inputs (+X -X +Y -Y +Z -Z), got {len(args.input)}")
+    if faces and (args.jobs != 1 or args.scheduler):
+        args.parser.error("--layout faces bakes one map; --jobs and --scheduler are for several maps")
     if (len(args.input) > 1 and not faces) or args.jobs != 1 or args.scheduler:
         return cmd_bake_many(args)
     args.input = args.input if faces else args.input[0] if args.input else None

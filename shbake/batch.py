@@ -28,6 +28,7 @@ class Outcome:
     min_irradiance: tuple = ()
     truncation_rel_rmse: float | None = None
     seconds: float = 0.0
+    layout: str = ""
 
 
 def output_paths(paths, out_dir) -> list:
@@ -65,7 +66,7 @@ def bake_file(path: str, output: str, options: dict) -> Outcome:
     return Outcome(path=path, output=output, ok=True, l_max=sh.l_max,
                    min_irradiance=tuple(d.get("min_irradiance", ())),
                    truncation_rel_rmse=d.get("truncation_rel_rmse"),
-                   seconds=time.perf_counter() - t0)
+                   seconds=time.perf_counter() - t0, layout=dict(sh.source).get("layout", ""))
 
 
 def _init_worker(variant: str, threads: int) -> None:
@@ -177,13 +178,15 @@ def _on_dask(paths, outs, options, scheduler, done) -> list:
 
 def summary(results) -> str:
     """The table printed after a batch."""
-    rows = [f"{'file':<40} {'status':<7} {'l_max':>5} {'min E (G)':>12} {'trunc.':>8} {'time':>7}"]
+    rows = [f"{'file':<40} {'status':<7} {'layout':<8} {'l_max':>5} {'min E (G)':>12} {'trunc.':>8} "
+            f"{'time':>7}"]
     for r in results:
         name = r.path if len(r.path) <= 40 else "…" + r.path[-39:]
         if r.ok:
             e = f"{r.min_irradiance[1]:.4g}" if len(r.min_irradiance) > 1 else "-"
             t = f"{100 * r.truncation_rel_rmse:.2f}%" if r.truncation_rel_rmse is not None else "-"
-            rows.append(f"{name:<40} {'ok':<7} {r.l_max:>5} {e:>12} {t:>8} {r.seconds:>6.2f}s")
+            rows.append(f"{name:<40} {'ok':<7} {r.layout:<8} {r.l_max:>5} {e:>12} {t:>8} "
+                        f"{r.seconds:>6.2f}s")
         else:
             rows.append(f"{name:<40} {'FAILED':<7} {r.error}")
     ok = sum(r.ok for r in results)

@@ -137,6 +137,8 @@ def read(paths, layout: str = "auto", layer: str | None = None, max_pixels: int 
          flip: bool = False, keep_header: bool = False):
     """A LatLong, CubeMap or AngularMap from one EXR path (six for ``layout="faces"``)."""
     paths = [os.fspath(p) for p in ([paths] if isinstance(paths, (str, os.PathLike)) else paths)]
+    if not paths:
+        raise InputError("no input file")
     if layout not in ("auto",) + LAYOUTS:
         raise ValueError(f"layout must be one of auto, {', '.join(LAYOUTS)}, got {layout!r}")
     if layout == "faces":

@@ -265,6 +265,10 @@ def test_layout_errors_are_one_line(tmp_path):
     assert r.returncode == 2 and "a vcross is 3N x 4N pixels (N the face size), got 10x9" in r.stderr
     r = run_cli("bake", sq, sq, "--layout", "faces", "-o", tmp_path / "o.json")
     assert r.returncode == 2 and "--layout faces takes 6 inputs" in r.stderr
+    r = run_cli("bake", *[sq] * 6, "--layout", "faces", "--jobs", "2", "-o", tmp_path / "o.json")
+    assert r.returncode == 2 and "--layout faces bakes one map" in r.stderr
+    with pytest.raises(shbake.InputError, match="no input file"):
+        shbake.bake([])
     assert not (tmp_path / "o.json").exists()
     r = run_cli("bake", sq, "--layout", "angular", "-o", tmp_path / "a.json")
     assert r.returncode == 0 and "wrote" in r.stderr and "(auto)" not in r.stderr  # chosen, not guessed
@@ -300,6 +304,7 @@ def test_batch_of_crosses_and_compare_refuses_them(tmp_path):
         paths.append(write_exr(tmp_path / f"c{k}.exr", {"RGB": layouts.resample(env, to, 16)}))
     r = run_cli("bake", *paths, "-o", tmp_path / "out", "--jobs", "2")
     assert r.returncode == 0 and "2 maps: 2 baked, 0 failed" in r.stdout, r.stderr
+    assert [ln.split()[2] for ln in r.stdout.splitlines()[1:3]] == ["hcross", "vcross"]
     a, b = (shbake.read_json(tmp_path / "out" / f"c{k}.json") for k in (0, 1))
     assert a.source["layout"] == "hcross" and b.source["layout"] == "vcross"
     assert np.abs(a.radiance - b.radiance).max() < 1e-6 * np.abs(a.radiance[0]).max()
