@@ -78,6 +78,32 @@ def test_crosses_fold_into_a_cube_without_seams(layout):
     assert pairs == 2 * 6 * n * (n - 1) + (5 if layout == "hcross" else 5) * n
 
 
+# The cross layouts, written out literally: face → (column, row) in faces, and whether the
+# face is stored rotated by 180°.
+CROSS_CELLS = {
+    "hcross": {"+Y": (1, 0, False), "-X": (0, 1, False), "+Z": (1, 1, False), "+X": (2, 1, False),
+               "-Z": (3, 1, False), "-Y": (1, 2, False)},
+    "vcross": {"+Y": (1, 0, False), "-X": (0, 1, False), "+Z": (1, 1, False), "+X": (2, 1, False),
+               "-Y": (1, 2, False), "-Z": (1, 3, True)},
+}
+
+
+@pytest.mark.parametrize("layout", ["hcross", "vcross"])
+@pytest.mark.parametrize("face", cv.CUBE_FACES)
+def test_cross_cells_pinned_by_a_single_bright_pixel(layout, face):
+    """A bright pixel in each cell of a cross image bakes to the direction of the face texel the
+    literal layout puts there (a rotated cell reverses both its rows and its columns)."""
+    n, c, r = 8, 1, 6  # pixel within the cell
+    col, row, rotated = CROSS_CELLS[layout][face]
+    w, h = (4 * n, 3 * n) if layout == "hcross" else (3 * n, 4 * n)
+    img = np.zeros((h, w, 3), np.float32)
+    img[row * n + r, col * n + c] = 1000.0
+    i, j = (n - 1 - c, n - 1 - r) if rotated else (c, r)
+    want = _unit(GL_TABLE[face]((2 * i + 1) / n - 1, (2 * j + 1) / n - 1))
+    got = _l1_direction(shbake.bake(img, l_max=1, diagnostics=False).radiance)
+    assert np.degrees(np.arccos(np.clip(got @ want, -1, 1))) < 0.5
+
+
 def test_texel_solid_angles_closed_form():
     for n in (1, 3, 16):
         om = cv.cube_texel_solid_angles(n)
