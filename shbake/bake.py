@@ -34,7 +34,7 @@ def load(source, layer: str | None = None, max_pixels: int | None = None, layout
 
         return default_sky()
     if isinstance(source, (LatLong, layouts.CubeMap, layouts.AngularMap)):
-        return layouts._finish(source, flip)
+        return layouts.flipped(source, flip)
     if isinstance(source, (str, os.PathLike)) or (
             isinstance(source, (list, tuple)) and all(isinstance(p, (str, os.PathLike)) for p in source)):
         return layouts.read(source, layout, layer=layer, max_pixels=max_pixels, flip=flip)
@@ -48,7 +48,7 @@ def load(source, layer: str | None = None, max_pixels: int | None = None, layout
             else:
                 return from_array(arr)  # its error message
         env = from_array(arr) if layout == "latlong" else layouts.from_image(arr, layout)
-        return layouts._finish(env, flip)
+        return layouts.flipped(env, flip)
     raise TypeError(f"bake(): source must be a path, an (H, W, 3) array or None, "
                     f"got {type(source).__name__}")
 

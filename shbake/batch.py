@@ -126,7 +126,6 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
         return results
     import concurrent.futures as cf
     import multiprocessing
-
     import sys
 
     ctx = multiprocessing.get_context(start_method())

@@ -236,7 +236,7 @@ def read_exr(path, any_aspect: bool = False, layer: str | None = None,
                          f"lat-long files")
 
     header, _ = decode(header_only=True)
-    _check_header(path, header, any_aspect or size_check is not None, layer, limit, size_check)
+    _check_header(path, header, any_aspect, layer, limit, size_check)
     header, channels = decode(header_only=False)
     pixels, used = _channels_to_rgb(path, channels, layer)
     src = {"path": path, "channels": used, "pixel_type": str(pixels.dtype),

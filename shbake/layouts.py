@@ -152,7 +152,7 @@ def read(paths, layout: str = "auto", layer: str | None = None, max_pixels: int 
                              f"({', '.join(f'{s[1]}x{s[0]}' for s in (m.image.shape for m in maps))})")
         src = dict(maps[0].source, path=paths[0], faces=paths, layout="faces")
         faces = np.stack([m.image for m in maps])
-        return _finish(CubeMap(image=faces, source=src), flip)
+        return flipped(CubeMap(image=faces, source=src), flip)
     if len(paths) != 1:
         raise InputError(f"{paths[0]}: {len(paths)} files for one {layout} map")
     path, chosen = paths[0], {}
@@ -166,7 +166,7 @@ def read(paths, layout: str = "auto", layer: str | None = None, max_pixels: int 
     src = dict(env.source, layout=chosen["layout"])
     if layout == "auto":
         src["layout_chosen"] = "auto"
-    return _finish(from_image(env.image, chosen["layout"], src), flip)
+    return flipped(from_image(env.image, chosen["layout"], src), flip)
 
 
 def from_image(image: np.ndarray, layout: str, source: dict | None = None):
@@ -188,7 +188,8 @@ def from_image(image: np.ndarray, layout: str, source: dict | None = None):
     return AngularMap(image=np.where(out[..., None], np.float32(0), img), source=src)
 
 
-def _finish(env, flip: bool):
+def flipped(env, flip: bool):
+    """``env`` with its cube faces read bottom row first when ``flip`` (cube layouts only)."""
     if not flip:
         return env
     if not isinstance(env, CubeMap):
@@ -214,14 +215,9 @@ def project(env, l_max: int) -> np.ndarray:
 
 def mirror(coeffs: np.ndarray, axis: str) -> np.ndarray:
     """Coefficients of the lighting reflected in ``axis`` (x → -x etc.): L'(d) = L(M d)."""
-    from .project import band_matrices
+    from .project import mirror_signs
 
-    if axis not in ("x", "y", "z"):
-        raise ValueError(f"mirror must be x, y or z, got {axis!r}")
-    m = np.diag([-1.0 if a == axis else 1.0 for a in "xyz"])
-    l_max = math.isqrt(coeffs.shape[0]) - 1
-    signs = np.concatenate([np.diag(b) for b in band_matrices(m, l_max)])
-    return coeffs * signs[:, None]
+    return coeffs * mirror_signs(axis, math.isqrt(coeffs.shape[0]) - 1)[:, None]
 
 
 # ----------------------------------------------------------------------------------------------

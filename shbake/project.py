@@ -206,6 +206,18 @@ def band_matrices(matrix: np.ndarray, l_max: int) -> list:
     return [b.copy() for b in _band_matrices(l_max, key)]
 
 
+@functools.lru_cache(maxsize=None)
+def mirror_signs(axis: str, l_max: int) -> np.ndarray:
+    """Per-index signs s_k with ``Y_k(M d) = s_k Y_k(d)`` for the reflection M of one axis
+    ("x": x → -x, ...): its band matrices are diagonal."""
+    if axis not in ("x", "y", "z"):
+        raise ValueError(f"mirror must be x, y or z, got {axis!r}")
+    m = np.diag([-1.0 if a == axis else 1.0 for a in "xyz"])
+    signs = np.concatenate([np.diag(b) for b in band_matrices(m, l_max)])
+    signs.setflags(write=False)
+    return signs
+
+
 def native_to_world(coeffs: np.ndarray, l_max: int) -> np.ndarray:
     """World-frame coefficients from native-frame ones.
 

@@ -100,19 +100,6 @@ def _integrate(kind: str, n: int, l_max: int, q: int, row0: int, rows: int, cols
     return table, np.asarray(wsum, dtype=np.float64).reshape(rows, cols)
 
 
-@functools.lru_cache(maxsize=None)
-def _mirror_signs(l_max: int) -> tuple:
-    """Per-index signs of Y_k under x → -x and under y → -y (diagonal band matrices)."""
-    from .project import band_matrices
-
-    out = []
-    for axis in (0, 1):
-        m = np.eye(3)
-        m[axis, axis] = -1.0
-        out.append(np.concatenate([np.diag(b) for b in band_matrices(m, l_max)]))
-    return tuple(out)
-
-
 def _table_rows(kind: str, n: int, l_max: int):
     """Yield (row slice, T (N, rows, n)) blocks covering the whole n×n table.
 
@@ -121,7 +108,9 @@ def _table_rows(kind: str, n: int, l_max: int):
     q = nodes_per_texel(n, l_max)
     half = (n + 1) // 2
     per = max(1, _VALUES_PER_LAUNCH // (cv.n_coeffs(l_max) * half * q * q))
-    sx, sy = _mirror_signs(l_max)
+    from .project import mirror_signs
+
+    sx, sy = mirror_signs("x", l_max), mirror_signs("y", l_max)
     omega = cv.cube_texel_solid_angles(n) if kind == "cube" else None
     if kind == "angular":
         u, v = cv.angular_pixel_uv(n)
