@@ -66,10 +66,6 @@ class AngularMap:
         return self.image.shape[0]
 
 
-def layout_of(env) -> str:
-    return "cube" if isinstance(env, CubeMap) else "angular" if isinstance(env, AngularMap) else "latlong"
-
-
 # ----------------------------------------------------------------------------------------------
 # Sizes and detection
 # ----------------------------------------------------------------------------------------------
@@ -144,12 +140,17 @@ def read(paths, layout: str = "auto", layer: str | None = None, max_pixels: int 
     if layout == "faces":
         if len(paths) != 6:
             raise InputError(f"--layout faces takes 6 files (+X -X +Y -Y +Z -Z), got {len(paths)}")
+        first = {}
+
+        def face_check(w, h, p):  # from each header, before its pixels are decoded
+            check_size("faces", w, h, p)
+            fw, fh = first.setdefault("size", (w, h))
+            if (w, h) != (fw, fh):
+                raise InputError(f"{p}: {w}x{h}, but {paths[0]} is {fw}x{fh}: the six faces must "
+                                 f"be one size")
+
         maps = [read_exr(p, layer=layer, max_pixels_=max_pixels, keep_header=keep_header,
-                         size_check=lambda w, h, p=p: check_size("faces", w, h, p)) for p in paths]
-        sizes = {m.image.shape for m in maps}
-        if len(sizes) > 1:
-            raise InputError(f"{paths[0]}: the six faces differ in size "
-                             f"({', '.join(f'{s[1]}x{s[0]}' for s in (m.image.shape for m in maps))})")
+                         size_check=lambda w, h, p=p: face_check(w, h, p)) for p in paths]
         src = dict(maps[0].source, path=paths[0], faces=paths, layout="faces")
         faces = np.stack([m.image for m in maps])
         return flipped(CubeMap(image=faces, source=src), flip)
@@ -182,7 +183,8 @@ def from_image(image: np.ndarray, layout: str, source: dict | None = None):
     if layout == "latlong":
         return LatLong(image=img, source=src)
     if layout in cv.CROSSES:
-        return CubeMap(image=faces_from_cross(img, layout), source=dict(src, face_size=img.shape[1] // cv.CROSSES[layout][0][0]))
+        n = img.shape[1] // cv.CROSSES[layout][0][0]
+        return CubeMap(image=faces_from_cross(img, layout), source=dict(src, face_size=n))
     out = outside_mask(img.shape[0])
     src["ignored_outside_circle"] = int(out.sum())
     return AngularMap(image=np.where(out[..., None], np.float32(0), img), source=src)

@@ -146,14 +146,6 @@ def _tables(kind: str, n: int, l_max: int):
         yield from _table_rows(kind, n, l_max)
 
 
-def texel_integrals(kind: str, n: int, l_max: int) -> np.ndarray:
-    """The whole table T (N, n, n): ∫ Y_k dω over each texel of the canonical cube face
-    (``kind="cube"``, d = (sc, tc, 1)/ρ) or of an n×n angular map (``"angular"``)."""
-    if kind not in ("cube", "angular"):
-        raise ValueError(f"texel_integrals(): kind must be cube or angular, got {kind!r}")
-    return _cached_table(kind, n, l_max).copy()
-
-
 def project_cube(faces: np.ndarray, l_max: int) -> np.ndarray:
     """World-frame radiance coefficients (N, 3) float64 of a cube map (6, n, n, 3), faces in
     the order +X, -X, +Y, -Y, +Z, -Z of :mod:`shbake.conventions`."""

@@ -295,6 +295,10 @@ def test_layout_errors_are_one_line(tmp_path):
     assert r.returncode == 2 and "--layout faces bakes one map" in r.stderr
     with pytest.raises(shbake.InputError, match="no input file"):
         shbake.bake([])
+    big = write_exr(tmp_path / "big.exr", {"RGB": np.ones((16, 16, 3), np.float32)})
+    r = run_cli("bake", *[sq] * 3, big, sq, sq, "--layout", "faces", "-o", tmp_path / "o.json")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
+    assert f"big.exr: 16x16, but {sq} is 8x8: the six faces must be one size" in r.stderr
     assert not (tmp_path / "o.json").exists()
     r = run_cli("bake", sq, "--layout", "angular", "-o", tmp_path / "a.json")
     assert r.returncode == 0 and "wrote" in r.stderr and "(auto)" not in r.stderr  # chosen, not guessed
