@@ -49,8 +49,8 @@ def load(source, layer: str | None = None, max_pixels: int | None = None, layout
                 return from_array(arr)  # its error message
         env = from_array(arr) if layout == "latlong" else layouts.from_image(arr, layout)
         return layouts.flipped(env, flip)
-    raise TypeError(f"bake(): source must be a path, an (H, W, 3) array or None, "
-                    f"got {type(source).__name__}")
+    raise TypeError(f"bake(): source must be a path (or six, for faces), an (H, W, 3) image, "
+                    f"(6, N, N, 3) faces, a decoded environment or None, got {type(source).__name__}")
 
 
 def _check_finite(env: LatLong, coeffs: np.ndarray) -> None:
