@@ -1,39 +1,59 @@
 """shbake: spherical-harmonic irradiance baking on Mitsuba 3 and Dr.Jit.
 
-Lighting goes in (lat-long EXR maps read exactly as Mitsuba's ``envmap`` reads them, cube
-maps as crosses or six faces, angular maps; :mod:`shbake.layouts`), SH
+Lighting goes in (environment maps in any registered layout, :mod:`shbake.layouts`, read from
+any registered image format, :mod:`shbake.images`, exactly as Mitsuba reads them), SH
 coefficients come out (real orthonormal basis with the Condon–Shortley phase, index l(l+1)+m,
 Mitsuba's y-up world frame; see :mod:`shbake.conventions`).
+
+The package face is lazy: ``import shbake`` loads nothing heavy, and each name below is
+imported from its home module on first use (so ``shbake --version`` starts fast).
 """
 
-__version__ = "0.1.0"
+from __future__ import annotations
 
-from .backend import BackendError, set_variant, variant  # noqa: E402
-from .bake import NegativePixelsWarning, bake, load  # noqa: E402
-from .basis import K, sh_eval, sh_eval_np  # noqa: E402
-from .conventions import (  # noqa: E402
-    dir_to_uv, latlong_directions, n_coeffs, sh_index, sh_lm, uv_to_dir)
-from .envmap import LatLong, read_exr, write_exr  # noqa: E402
-from .errors import InputError, OutputError  # noqa: E402
-from . import formats  # noqa: E402  (the JSON schema module)
-from .formats import read_json, write_json  # noqa: E402
-from .irradiance import a_hat, irradiance_coeffs, quadratic_form  # noqa: E402
-from .layouts import AngularMap, CubeMap, convert, resample  # noqa: E402
-from .probe import (  # noqa: E402
-    Probe, ProbeGrid, bake_grid, bake_probe, load_grid, measure_irradiance, save_grid)
-from .project import project_latlong  # noqa: E402
-from .texels import project_angular, project_cube  # noqa: E402
-from .result import SH  # noqa: E402
-from .rotate import (  # noqa: E402
-    axis_angle, euler_zyz_to_matrix, matrix_to_euler_zyz, rotate_coeffs, rotation_matrices)
+import importlib
 
-__all__ = [
-    "__version__", "formats", "BackendError", "InputError", "NegativePixelsWarning", "OutputError", "LatLong", "SH",
-    "a_hat", "bake", "dir_to_uv", "irradiance_coeffs", "K", "latlong_directions", "load",
-    "n_coeffs", "project_latlong", "quadratic_form", "read_exr", "read_json", "set_variant",
-    "sh_eval", "sh_eval_np", "sh_index", "sh_lm", "uv_to_dir", "variant", "write_exr",
-    "write_json", "axis_angle", "euler_zyz_to_matrix", "matrix_to_euler_zyz", "rotate_coeffs",
-    "rotation_matrices", "Probe", "ProbeGrid", "bake_grid", "bake_probe", "load_grid",
-    "measure_irradiance", "save_grid", "AngularMap", "CubeMap", "convert", "resample",
-    "project_angular", "project_cube",
-]
+from ._version import __version__
+
+#: Every public name and the module that is its home.
+_HOMES = {
+    "bake": "baking", "load": "baking", "NegativePixelsWarning": "baking",
+    "BackendError": "backend", "set_variant": "backend", "variant": "backend",
+    "Settings": "settings", "configure": "settings",
+    "K": "basis", "sh_eval": "basis", "sh_eval_np": "basis",
+    "dir_to_uv": "conventions", "latlong_directions": "conventions", "n_coeffs": "conventions",
+    "sh_index": "conventions", "sh_lm": "conventions", "uv_to_dir": "conventions",
+    "read_exr": "exr", "write_exr": "exr", "read_image": "images", "write_image": "images",
+    "InputError": "errors", "OutputError": "errors", "UsageError": "errors",
+    "InternalError": "errors",
+    "read_json": "formats", "write_json": "formats",
+    "a_hat": "irradiance", "irradiance_coeffs": "irradiance", "quadratic_form": "irradiance",
+    "LatLong": "layouts", "CubeMap": "layouts", "AngularMap": "layouts", "convert": "layouts",
+    "resample": "layouts",
+    "Probe": "probe", "ProbeGrid": "probe", "bake_grid": "probe", "bake_probe": "probe",
+    "load_grid": "probe", "measure_irradiance": "probe", "save_grid": "probe",
+    "project_latlong": "project", "project_angular": "texels", "project_cube": "texels",
+    "SH": "result",
+    "axis_angle": "frames", "band_matrices": "frames", "euler_zyz_to_matrix": "frames",
+    "matrix_to_euler_zyz": "frames", "rotate_coeffs": "frames", "rotation_matrices": "frames",
+    "Rotation": "frames",
+}
+#: Submodules reachable as attributes of the package face.
+_MODULES = ("formats", "layouts", "frames", "export", "window", "conventions", "images", "settings")
+
+__all__ = ["__version__", *_HOMES, *_MODULES]
+
+
+def __getattr__(name: str):
+    if name in _HOMES:
+        value = getattr(importlib.import_module(f".{_HOMES[name]}", __name__), name)
+    elif name in _MODULES:
+        value = importlib.import_module(f".{name}", __name__)
+    else:
+        raise AttributeError(f"module 'shbake' has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

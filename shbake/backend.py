@@ -4,7 +4,8 @@
   with libLLVM 14, 15 and 16 (Debian 12's defaults).  libLLVM 19 works.  :func:`arrays` checks
   ``drjit.detail.llvm_version()`` before shbake's first kernel and raises :class:`BackendError`
   with what to install instead of letting the process abort.
-* The variant is ``SHBAKE_VARIANT`` or :func:`set_variant`'s; by default (``auto``)
+* The variant comes from the settings in force (:mod:`shbake.settings`: ``--variant``,
+  :func:`set_variant`, or ``SHBAKE_VARIANT`` when nothing else set it); by default (``auto``)
   ``cuda_ad_rgb`` where Dr.Jit finds a CUDA GPU, else ``llvm_ad_rgb``.  Nothing needs CUDA.
 * Dr.Jit gives wrong symbolic sums when several Python threads record kernels at once, so every
   public entry point that runs kernels holds :data:`LOCK` (see :func:`serialized`).
@@ -45,15 +46,31 @@ def serialized(fn):
 
 
 def variant() -> str:
-    """The Mitsuba/Dr.Jit variant shbake uses."""
+    """The Mitsuba/Dr.Jit variant shbake uses (``auto`` resolved).
+
+    Returns
+    -------
+    str
+        ``llvm_ad_rgb`` or ``cuda_ad_rgb``.
+
+    Raises
+    ------
+    BackendError
+        libLLVM cannot be used (checked while resolving ``auto``).
+    """
     global _variant
     if _variant is None:
-        name = os.environ.get("SHBAKE_VARIANT", DEFAULT_VARIANT)
-        if name == "auto":
-            name = "cuda_ad_rgb" if _has_cuda() else "llvm_ad_rgb"
-        _check_variant_name(name)
-        _variant = name
+        from .settings import current
+
+        _variant = _resolve(current().variant)
     return _variant
+
+
+def _resolve(name: str) -> str:
+    name = "cuda_ad_rgb" if name == "auto" and _has_cuda() else \
+        "llvm_ad_rgb" if name == "auto" else name
+    assert name in VARIANTS, name  # Settings validated it
+    return name
 
 
 def _has_cuda() -> bool:
@@ -65,23 +82,43 @@ def _has_cuda() -> bool:
     return bool(dr.has_backend(dr.JitBackend.CUDA))
 
 
-def _check_variant_name(name: str) -> None:
-    if name not in VARIANTS:
-        raise ValueError(f"set_variant(): variant must be one of auto, {', '.join(VARIANTS)}, "
-                         f"got {name!r}")
+def apply(settings) -> None:
+    """Put a :class:`~shbake.settings.Settings` in force for the backend (variant, threads).
+
+    Raises :class:`BackendError` when it asks for another variant after the first kernel."""
+    global _variant
+    with LOCK:
+        want = None if settings.variant == "auto" else settings.variant
+        if _arrays is None:
+            _variant = want  # None: "auto", resolved on first use
+            return
+        if want is not None and want != _variant:
+            raise BackendError(f"set_variant(): shbake already runs on {_variant}; choose "
+                               f"{want} before the first bake")
+        if settings.threads:
+            import drjit as dr
+
+            dr.set_thread_count(settings.threads)
 
 
 def set_variant(name: str) -> None:
-    """Choose the variant (``llvm_ad_rgb`` or ``cuda_ad_rgb``) before the first bake."""
-    global _variant
-    if name == "auto":
-        name = "cuda_ad_rgb" if _has_cuda() else "llvm_ad_rgb"
-    _check_variant_name(name)
-    with LOCK:
-        if _arrays is not None and name != _variant:
-            raise BackendError(f"set_variant(): shbake already runs on {_variant}; "
-                               f"choose {name} before the first bake")
-        _variant = name
+    """Choose the variant before the first bake.
+
+    Parameters
+    ----------
+    name : {"auto", "llvm_ad_rgb", "cuda_ad_rgb"}
+        The variant; "auto" is CUDA where Dr.Jit finds a GPU, else LLVM.
+
+    Raises
+    ------
+    shbake.UsageError
+        An unknown name.
+    BackendError
+        Another variant after the first kernel has run.
+    """
+    from .settings import configure
+
+    configure(variant=name)
 
 
 HINT = ("install libLLVM 19 (Debian/Ubuntu: apt-get install libllvm19; Dr.Jit finds it by "
@@ -145,11 +182,12 @@ def arrays() -> SimpleNamespace:
                     raise BackendError(f"variant {name} needs a CUDA GPU and driver, and Dr.Jit "
                                        f"found none; use llvm_ad_rgb")
                 import drjit.cuda.ad as mod
-            threads = os.environ.get("SHBAKE_THREADS")
-            if threads:
+            from .settings import current
+
+            if current().threads:
                 import drjit as dr
 
-                dr.set_thread_count(int(threads))
+                dr.set_thread_count(current().threads)
             _arrays = SimpleNamespace(Float=mod.Float, Float64=mod.Float64, UInt32=mod.UInt32,
                                       Int32=mod.Int32, Bool=mod.Bool, Array3f=mod.Array3f,
                                       TensorXf=mod.TensorXf, module=mod)

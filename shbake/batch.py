@@ -45,21 +45,44 @@ def output_paths(paths, out_dir) -> list:
     return outs
 
 
-def bake_file(path: str, output: str, options: dict) -> Outcome:
-    """Bake one map and write its JSON; bad input becomes a failed Outcome, not an exception."""
+def bake_file(path: str, output: str, options: dict, settings=None) -> Outcome:
+    """Bake one map and write its JSON; bad input becomes a failed Outcome, not an exception.
+
+    Parameters
+    ----------
+    path : str
+        The map.
+    output : str
+        Its JSON.
+    options : dict
+        Keyword arguments of :func:`shbake.bake`.
+    settings : shbake.Settings, optional
+        Put in force first (a worker's variant, threads and pixel limit come from here, never
+        from the worker's environment).
+
+    Returns
+    -------
+    Outcome
+        What happened to this file.
+    """
     import warnings
 
     from . import formats
-    from .bake import bake
-    from .errors import InputError, OutputError
+    from .baking import bake
+    from .errors import InputError, OutputError, UsageError
 
+    if settings is not None:
+        from .settings import configure, current
+
+        if current() != settings:
+            configure(settings)
     t0 = time.perf_counter()
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # per-file warnings are recorded in the JSON
             sh = bake(path, **options)
         formats.write_json(sh, output)
-    except (InputError, OutputError, ValueError) as e:
+    except (InputError, OutputError, UsageError) as e:
         return Outcome(path=path, output=output, ok=False, error=str(e),
                        seconds=time.perf_counter() - t0)
     d = dict(sh.diagnostics or {})
@@ -69,16 +92,18 @@ def bake_file(path: str, output: str, options: dict) -> Outcome:
                    seconds=time.perf_counter() - t0, layout=dict(sh.source).get("layout", ""))
 
 
-def _init_worker(variant: str, threads: int) -> None:
-    """Each of ``jobs`` workers on ``jobs`` cores uses ``threads`` threads (decode and kernels),
-    so workers do not fight over cores.  A forked worker drops the parent's signal handlers
-    (the command line's defer interrupts): a worker stops at once, like a spawned one."""
+def _init_worker(settings) -> None:
+    """Put the parent's settings in force in a worker (each of ``jobs`` workers on ``jobs``
+    cores uses its share of the threads, so workers do not fight over cores).  A forked worker
+    drops the parent's signal handlers (the command line's defer interrupts): a worker stops
+    at once, like a spawned one."""
     import signal
+
+    from .settings import configure
 
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    os.environ["SHBAKE_VARIANT"] = variant
-    os.environ["SHBAKE_THREADS"] = str(threads)
+    configure(settings)
 
 
 def start_method() -> str:
@@ -101,27 +126,60 @@ def start_method() -> str:
 
 
 def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | None = None,
-              progress=None) -> list:
-    """Bake every map in ``paths`` into ``out_dir``; returns their :class:`Outcome` in order.
+              progress=None, settings=None) -> list:
+    """Bake every map in ``paths`` into ``out_dir``, one JSON each.
 
-    ``progress(outcome)`` is called as each file finishes (in completion order).
+    Parameters
+    ----------
+    paths : list
+        The maps.
+    out_dir : str or os.PathLike
+        The output folder (created if its parent exists); ``<stem>.json`` per map.
+    jobs : int
+        Local worker processes (1: this process).
+    scheduler : str or distributed.Client, optional
+        Bake on a Dask cluster instead (needs ``shbake[dask]``).
+    options : dict, optional
+        Keyword arguments of :func:`shbake.bake`.
+    progress : callable, optional
+        ``progress(outcome)`` as each file finishes (in completion order).
+    settings : shbake.Settings, optional
+        The settings every worker bakes with (default: this process's, :func:`shbake.settings.current`).
+
+    Returns
+    -------
+    list of Outcome
+        One per map, in input order; a failed file is an Outcome with ``ok`` False.
+
+    Raises
+    ------
+    InputError
+        Two inputs with one output name.
+    UsageError
+        A bad ``jobs``, or Dask missing for ``scheduler``.
+    OutputError
+        The output folder cannot be created.
     """
-    from . import backend
+    from dataclasses import replace
+
     from .atomic import make_folder
+    from .errors import UsageError
+    from .settings import current
 
     options = dict(options or {})
+    settings = settings or current()
     paths = [os.fspath(p) for p in paths]
     outs = output_paths(paths, out_dir)
     make_folder(out_dir)
     done = progress or (lambda outcome: None)
-    if jobs < 1:
-        raise ValueError(f"bake_many(): jobs must be >= 1, got {jobs}")
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise UsageError(f"bake_many(): jobs must be an integer >= 1, got {jobs!r}")
     if scheduler is not None:
-        return _on_dask(paths, outs, options, scheduler, done)
+        return _on_dask(paths, outs, options, scheduler, done, settings)
     if jobs == 1:
         results = []
         for p, o in zip(paths, outs):
-            results.append(bake_file(p, o, options))
+            results.append(bake_file(p, o, options, settings))
             done(results[-1])
         return results
     import concurrent.futures as cf
@@ -132,11 +190,12 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
     for stream in (sys.stdout, sys.stderr):  # a forked child would write buffered text again
         stream.flush()
     results = [None] * len(paths)
-    variant = os.environ.get("SHBAKE_VARIANT", backend.DEFAULT_VARIANT)  # resolved by workers
-    threads = max(1, (os.cpu_count() or 1) // jobs)
+    threads = settings.threads or max(1, (os.cpu_count() or 1) // jobs)
+    worker = replace(settings, threads=threads)
     with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
-                                initargs=(variant, threads)) as pool:
-        futures = {pool.submit(bake_file, p, o, options): k for k, (p, o) in enumerate(zip(paths, outs))}
+                                initargs=(worker,)) as pool:
+        futures = {pool.submit(bake_file, p, o, options, worker): k
+                   for k, (p, o) in enumerate(zip(paths, outs))}
         try:
             for f in cf.as_completed(futures):
                 results[futures[f]] = f.result()
@@ -155,7 +214,9 @@ def dask_client(scheduler):
     try:
         from distributed import Client, as_completed
     except ImportError:
-        raise ValueError("--scheduler needs Dask: pip install 'shbake[dask]'") from None
+        from .errors import UsageError
+
+        raise UsageError("--scheduler needs Dask: pip install 'shbake[dask]'") from None
     client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
     try:
         yield client, as_completed
@@ -164,30 +225,13 @@ def dask_client(scheduler):
             client.close()
 
 
-def _on_dask(paths, outs, options, scheduler, done) -> list:
+def _on_dask(paths, outs, options, scheduler, done, settings) -> list:
     with dask_client(scheduler) as (client, as_completed):
-        futures = client.map(bake_file, paths, outs, [options] * len(paths), pure=False)
+        futures = client.map(bake_file, paths, outs, [options] * len(paths),
+                             [settings] * len(paths), pure=False)
         index = {f.key: k for k, f in enumerate(futures)}
         results = [None] * len(paths)
         for f in as_completed(futures):
             results[index[f.key]] = f.result()
             done(results[index[f.key]])
         return results
-
-
-def summary(results) -> str:
-    """The table printed after a batch."""
-    rows = [f"{'file':<40} {'status':<7} {'layout':<8} {'l_max':>5} {'min E (G)':>12} {'trunc.':>8} "
-            f"{'time':>7}"]
-    for r in results:
-        name = r.path if len(r.path) <= 40 else "…" + r.path[-39:]
-        if r.ok:
-            e = f"{r.min_irradiance[1]:.4g}" if len(r.min_irradiance) > 1 else "-"
-            t = f"{100 * r.truncation_rel_rmse:.2f}%" if r.truncation_rel_rmse is not None else "-"
-            rows.append(f"{name:<40} {'ok':<7} {r.layout:<8} {r.l_max:>5} {e:>12} {t:>8} "
-                        f"{r.seconds:>6.2f}s")
-        else:
-            rows.append(f"{name:<40} {'FAILED':<7} {r.error}")
-    ok = sum(r.ok for r in results)
-    rows.append(f"{len(results)} maps: {ok} baked, {len(results) - ok} failed")
-    return "\n".join(rows) + "\n"

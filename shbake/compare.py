@@ -38,17 +38,13 @@ import time
 
 import numpy as np
 
-from .bake import bake, load
+from .baking import bake, load
+from .color import luminance
 from .errors import InputError
-from .render import DEFAULT_SCENE, load_scene, render_aov, render_passes
+from .render import default_scene, load_scene, render_aov, render_passes
 from .window import high_order, window_cost
 
-LUMA = np.array([0.2126, 0.7152, 0.0722])  # Rec.709 luminance
 NORMAL_COHERENCE = 0.9985  # |mean normal| >= this: normals spread < ~3° within the pixel
-
-
-def luminance(img: np.ndarray) -> np.ndarray:
-    return np.asarray(img, dtype=np.float64)[..., :3] @ LUMA
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -63,9 +59,49 @@ class Report:
     metrics: dict
 
 
-def compare(source=None, scene=DEFAULT_SCENE, l_max: int = 2, spp: int = 256, size: int = 128,
+def compare(source=None, scene=None, l_max: int = 2, spp: int = 256, size: int = 128,
             passes: int = 8, seed: int = 0, quiet: bool = True) -> Report:
-    """Render ``scene`` lit by ``source`` and compare it with the SH reconstruction."""
+    """Render ``scene`` lit by ``source`` with Mitsuba and compare it with the SH shading.
+
+    Parameters
+    ----------
+    source : str, os.PathLike, array_like or None
+        A lat-long map (file or array); None for the default sky.
+    scene : str or os.PathLike, optional
+        A scene XML that uses ``$envmap``, ``$spp`` and ``$size`` (default: the packaged
+        ``sphere.xml``, :func:`shbake.render.default_scene`).
+    l_max : int
+        The SH order under test.
+    spp : int
+        Samples per pixel, a multiple of ``passes``.
+    size : int
+        Image width and height.
+    passes : int
+        Independent passes, for the measured noise (>= 2).
+    seed : int
+        Seed of the first pass.
+    quiet : bool
+        No progress bar.
+
+    Returns
+    -------
+    Report
+        The images, the mask and the metrics (module docstring).
+
+    Raises
+    ------
+    InputError
+        An unusable map (not lat-long) or scene.
+    UsageError
+        Bad spp/passes/size.
+    """
+    from .errors import UsageError
+
+    if passes < 2 or spp < passes or spp % passes:
+        raise UsageError(f"--spp ({spp}) must be a multiple of --passes ({passes}) >= 2")
+    if size < 8:
+        raise UsageError(f"--size must be at least 8, got {size}")
+    scene = default_scene() if scene is None else scene
     timings = {}
     t0 = time.perf_counter()
     env = load(source)
@@ -118,12 +154,31 @@ def compare(source=None, scene=DEFAULT_SCENE, l_max: int = 2, spp: int = 256, si
 
 
 def write_report(report: Report, folder) -> list:
-    """groundtruth.exr, sh.exr, error.exr, sheet.png and metrics.json in ``folder`` (each file
-    atomic; the folder is created if its parent exists).  Returns the paths written."""
+    """Write groundtruth.exr, sh.exr, error.exr, sheet.png and metrics.json into ``folder``.
+
+    Each file is atomic; the folder is created if its parent exists.
+
+    Parameters
+    ----------
+    report : Report
+        From :func:`compare`.
+    folder : str or os.PathLike
+        The report folder.
+
+    Returns
+    -------
+    list of str
+        The paths written.
+
+    Raises
+    ------
+    OutputError
+        The folder or a file cannot be written.
+    """
     import json
 
     from .atomic import make_folder, write_text
-    from .envmap import write_exr
+    from .exr import write_exr
     from .sheet import render_sheet, write_png
 
     folder = make_folder(folder)
@@ -134,7 +189,7 @@ def write_report(report: Report, folder) -> list:
     write_exr(paths["error.exr"], report.error)
     write_png(paths["sheet.png"], render_sheet(report.groundtruth, report.sh, report.mask,
                                                report.metrics["noise_rel_rmse"]))
-    from .formats import _jsonable
+    from .formats import jsonable
 
-    write_text(paths["metrics.json"], json.dumps(_jsonable(report.metrics), indent=1) + "\n")
+    write_text(paths["metrics.json"], json.dumps(jsonable(report.metrics), indent=1) + "\n")
     return list(paths.values())

@@ -98,6 +98,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from .errors import UsageError
+
 BASIS = "real-orthonormal-condon-shortley"
 ORDER = "l(l+1)+m"
 FRAME = "mitsuba-world-y-up"
@@ -124,7 +126,7 @@ NATIVE_FROM_WORLD = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]
 def sh_index(l: int, m: int) -> int:
     """Flat index k = l(l+1) + m of coefficient (l, m)."""
     if not -l <= m <= l:
-        raise ValueError(f"sh_index(): m must be in [-{l}, {l}], got {m}")
+        raise UsageError(f"sh_index(): m must be in [-{l}, {l}], got {m}")
     return l * (l + 1) + m
 
 
@@ -147,9 +149,9 @@ def band_of_index(l_max: int) -> np.ndarray:
 def check_l_max(l_max, where: str = "bake()") -> int:
     """Validate l_max at an API boundary; the message echoes the input and the allowed range."""
     if isinstance(l_max, bool) or not isinstance(l_max, (int, np.integer)):
-        raise TypeError(f"{where}: l_max must be an integer in [0, {L_MAX_LIMIT}], got {l_max!r}")
+        raise UsageError(f"{where}: l_max must be an integer in [0, {L_MAX_LIMIT}], got {l_max!r}")
     if not 0 <= l_max <= L_MAX_LIMIT:
-        raise ValueError(f"{where}: l_max must be in [0, {L_MAX_LIMIT}], got {l_max}")
+        raise UsageError(f"{where}: l_max must be in [0, {L_MAX_LIMIT}], got {l_max}")
     return int(l_max)
 
 
@@ -171,7 +173,7 @@ def _xp(x):
 def texel_uv(i, j, width: int, height: int):
     """(u, v) of the centre of column i, row j of a width×height lat-long image."""
     if height < 2:
-        raise ValueError(f"texel_uv(): a lat-long map needs at least 2 rows, got {height}")
+        raise UsageError(f"texel_uv(): a lat-long map needs at least 2 rows, got {height}")
     return (i + 0.5) / width, j / (height - 1)
 
 
@@ -318,9 +320,10 @@ def dir_to_cube(x, y, z):
     return face, sc, tc
 
 
-def cube_texel_solid_angles(n: int) -> np.ndarray:
-    """(n, n) solid angles of an n×n face's texels, in closed form (the table's F)."""
-    e = np.linspace(-1.0, 1.0, n + 1)
+def cube_texel_solid_angles(n: int, edges=None) -> np.ndarray:
+    """(n, n) solid angles of an n×n face's texels, in closed form (the table's F); ``edges``
+    (n + 1 values in [-1, 1]) are the texel edges, evenly spaced by default."""
+    e = np.linspace(-1.0, 1.0, n + 1) if edges is None else np.asarray(edges, np.float64)
     a, b = np.meshgrid(e, e)  # [row, column]: b = tc along rows, a = sc along columns
     f = np.arctan2(a * b, np.sqrt(1.0 + a * a + b * b))
     return f[1:, 1:] - f[1:, :-1] - f[:-1, 1:] + f[:-1, :-1]

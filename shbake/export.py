@@ -25,29 +25,31 @@ unity      y-up-left ``SphericalHarmonicsL2`` sh[channel, k] = F_k / π (what Sh
 glsl/hlsl  y-up      ``vec3 shbake_irradiance(vec3 n)`` / ``float3 ...``: E(n) with F_k baked in
 =========  ========  ==========================================================================
 
-Frames (``--frame``): ``y-up`` is shbake's own (identity); ``y-up-left`` mirrors z (left-handed,
-+y up: Unity, Babylon); ``z-up`` maps (x, y, z) → (x, -z, y) (right-handed, +z up: Blender,
-Unreal's axes before its handedness).  ``--mirror x|y|z`` mirrors one more axis.  A frame change is
-applied to the coefficients exactly (per band, :func:`shbake.project.band_matrices`).
+Frames (``--frame``, :data:`shbake.frames.FRAMES`): ``y-up`` is shbake's own (identity);
+``y-up-left`` mirrors z (left-handed, +y up: Unity, Babylon); ``z-up`` maps (x, y, z) → (x, -z, y)
+(right-handed, +z up).  ``--mirror x|y|z`` mirrors one more axis.  A frame change is applied to
+the coefficients exactly, per band (:func:`shbake.frames.transform`).
+
+Every target is one :class:`Target` in :data:`TARGETS`: its name, default frame, file extension,
+writer, and *reference evaluator* (``evaluate(text, normals)``: the target's own irradiance
+formula, written from its source or documentation, applied to the file's text), which the
+command line, the README table and the tests iterate.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
+import re
 import warnings
 
 import numpy as np
 
+from .frames import FRAMES, frame_matrix, transform
 from .irradiance import irradiance_coeffs
-from .project import band_matrices
 from .result import SH
 
-TARGETS = ("gltf", "threejs", "babylon", "filament", "unity", "glsl", "hlsl")
-DEFAULT_FRAME = {"gltf": "y-up", "threejs": "y-up", "babylon": "y-up-left", "filament": "y-up",
-                 "unity": "y-up-left", "glsl": "y-up", "hlsl": "y-up"}
-FRAMES = {"y-up": np.eye(3), "y-up-left": np.diag([1.0, 1.0, -1.0]),
-          "z-up": np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])}
 NAMES = ["L00", "L1-1", "L10", "L11", "L2-2", "L2-1", "L20", "L21", "L22"]
 _S = math.sqrt
 #: Y_k = A_k P_k (Green 2003, with the Condon–Shortley signs).
@@ -62,29 +64,14 @@ class TruncationWarning(UserWarning):
     """l_max > 2 truncated to the 9 coefficients a target holds."""
 
 
-def frame_matrix(frame: str, mirror: str | None = None) -> np.ndarray:
-    if frame not in FRAMES:
-        raise ValueError(f"export: frame must be one of {', '.join(FRAMES)}, got {frame!r}")
-    m = FRAMES[frame].copy()
-    if mirror:
-        if mirror not in ("x", "y", "z"):
-            raise ValueError(f"export: mirror must be x, y or z, got {mirror!r}")
-        m = np.diag([-1.0 if a == mirror else 1.0 for a in "xyz"]) @ m
-    return m
-
-
 def nine(sh: SH, frame_m: np.ndarray) -> np.ndarray:
     """The 9 radiance coefficients in the target frame (l_max > 2 truncated, < 2 zero-padded)."""
     rad = np.zeros((9, 3))
     if sh.l_max > 2:
-        warnings.warn(f"export: l_max {sh.l_max} truncated to 2 (9 coefficients)", TruncationWarning)
+        warnings.warn(f"l_max {sh.l_max} truncated to 2 (9 coefficients)", TruncationWarning)
     n = min(9, len(sh.radiance))
     rad[:n] = sh.radiance[:n]
-    out = np.empty_like(rad)
-    for l, b in enumerate(band_matrices(frame_m, 2)):  # L'(d') = L(M⁻¹ d'): c' = B(M) c
-        sl = slice(l * l, (l + 1) ** 2)
-        out[sl] = b @ rad[sl]
-    return out
+    return transform(rad, frame_m)  # L'(d') = L(M⁻¹ d'): c' = B(M) c
 
 
 def prescaled(rad9: np.ndarray) -> np.ndarray:
@@ -96,72 +83,239 @@ def _vec(v) -> list:
     return [float(x) for x in v]
 
 
-def export(sh: SH, target: str, frame: str | None = None, mirror: str | None = None) -> str:
-    """The text of ``target``'s file for these coefficients (see the module table)."""
-    if target not in TARGETS:
-        raise ValueError(f"export: target must be one of {', '.join(TARGETS)}, got {target!r}")
-    frame = frame or DEFAULT_FRAME[target]
+def _polys(n: np.ndarray) -> np.ndarray:
+    """P_k(n) = [1, y, z, x, xy, yz, 3z²-1, xz, x²-y²] at normals (M, 3) → (M, 9)."""
+    x, y, z = n[:, 0], n[:, 1], n[:, 2]
+    return np.stack([np.ones_like(x), y, z, x, x * y, y * z, 3 * z * z - 1, x * z, x * x - y * y], -1)
+
+
+# ---------------------------------------------------------------------------------------------
+# Writers: (9 radiance coefficients in the target frame, provenance note) -> file text
+# ---------------------------------------------------------------------------------------------
+def _gltf(rad, note):
+    e = irradiance_coeffs(rad)
+    light = {"name": "shbake", "intensity": 1.0, "rotation": [0.0, 0.0, 0.0, 1.0],
+             "irradianceCoefficients": [_vec(r) for r in e],
+             "extras": dict(note, normalization=(
+                 "irradianceCoefficients are irradiance E_lm = A_l L_lm in the real "
+                 "orthonormal SH basis with the Condon-Shortley phase (Y_1,-1 = "
+                 "-0.488603 y), order L00, L1-1, L10, L11, L2-2, L2-1, L20, L21, L22: "
+                 "E(n) = sum c_k Y_k(n); diffuse radiance = albedo * E / pi"),
+                 missing="specularImages/specularImageSize (required by the extension) are "
+                         "not produced by shbake")}
+    return json.dumps({"extensions": {"EXT_lights_image_based": {"lights": [light]}}}, indent=1) + "\n"
+
+
+def _gltf_eval(text, n):
+    c = np.array(json.loads(text)["extensions"]["EXT_lights_image_based"]["lights"][0]
+                 ["irradianceCoefficients"])
+    return (_polys(n) * A) @ c
+
+
+def _threejs(rad, note):
+    t = rad * CS_SIGN[:, None]
+    return json.dumps({"type": "LightProbe", "intensity": 1.0, "sh": [float(v) for v in t.ravel()],
+                       "shbake": dict(note, normalization=(
+                           "SphericalHarmonics3 coefficients (radiance, three.js basis without "
+                           "Condon-Shortley phase); use new SphericalHarmonics3().fromArray(sh)"))},
+                      indent=1) + "\n"
+
+
+def _threejs_eval(text, n):
+    """SphericalHarmonics3.getIrradianceAt, with the constants three.js prints."""
+    c = np.array(json.loads(text)["sh"]).reshape(9, 3)
+    x, y, z = (n[:, i:i + 1] for i in range(3))
+    return (c[0] * 0.886227 + c[1] * 2.0 * 0.511664 * y + c[2] * 2.0 * 0.511664 * z
+            + c[3] * 2.0 * 0.511664 * x + c[4] * 2.0 * 0.429043 * x * y
+            + c[5] * 2.0 * 0.429043 * y * z + c[6] * (0.743125 * z * z - 0.247708)
+            + c[7] * 2.0 * 0.429043 * x * z + c[8] * 0.429043 * (x * x - y * y))
+
+
+_BABYLON_ORDER = ("x", "y", "z", "xx", "yy", "zz", "yz", "zx", "xy")  # SphericalPolynomial.FromArray
+
+
+def _babylon(rad, note):
+    p = prescaled(rad) / math.pi
+    poly = {"x": p[3], "y": p[1], "z": p[2], "xx": p[0] - p[6] + p[8], "yy": p[0] - p[6] - p[8],
+            "zz": p[0] + 2 * p[6], "xy": p[4], "yz": p[5], "zx": p[7]}
+    return json.dumps({**{k: _vec(v) for k, v in poly.items()},
+                       "fromArray": [_vec(poly[k]) for k in _BABYLON_ORDER],
+                       "shbake": dict(note, normalization=(
+                           "SphericalPolynomial evaluating E(n)/pi (Babylon multiplies it by the "
+                           "albedo); fromArray is in SphericalPolynomial.FromArray order"))},
+                      indent=1) + "\n"
+
+
+def _babylon_eval(text, n):
+    """Babylon's polynomial shader path (computeEnvironmentIrradiance) × π."""
+    d = json.loads(text)
+    g = {k: np.array(d[k]) for k in _BABYLON_ORDER}
+    nx, ny, nz = (n[:, i:i + 1] for i in range(3))
+    return math.pi * (g["x"] * nx + g["y"] * ny + g["z"] * nz + g["xx"] * nx * nx
+                      + g["yy"] * ny * ny + g["zz"] * nz * nz + g["xy"] * nx * ny
+                      + g["yz"] * ny * nz + g["zx"] * nz * nx)
+
+
+def _filament(rad, note):
+    f = prescaled(rad) / math.pi
+    return "".join(f"({v[0]:.9f}, {v[1]:.9f}, {v[2]:.9f}); // {NAMES[k]}, irradiance, pre-scaled base\n"
+                   for k, v in enumerate(f))
+
+
+def _filament_eval(text, n):
+    """Filament's Irradiance_SphericalHarmonics (without its final max(..., 0)) × π."""
+    f = np.array([[float(v) for v in re.match(r"\(([^)]*)\);", ln).group(1).split(",")]
+                  for ln in text.splitlines()])
+    return math.pi * (_polys(n) @ f)
+
+
+def _unity(rad, note):
+    u = (prescaled(rad) / math.pi).T  # sh[channel, k]
+    vectors = {}
+    for c, ch in enumerate("rgb"):
+        vectors[f"unity_SHA{ch}"] = [u[c, 3], u[c, 1], u[c, 2], u[c, 0] - u[c, 6]]
+        vectors[f"unity_SHB{ch}"] = [u[c, 4], u[c, 5], 3 * u[c, 6], u[c, 7]]
+    vectors["unity_SHC"] = [u[0, 8], u[1, 8], u[2, 8], 1.0]
+    return json.dumps({"sh": [_vec(r) for r in u],
+                       "shaderVectors": {k: _vec(v) for k, v in vectors.items()},
+                       "shbake": dict(note, normalization=(
+                           "SphericalHarmonicsL2 sh[channel, k] as ShadeSH9 sums them: "
+                           "E(n)/pi, Unity's left-handed frame"))}, indent=1) + "\n"
+
+
+def _unity_eval(text, n):
+    """ShadeSH9 from the unity_SH* vectors × π."""
+    v = {k: np.array(x) for k, x in json.loads(text)["shaderVectors"].items()}
+    n4 = np.concatenate([n, np.ones((len(n), 1))], 1)
+    vb = np.stack([n[:, 0] * n[:, 1], n[:, 1] * n[:, 2], n[:, 2] * n[:, 2], n[:, 2] * n[:, 0]], -1)
+    out = np.stack([n4 @ v[f"unity_SHA{c}"] + vb @ v[f"unity_SHB{c}"] for c in "rgb"], -1)
+    return math.pi * (out + v["unity_SHC"][None, :3] * (n[:, 0] ** 2 - n[:, 1] ** 2)[:, None])
+
+
+_TERMS = ["", " * n.y", " * n.z", " * n.x", " * (n.x * n.y)", " * (n.y * n.z)",
+          " * (3.0 * n.z * n.z - 1.0)", " * (n.x * n.z)", " * (n.x * n.x - n.y * n.y)"]
+
+
+def _shader(vec):
+    def write(rad, note):
+        body = "\n         + ".join(f"{vec}({v[0]:.9g}, {v[1]:.9g}, {v[2]:.9g}){_TERMS[k]}"
+                                     for k, v in enumerate(prescaled(rad)))
+        return (f"// shbake: irradiance E(n) = integral of L max(0, n.w) dw (frame {note['frame']});\n"
+                f"// n must be unit length; a Lambertian surface shows albedo * E / pi.\n"
+                f"{vec} shbake_irradiance({vec} n) {{\n    return {body};\n}}\n")
+    return write
+
+
+def _shader_eval(text, n):
+    """The snippet's expression: the 9 vectors it bakes in, times its polynomial terms."""
+    vals = re.findall(r"(?:vec3|float3)\(([^)]*)\)", re.search(r"return (.*);", text, re.S).group(1))
+    f = np.array([[float(x) for x in v.split(",")] for v in vals])
+    return _polys(n) @ f
+
+
+@dataclasses.dataclass(frozen=True)
+class Target:
+    """An export target: ``name``, ``frame`` (its default, in :data:`shbake.frames.FRAMES`),
+    file ``extension``, ``holds`` (what the file holds, for the README table), ``writer``
+    (9 radiance coefficients in the target frame, provenance note → text) and ``evaluate``
+    (text, unit normals (M, 3) in the target frame → E(n) (M, 3), the target's own formula)."""
+
+    name: str
+    frame: str
+    extension: str
+    holds: str
+    writer: object
+    evaluate: object
+
+
+#: The export targets, in the order the command line and the README list them.
+TARGETS = {t.name: t for t in (
+    Target("gltf", "y-up", ".gltf", "`EXT_lights_image_based` light, `irradianceCoefficients` "
+           "9×3 = E_lm in shbake's basis (Condon–Shortley); the extension leaves the "
+           "normalization open, so the file states it; `specularImages` are not produced",
+           _gltf, _gltf_eval),
+    Target("threejs", "y-up", ".json", "`LightProbe` JSON, `sh` = 27 floats for "
+           "`SphericalHarmonics3.fromArray`: radiance coefficients in three.js's basis (no "
+           "Condon–Shortley phase, so odd m are negated); three.js applies Â itself",
+           _threejs, _threejs_eval),
+    Target("babylon", "y-up-left", ".json", "`SphericalPolynomial` x, y, z, xx, yy, zz, xy, yz, "
+           "zx (and `fromArray` order): the polynomial `computeEnvironmentIrradiance` "
+           "evaluates, E/π (Babylon multiplies it by the albedo)", _babylon, _babylon_eval),
+    Target("filament", "y-up", ".txt", "`sh.txt` as `cmgen --sh-shader` writes it: 9 lines "
+           "`(r, g, b); // L00, irradiance, pre-scaled base`, E_k·A_k/π", _filament, _filament_eval),
+    Target("unity", "y-up-left", ".json", "`SphericalHarmonicsL2` `sh[channel, k]` as `ShadeSH9` "
+           "sums them (E/π), plus `unity_SHAr…unity_SHC`", _unity, _unity_eval),
+    Target("glsl", "y-up", ".glsl", "`vec3 shbake_irradiance(vec3 n)` returning E(n) with the "
+           "coefficients baked in", _shader("vec3"), _shader_eval),
+    Target("hlsl", "y-up", ".hlsl", "`float3 shbake_irradiance(float3 n)` returning E(n)",
+           _shader("float3"), _shader_eval),
+)}
+#: Kept for callers: each target's default frame.
+DEFAULT_FRAME = {name: t.frame for name, t in TARGETS.items()}
+
+
+def target(name: str) -> Target:
+    """The registered :class:`Target` ``name`` (UsageError lists the targets)."""
+    from .errors import UsageError
+
+    if name not in TARGETS:
+        raise UsageError(f"export target must be one of {', '.join(TARGETS)}, got {name!r}")
+    return TARGETS[name]
+
+
+def table() -> str:
+    """The README's export table (Markdown), from the registry."""
+    rows = ["| `--to` | default `--frame` | what the file holds (the target's own convention) |",
+            "| --- | --- | --- |"]
+    rows += [f"| `{t.name}` | `{t.frame}` | {t.holds} |" for t in TARGETS.values()]
+    return "\n".join(rows) + "\n"
+
+
+def export(sh: SH, to: str, frame: str | None = None, mirror: str | None = None) -> str:
+    """The text of target ``to``'s file for these coefficients.
+
+    Parameters
+    ----------
+    sh : SH
+        The coefficients (l_max > 2 is truncated with a :class:`TruncationWarning`).
+    to : str
+        A name in :data:`TARGETS`.
+    frame : str, optional
+        A name in :data:`shbake.frames.FRAMES` (default: the target's).
+    mirror : {"x", "y", "z"}, optional
+        Mirror one more axis of the target frame.
+
+    Returns
+    -------
+    str
+        The file's text.
+
+    Raises
+    ------
+    UsageError
+        An unknown target, frame or mirror axis.
+    """
+    t = target(to)
+    frame = frame or t.frame
     m = frame_matrix(frame, mirror)
-    rad = nine(sh, m)
-    f = prescaled(rad)
     note = {"generator": "shbake", "frame": frame + (f"+mirror-{mirror}" if mirror else ""),
             "source_frame": sh.frame}
-    if target == "gltf":
-        e = irradiance_coeffs(rad)
-        light = {"name": "shbake", "intensity": 1.0, "rotation": [0.0, 0.0, 0.0, 1.0],
-                 "irradianceCoefficients": [_vec(r) for r in e],
-                 "extras": dict(note, normalization=(
-                     "irradianceCoefficients are irradiance E_lm = A_l L_lm in the real "
-                     "orthonormal SH basis with the Condon-Shortley phase (Y_1,-1 = "
-                     "-0.488603 y), order L00, L1-1, L10, L11, L2-2, L2-1, L20, L21, L22: "
-                     "E(n) = sum c_k Y_k(n); diffuse radiance = albedo * E / pi"),
-                     missing="specularImages/specularImageSize (required by the extension) are "
-                             "not produced by shbake")}
-        return json.dumps({"extensions": {"EXT_lights_image_based": {"lights": [light]}}}, indent=1) + "\n"
-    if target == "threejs":
-        t = rad * CS_SIGN[:, None]
-        return json.dumps({"type": "LightProbe", "intensity": 1.0, "sh": [float(v) for v in t.ravel()],
-                           "shbake": dict(note, normalization=(
-                               "SphericalHarmonics3 coefficients (radiance, three.js basis without "
-                               "Condon-Shortley phase); use new SphericalHarmonics3().fromArray(sh)"))},
-                          indent=1) + "\n"
-    if target == "babylon":
-        p = f / math.pi
-        poly = {"x": p[3], "y": p[1], "z": p[2], "xx": p[0] - p[6] + p[8], "yy": p[0] - p[6] - p[8],
-                "zz": p[0] + 2 * p[6], "xy": p[4], "yz": p[5], "zx": p[7]}
-        order = ("x", "y", "z", "xx", "yy", "zz", "yz", "zx", "xy")  # SphericalPolynomial.FromArray
-        return json.dumps({**{k: _vec(v) for k, v in poly.items()},
-                           "fromArray": [_vec(poly[k]) for k in order],
-                           "shbake": dict(note, normalization=(
-                               "SphericalPolynomial evaluating E(n)/pi (Babylon multiplies it by the "
-                               "albedo); fromArray is in SphericalPolynomial.FromArray order"))},
-                          indent=1) + "\n"
-    if target == "filament":
-        return "".join(f"({v[0]:.9f}, {v[1]:.9f}, {v[2]:.9f}); // {NAMES[k]}, irradiance, pre-scaled base\n"
-                       for k, v in enumerate(f / math.pi))
-    if target == "unity":
-        u = (f / math.pi).T  # sh[channel, k]
-        vectors = {}
-        for c, ch in enumerate("rgb"):
-            vectors[f"unity_SHA{ch}"] = [u[c, 3], u[c, 1], u[c, 2], u[c, 0] - u[c, 6]]
-            vectors[f"unity_SHB{ch}"] = [u[c, 4], u[c, 5], 3 * u[c, 6], u[c, 7]]
-        vectors["unity_SHC"] = [u[0, 8], u[1, 8], u[2, 8], 1.0]
-        return json.dumps({"sh": [_vec(r) for r in u],
-                           "shaderVectors": {k: _vec(v) for k, v in vectors.items()},
-                           "shbake": dict(note, normalization=(
-                               "SphericalHarmonicsL2 sh[channel, k] as ShadeSH9 sums them: "
-                               "E(n)/pi, Unity's left-handed frame"))}, indent=1) + "\n"
-    vec = "vec3" if target == "glsl" else "float3"
-    terms = ["", " * n.y", " * n.z", " * n.x", " * (n.x * n.y)", " * (n.y * n.z)",
-             " * (3.0 * n.z * n.z - 1.0)", " * (n.x * n.z)", " * (n.x * n.x - n.y * n.y)"]
-    body = "\n         + ".join(f"{vec}({v[0]:.9g}, {v[1]:.9g}, {v[2]:.9g}){terms[k]}"
-                                 for k, v in enumerate(f))
-    return (f"// shbake: irradiance E(n) = integral of L max(0, n.w) dw (frame {note['frame']});\n"
-            f"// n must be unit length; a Lambertian surface shows albedo * E / pi.\n"
-            f"{vec} shbake_irradiance({vec} n) {{\n    return {body};\n}}\n")
+    return t.writer(nine(sh, m), note)
 
 
-def write(sh: SH, target: str, path, frame: str | None = None, mirror: str | None = None) -> None:
+def write(sh: SH, to: str, path, frame: str | None = None, mirror: str | None = None) -> None:
+    """Write :func:`export`'s text to ``path`` atomically (same parameters, plus the path).
+
+    Raises
+    ------
+    UsageError
+        An unknown target, frame or mirror axis.
+    OutputError
+        The file cannot be written.
+    """
     from .atomic import write_text
 
-    write_text(path, export(sh, target, frame, mirror))
+    write_text(path, export(sh, to, frame, mirror))
+
+
+assert set(DEFAULT_FRAME.values()) <= set(FRAMES), "every target's frame is a named frame"

@@ -26,7 +26,7 @@ import os
 
 import numpy as np
 
-from . import __version__
+from ._version import __version__
 from . import conventions as cv
 from .atomic import write_text
 from .errors import InputError
@@ -50,18 +50,18 @@ def to_dict(sh: SH) -> dict:
         "irradiance": [[float(v) for v in row] for row in sh.irradiance],
         **({"std_error": [[float(v) for v in row] for row in sh.std_error]}
            if sh.std_error is not None else {}),
-        **({"diagnostics": _jsonable(dict(sh.diagnostics))} if sh.diagnostics is not None else {}),
-        "source": _jsonable(dict(sh.source)),
+        **({"diagnostics": jsonable(dict(sh.diagnostics))} if sh.diagnostics is not None else {}),
+        "source": jsonable(dict(sh.source)),
         "units": UNITS,
         "shbake_version": __version__,
     }
 
 
-def _jsonable(obj):
+def jsonable(obj):
     if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
+        return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
+        return [jsonable(v) for v in obj]
     if isinstance(obj, np.generic):
         return obj.item()
     return obj
@@ -144,3 +144,143 @@ def table(sh: SH, quantity: str = cv.IRRADIANCE) -> str:
         l, m = cv.sh_lm(k)
         lines.append(f"{k:>4} {l:>3} {m:>4} " + " ".join(f"{v:>14.6g}" for v in row))
     return "\n".join(lines) + "\n"
+
+
+# ----------------------------------------------------------------------------------------------
+# Reports: every line the command line prints besides errors (it only parses and prints)
+# ----------------------------------------------------------------------------------------------
+def bake_message(sh: SH, output: str | None) -> str:
+    """The stderr line after a bake: what was written (or which layout auto chose)."""
+    src = dict(sh.source)
+    by = " from the envmap attribute" if src.get("layout_by") == "envmap attribute" else ""
+    chose = f", layout {src['layout']} (auto{by})" if src.get("layout_chosen") == "auto" else ""
+    if output:
+        return (f"shbake: wrote {output} (l_max {sh.l_max}, {cv.n_coeffs(sh.l_max)} RGB "
+                f"coefficients{chose})")
+    return f"shbake: {chose[2:]}" if chose else ""
+
+
+def write_bake_outputs(sh: SH, output: str | None, irradiance_map: str | None,
+                       size: tuple = (256, 128)) -> None:
+    """Write a bake's JSON and irradiance map as one set: both are staged in temporary files
+    and renamed together at the end, so an interrupt leaves both new files or neither."""
+    import contextlib
+
+    from .atomic import atomic_path
+    from .exr import write_exr
+
+    with contextlib.ExitStack() as stage:
+        if irradiance_map:
+            tmp = stage.enter_context(atomic_path(irradiance_map, suffix=".exr"))
+            write_exr(tmp, sh.irradiance_map(*size))
+        if output:
+            tmp = stage.enter_context(atomic_path(output))
+            with open(tmp, "w", encoding="utf-8") as fh:
+                fh.write(dumps(sh))
+
+
+def info_text(sh: SH, where: str) -> str:
+    """``shbake info``: conventions and diagnostics of a coefficient file."""
+    from .irradiance import a_hat_per_index
+    from .window import minimum
+
+    d = dict(sh.diagnostics) if sh.diagnostics is not None else None
+    if d is None:  # e.g. written by another tool: what the coefficients alone can tell
+        mins, dirs, neg = minimum(sh.radiance * a_hat_per_index(sh.l_max)[:, None])
+        d = {"min_irradiance": mins, "min_direction": dirs, "negative_fraction": neg,
+             "truncation_rel_rmse": None, "window": {"type": "unknown"}}
+    w = d.get("window") or {}
+    src = dict(sh.source)
+    lines = [f"{where}: {table(sh).splitlines()[0].split(': ', 1)[1]}",
+             f"  source: {src.get('path') or src.get('name') or src.get('scene', '?')}"
+             + (f" (layout {src['layout']})" if src.get("layout") else "")
+             + (f", baked on {src['variant']}" if src.get("variant") else ""),
+             "  units: radiance = the map's; irradiance E(n) = integral L max(0, n.w) dw; diffuse: albedo*E/pi",
+             "  min E (R, G, B): " + ", ".join(f"{v:.6g}" for v in d["min_irradiance"])
+             + f" at direction {tuple(round(x, 4) for x in d['min_direction'][1])} (G)",
+             "  sphere fraction with E < 0 (R, G, B): " + ", ".join(f"{100 * v:.2f}%" for v in d["negative_fraction"]),
+             "  truncation error of E (RMS over the sphere / mean E): " + (
+                 f"{100 * d['truncation_rel_rmse']:.3g}% (bands {sh.l_max + 1}..{d.get('l_high')})"
+                 if d.get("truncation_rel_rmse") is not None else "unknown (no higher bands recorded)"),
+             f"  window: {w.get('type', 'none')}" + (
+                 f" ({w['spec']}, weights {', '.join(f'{x:.4g}' for x in w['weights'])}; costs "
+                 f"{100 * w['cost_rel_rmse']:.3g}% RMS of E)" if "weights" in w else "")]
+    if sh.std_error is not None:
+        lines.append(f"  std_error: max {sh.std_error.max():.3g} (|L00| {abs(sh.radiance[0]).max():.4g})")
+    return "\n".join(lines) + "\n"
+
+
+COMPARE_KEYS = ("rel_rmse", "noise_rel_rmse", "excess_rel_rmse", "predicted_truncation_rel_rmse",
+                "predicted_truncation_rel_rmse_sphere", "max_rel_err", "pixels")
+
+
+def compare_summary(metrics: dict) -> str:
+    """The metrics ``shbake compare`` prints on stdout (JSON)."""
+    return json.dumps({k: metrics[k] for k in COMPARE_KEYS}, indent=1) + "\n"
+
+
+def compare_written(folder: str) -> str:
+    return (f"shbake: wrote {folder}/ (groundtruth.exr, sh.exr, error.exr, sheet.png, "
+            f"metrics.json)")
+
+
+def compare_failure(metrics: dict, tol: float) -> str | None:
+    """The FAIL line when the SH error beyond noise exceeds ``tol`` (None: it passes)."""
+    if metrics["excess_rel_rmse"] <= tol:
+        return None
+    return (f"shbake compare: FAIL: SH error beyond noise {metrics['excess_rel_rmse']:.4g} > --tol "
+            f"{tol:g} (rel_rmse {metrics['rel_rmse']:.4g}, noise {metrics['noise_rel_rmse']:.4g})")
+
+
+def diff_line(name: str, value: float, tol: float, ok: bool) -> str:
+    return f"{name} {value:.6g} ({'<=' if name != 'psnr' else '>='} {tol:g}): {'pass' if ok else 'FAIL'}"
+
+
+def probe_messages(probe, at, output: str | None) -> list:
+    """(stderr lines) after ``shbake probe``: an inside-geometry warning and what was written."""
+    out = []
+    if probe.inside:
+        out.append(f"shbake probe: warning: {tuple(at)} looks inside geometry "
+                   f"({100 * probe.backface_fraction:.0f}% of rays hit back faces)")
+    if output:
+        l00 = float(abs(probe.sh.radiance[0]).max())
+        rel = f"max std_error / |L00| = {probe.std_error.max() / l00:.2g}" if l00 > 0 else \
+            "no light reaches this point (L00 = 0)"
+        out.append(f"shbake: wrote {output} (l_max {probe.sh.l_max}, {rel})")
+    return out
+
+
+def grid_message(grid, output: str) -> str:
+    return (f"shbake: wrote {output} ({grid.res[0]}x{grid.res[1]}x{grid.res[2]} probes, "
+            f"{int(grid.inside.sum())} inside geometry, l_max {grid.l_max})")
+
+
+def convert_message(info: dict, output: str) -> str:
+    return (f"shbake: wrote {output} ({info['from']} -> {info['to']}, size {info['size']}, "
+            f"{info['pixel_type']})")
+
+
+def export_message(to: str, frame: str, mirror: str | None, output: str) -> str:
+    return f"shbake: wrote {output} ({to}, frame {frame}{f', mirror {mirror}' if mirror else ''})"
+
+
+def rotate_message(sh: SH, output: str) -> str:
+    return f"shbake: wrote {output} (l_max {sh.l_max}, rotated)"
+
+
+def batch_summary(results) -> str:
+    """The table printed after a batch."""
+    rows = [f"{'file':<40} {'status':<7} {'layout':<8} {'l_max':>5} {'min E (G)':>12} {'trunc.':>8} "
+            f"{'time':>7}"]
+    for r in results:
+        name = r.path if len(r.path) <= 40 else "…" + r.path[-39:]
+        if r.ok:
+            e = f"{r.min_irradiance[1]:.4g}" if len(r.min_irradiance) > 1 else "-"
+            t = f"{100 * r.truncation_rel_rmse:.2f}%" if r.truncation_rel_rmse is not None else "-"
+            rows.append(f"{name:<40} {'ok':<7} {r.layout:<8} {r.l_max:>5} {e:>12} {t:>8} "
+                        f"{r.seconds:>6.2f}s")
+        else:
+            rows.append(f"{name:<40} {'FAILED':<7} {r.error}")
+    ok = sum(r.ok for r in results)
+    rows.append(f"{len(results)} maps: {ok} baked, {len(results) - ok} failed")
+    return "\n".join(rows) + "\n"

@@ -13,8 +13,8 @@ import math
 
 import numpy as np
 
-from .compare import luminance
-from .errors import InputError
+from .color import luminance
+from .errors import InputError, UsageError
 
 METRICS = ("rel-rmse", "psnr", "max-rel")
 DEFAULT_TOL = {"rel-rmse": 0.01, "psnr": 40.0, "max-rel": 0.05}
@@ -23,7 +23,7 @@ DEFAULT_TOL = {"rel-rmse": 0.01, "psnr": 40.0, "max-rel": 0.05}
 def metric(a: np.ndarray, b: np.ndarray, name: str = "rel-rmse", mask=None) -> float:
     """The metric ``name`` of image ``a`` against reference ``b`` (module docstring)."""
     if name not in METRICS:
-        raise ValueError(f"metric(): name must be one of {', '.join(METRICS)}, got {name!r}")
+        raise UsageError(f"metric(): name must be one of {', '.join(METRICS)}, got {name!r}")
     if a.shape[:2] != b.shape[:2]:
         raise InputError(f"images differ in size: {a.shape[1]}x{a.shape[0]} vs "
                          f"{b.shape[1]}x{b.shape[0]}")
@@ -47,3 +47,49 @@ def passes(value: float, name: str, tol: float) -> bool:
 def mask_from_image(img: np.ndarray) -> np.ndarray:
     """A mask EXR selects pixels whose luminance is > 0.5."""
     return luminance(img) > 0.5
+
+
+def diff_files(image, reference, name: str = "rel-rmse", mask=None, diff_image=None):
+    """(metric value, images) of two image files, as ``shbake diff`` compares them.
+
+    Parameters
+    ----------
+    image, reference : str or os.PathLike
+        Image files of one size (any registered format).
+    name : str
+        A name in :data:`METRICS`.
+    mask : str or os.PathLike, optional
+        An image whose pixels with luminance > 0.5 are compared.
+    diff_image : str or os.PathLike, optional
+        Write IMAGE - REFERENCE here (atomically).
+
+    Returns
+    -------
+    tuple
+        (value, (image pixels, reference pixels)).
+
+    Raises
+    ------
+    InputError
+        Unreadable files, or sizes that differ.
+    OutputError
+        ``diff_image`` cannot be written.
+    """
+    from .atomic import check_writable
+    from .images import read_image
+
+    if diff_image is not None:
+        check_writable(diff_image)
+    a, b = (read_image(p).pixels for p in (image, reference))
+    m = None
+    if mask is not None:
+        m = mask_from_image(read_image(mask).pixels)
+        if m.shape != a.shape[:2]:
+            raise InputError(f"{mask}: mask is {m.shape[1]}x{m.shape[0]}, images are "
+                             f"{a.shape[1]}x{a.shape[0]}")
+    value = metric(a, b, name, m)
+    if diff_image is not None:
+        from .exr import write_exr
+
+        write_exr(diff_image, a - b)
+    return value, (a, b)

@@ -34,7 +34,7 @@ import numpy as np
 
 from . import backend
 from . import conventions as cv
-from .errors import InputError
+from .errors import InputError, UsageError
 from .project import project_latlong
 from .result import SH
 
@@ -214,10 +214,10 @@ def backface_fractions(scene, positions: np.ndarray) -> np.ndarray:
 
 def _check(spp: int, batches: int, height: int, where: str) -> None:
     if batches < 2 or spp < batches or spp % batches:
-        raise ValueError(f"{where}: spp must be a multiple of batches ({batches}) and at least "
+        raise UsageError(f"{where}: spp must be a multiple of batches ({batches}) and at least "
                          f"{batches}, got {spp}")
     if height < cv.MIN_ROWS:
-        raise ValueError(f"{where}: capture height must be >= {cv.MIN_ROWS}, got {height}")
+        raise UsageError(f"{where}: capture height must be >= {cv.MIN_ROWS}, got {height}")
 
 
 def _probes_from_coefficients(coeffs, positions, back, meta) -> list:
@@ -248,7 +248,7 @@ def bake_probe(scene, position, spp: int = 256, l_max: int = 2, height: int = CA
     pos = np.asarray(position, dtype=np.float64).reshape(1, 3)
     coeffs, back = _coefficients(sc, pos, spp, height, batches, seed, l_max)
     meta = {"scene": name, "spp": spp, "capture": [2 * height, height], "batches": batches,
-            "seed": seed, "projection": "exact-bilinear"}
+            "seed": seed, "projection": "exact-bilinear", "variant": backend.variant()}
     return _probes_from_coefficients(coeffs, pos, back, meta)[0]
 
 
@@ -311,7 +311,7 @@ class ProbeGrid:
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         n = as_directions(normals, "ProbeGrid.irradiance()").reshape(-1, 3)
         if p.shape != n.shape:
-            raise ValueError(f"ProbeGrid.irradiance(): points and normals must have the same "
+            raise UsageError(f"ProbeGrid.irradiance(): points and normals must have the same "
                              f"shape, got {p.shape} and {n.shape}")
         lo, hi = np.array(self.bbox[:3]), np.array(self.bbox[3:])
         res = np.array(self.res)
@@ -365,9 +365,9 @@ def bake_grid(scene, bbox, res=(4, 4, 4), spp: int = 64, l_max: int = 2,
     bbox = tuple(float(v) for v in bbox)
     res = tuple(int(v) for v in res)
     if len(bbox) != 6 or any(bbox[a + 3] < bbox[a] for a in range(3)):
-        raise ValueError(f"bake_grid(): bbox must be x0,y0,z0,x1,y1,z1 with x0<=x1 etc., got {bbox}")
+        raise UsageError(f"bake_grid(): bbox must be x0,y0,z0,x1,y1,z1 with x0<=x1 etc., got {bbox}")
     if len(res) != 3 or min(res) < 1:
-        raise ValueError(f"bake_grid(): res must be 3 positive integers, got {res}")
+        raise UsageError(f"bake_grid(): res must be 3 positive integers, got {res}")
     if scheduler is None:
         sc, name = _load(scene)
     elif isinstance(scene, (str, os.PathLike)):
@@ -375,7 +375,7 @@ def bake_grid(scene, bbox, res=(4, 4, 4), spp: int = 64, l_max: int = 2,
         if not os.path.isfile(sc):
             raise InputError(f"{os.fspath(scene)}: no such scene file")
     else:
-        raise ValueError(f"bake_grid(): with a scheduler, scene must be a path the workers can "
+        raise UsageError(f"bake_grid(): with a scheduler, scene must be a path the workers can "
                          f"read, got {type(scene).__name__}")
     pos = grid_positions(bbox, res).reshape(-1, 3)
     from .render import _bar
@@ -387,7 +387,7 @@ def bake_grid(scene, bbox, res=(4, 4, 4), spp: int = 64, l_max: int = 2,
     if bar is not None:
         bar.close()
     meta = {"scene": name, "spp": spp, "capture": [2 * height, height], "batches": batches,
-            "seed": seed, "projection": "exact-bilinear"}
+            "seed": seed, "projection": "exact-bilinear", "variant": backend.variant()}
     probes = _probes_from_coefficients(coeffs, pos, back, meta)
     shape = res + (cv.n_coeffs(l_max), 3)
     return ProbeGrid(bbox=bbox, res=res,

@@ -22,7 +22,7 @@ with
   are deterministic; partial sums are added in float64.
 
 Finally each band is taken from the native to the world basis by an exact orthogonal matrix
-(:func:`native_to_world`).
+(:func:`native_to_world`, :mod:`shbake.frames`).
 
 References
 ----------
@@ -40,8 +40,10 @@ import math
 import numpy as np
 
 from . import backend
-from .basis import legendre_q, sh_eval_np, sphere_rule
-from .conventions import MIN_ROWS, NATIVE_FROM_WORLD, n_coeffs, sh_index
+from .basis import legendre_q
+from .conventions import MIN_ROWS, NATIVE_FROM_WORLD, check_l_max, n_coeffs, sh_index
+from .errors import UsageError
+from .frames import apply, band_matrices
 
 #: Threads the column-sum kernel aims for (rows × column chunks).
 _TARGET_THREADS = 8192
@@ -182,66 +184,44 @@ def project_native(images: np.ndarray, l_max: int) -> np.ndarray:
     return out
 
 
-@functools.lru_cache(maxsize=None)
-def _band_matrices(l_max: int, matrix_key: tuple) -> tuple:
-    """Cached worker of :func:`band_matrices` (the matrix as a hashable tuple)."""
-    mat = np.array(matrix_key).reshape(3, 3)
-    d, wq = sphere_rule(l_max)  # exact for the degree-2l integrand
-    y = sh_eval_np(d, l_max)  # (Q, N)
-    ym = sh_eval_np(d @ mat.T, l_max)  # Y(M d)
-    blocks = []
-    for l in range(l_max + 1):
-        sl = slice(l * l, (l + 1) ** 2)
-        blocks.append(np.einsum("q,qa,qb->ab", wq, ym[:, sl], y[:, sl]))
-    return tuple(blocks)
-
-
-def band_matrices(matrix: np.ndarray, l_max: int) -> list:
-    """Per-band matrices R_l with ``Y_l(M d) = R_l Y_l(d)`` for an orthogonal 3×3 M.
-
-    ``R_l[a, b] = ∫ Y_la(M d) Y_lb(d) dd``, by a product rule that is exact for the degree-2l
-    polynomial integrand, so R_l is exact to float64 rounding (and orthogonal).
-    """
-    key = tuple(np.asarray(matrix, dtype=np.float64).ravel().round(15))
-    return [b.copy() for b in _band_matrices(l_max, key)]
-
-
-@functools.lru_cache(maxsize=None)
-def mirror_signs(axis: str, l_max: int) -> np.ndarray:
-    """Per-index signs s_k with ``Y_k(M d) = s_k Y_k(d)`` for the reflection M of one axis
-    ("x": x → -x, ...): its band matrices are diagonal."""
-    if axis not in ("x", "y", "z"):
-        raise ValueError(f"mirror must be x, y or z, got {axis!r}")
-    m = np.diag([-1.0 if a == axis else 1.0 for a in "xyz"])
-    signs = np.concatenate([np.diag(b) for b in band_matrices(m, l_max)])
-    signs.setflags(write=False)
-    return signs
-
-
 def native_to_world(coeffs: np.ndarray, l_max: int) -> np.ndarray:
-    """World-frame coefficients from native-frame ones.
+    """World-frame coefficients (K, N, 3) from native-frame ones.
 
     The native basis is Z_lm(d) = Y_lm(Q d) with Q = NATIVE_FROM_WORLD, so the native
-    coefficients are c' = R c with R_l from :func:`band_matrices`, and c = R_lᵀ c' per band.
+    coefficients are c' = B(Q) c (:mod:`shbake.frames`) and c = B(Qᵀ) c' per band.
     """
-    out = np.empty_like(coeffs)
-    with np.errstate(invalid="ignore"):  # NaN pixels are reported by bake(), not here
-        for l, r in enumerate(band_matrices(NATIVE_FROM_WORLD, l_max)):
-            sl = slice(l * l, (l + 1) ** 2)
-            out[..., sl, :] = np.einsum("ba,...bc->...ac", r, coeffs[..., sl, :])
-    return out
+    return apply(band_matrices(NATIVE_FROM_WORLD.T, l_max), coeffs, axis=-2)
 
 
 @backend.serialized
 def project_latlong(image: np.ndarray, l_max: int) -> np.ndarray:
-    """World-frame radiance coefficients (N, 3) float64 of a lat-long (H, W, 3) float32 image,
-    or (K, N, 3) for a stack of K images (K, H, W, 3) of one size (one kernel for all)."""
+    """Exact world-frame radiance coefficients of lat-long maps (module docstring).
+
+    Parameters
+    ----------
+    image : array_like
+        (H, W, 3) float32 in Mitsuba's envmap mapping, or (K, H, W, 3): K maps of one size,
+        projected in one kernel.
+    l_max : int
+        Highest band, in [0, 32].
+
+    Returns
+    -------
+    numpy.ndarray
+        (N, 3) float64 coefficients, N = (l_max+1)², or (K, N, 3).
+
+    Raises
+    ------
+    UsageError
+        A wrongly shaped image (fewer than 3 rows included) or l_max out of range.
+    """
+    l_max = check_l_max(l_max, "project_latlong()")
     img = np.ascontiguousarray(image, dtype=np.float32)
     if img.ndim not in (3, 4) or img.shape[-1] != 3:
-        raise ValueError(f"project_latlong(): image must have shape (H, W, 3) or (K, H, W, 3), "
-                         f"got {image.shape}")
+        raise UsageError(f"project_latlong(): image must have shape (H, W, 3) or (K, H, W, 3), "
+                         f"got {np.shape(image)}")
     if img.shape[-3] < MIN_ROWS:
-        raise ValueError(f"project_latlong(): a lat-long map needs at least {MIN_ROWS} rows, "
+        raise UsageError(f"project_latlong(): a lat-long map needs at least {MIN_ROWS} rows, "
                          f"got {img.shape[-3]}")
     out = native_to_world(project_native(img.reshape((-1,) + img.shape[-3:]), l_max), l_max)
     return out[0] if img.ndim == 3 else out

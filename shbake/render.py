@@ -17,10 +17,26 @@ import tempfile
 import numpy as np
 
 from . import backend
-from .errors import InputError
+from .errors import InputError, InternalError, UsageError
 
-SCENES = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scenes")
-DEFAULT_SCENE = os.path.join(SCENES, "sphere.xml")
+def scenes_dir() -> str:
+    """The folder of shbake's scenes: ``shbake/scenes`` in an installed wheel (package data),
+    the repository's ``scenes/`` in a source tree or an editable install."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    for cand in (os.path.join(here, "scenes"), os.path.join(os.path.dirname(here), "scenes")):
+        if os.path.isfile(os.path.join(cand, "sphere.xml")):
+            return cand
+    raise InternalError(f"shbake's scenes are missing (looked in {here}/scenes and "
+                        f"{os.path.dirname(here)}/scenes): a broken installation")
+
+
+def default_scene() -> str:
+    """The default ``compare`` scene: a diffuse sphere (``sphere.xml``)."""
+    return os.path.join(scenes_dir(), "sphere.xml")
+
+
+SCENES = scenes_dir()
+DEFAULT_SCENE = default_scene()
 
 
 def _short(msg: str, limit: int = 200) -> str:
@@ -49,7 +65,7 @@ def load_file(path, **params):
 @backend.serialized
 def load_scene(path, image: np.ndarray, spp: int, size: int):
     """Load a scene XML with ``$envmap`` = ``image`` (H, W, 3), ``$spp`` and ``$size``."""
-    from .envmap import write_exr
+    from .exr import write_exr
 
     path = os.fspath(path)
     with tempfile.TemporaryDirectory(prefix="shbake-") as tmp:
@@ -79,7 +95,7 @@ def render_passes(scene, spp: int, passes: int, seed: int = 0, quiet: bool = Tru
     """
     mi = backend.mitsuba()
     if passes < 2 or spp % passes:
-        raise ValueError(f"render_passes(): spp ({spp}) must be a multiple of passes ({passes}) >= 2")
+        raise UsageError(f"render_passes(): spp ({spp}) must be a multiple of passes ({passes}) >= 2")
     per = spp // passes
     bar = _bar(spp, "render", quiet)
     out = []

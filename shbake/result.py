@@ -9,6 +9,7 @@ import types
 import numpy as np
 
 from . import conventions as cv
+from .errors import UsageError
 from .irradiance import irradiance_coeffs
 from .reconstruct import as_directions, eval_sh
 
@@ -42,14 +43,14 @@ class SH:
         rad = _frozen(self.radiance)
         n = rad.shape[0] if rad.ndim == 2 else 0
         if rad.ndim != 2 or rad.shape[1] != 3 or math.isqrt(n) ** 2 != n or n == 0:
-            raise ValueError(f"SH(): radiance must have shape ((l_max+1)**2, 3), got {rad.shape}")
+            raise UsageError(f"SH(): radiance must have shape ((l_max+1)**2, 3), got {rad.shape}")
         object.__setattr__(self, "radiance", rad)
         if self.diagnostics is not None:
             object.__setattr__(self, "diagnostics", types.MappingProxyType(dict(self.diagnostics)))
         if self.std_error is not None:
             se = _frozen(self.std_error)
             if se.shape != rad.shape:
-                raise ValueError(f"SH(): std_error must have the shape of radiance {rad.shape}, "
+                raise UsageError(f"SH(): std_error must have the shape of radiance {rad.shape}, "
                                  f"got {se.shape}")
             object.__setattr__(self, "std_error", se)
         object.__setattr__(self, "source", types.MappingProxyType(dict(self.source)))
@@ -74,18 +75,18 @@ class SH:
     def irradiance_map(self, width: int, height: int) -> np.ndarray:
         """E(n) at every texel direction of a width×height lat-long map → (H, W, 3) float32."""
         if width < 1 or height < cv.MIN_ROWS:
-            raise ValueError(f"SH.irradiance_map(): size must be at least 1x{cv.MIN_ROWS}, "
+            raise UsageError(f"SH.irradiance_map(): size must be at least 1x{cv.MIN_ROWS}, "
                              f"got {width}x{height}")
         return self.irradiance_at(cv.latlong_directions(width, height)).astype(np.float32)
 
     def rotated(self, r) -> "SH":
         """The lighting rotated by the 3×3 rotation R: f'(ω) = f(R⁻¹ω), as Mitsuba's envmap
         with ``to_world = R`` (see :mod:`shbake.rotate`).  Returns a new result."""
-        from .rotate import check_rotation, rotate_coeffs
+        from .frames import check_rotation, rotate_coeffs
 
         m = check_rotation(r, "SH.rotated()")
         if m.ndim != 2:
-            raise ValueError(f"SH.rotated(): R must have shape (3, 3), got {m.shape}")
+            raise UsageError(f"SH.rotated(): R must have shape (3, 3), got {m.shape}")
         prev = dict(self.source).get("rotation")
         total = m if prev is None else m @ np.array(prev)
         # rotated standard errors would need the coefficients' covariance: dropped; the
@@ -102,7 +103,7 @@ class SH:
         """The same lighting band-limited to ``l_max`` (an exact prefix of the coefficients)."""
         cv.check_l_max(l_max, "SH.truncated()")
         if l_max > self.l_max:
-            raise ValueError(f"SH.truncated(): l_max must be in [0, {self.l_max}], got {l_max}")
+            raise UsageError(f"SH.truncated(): l_max must be in [0, {self.l_max}], got {l_max}")
         n = cv.n_coeffs(l_max)
         se = None if self.std_error is None else self.std_error[:n]
         return dataclasses.replace(self, radiance=self.radiance[:n], std_error=se, diagnostics=None)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from .atomic import atomic_path
+from .color import luminance
 
 # A 3×5 pixel font for the scale bar's labels.
 _FONT = {
@@ -47,8 +48,6 @@ def _text(canvas: np.ndarray, x: int, y: int, s: str, scale: int = 2) -> None:
 
 def render_sheet(gt: np.ndarray, sh: np.ndarray, mask: np.ndarray, noise: float) -> np.ndarray:
     """The sheet as an (H, W, 3) float array in [0, 1] (sRGB-encoded)."""
-    from .compare import luminance
-
     lum = luminance(gt)
     ref = np.percentile(lum[mask], 99) if mask.any() else 1.0
     expo = 0.9 / max(ref, 1e-12)

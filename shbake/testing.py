@@ -32,8 +32,9 @@ import os
 import numpy as np
 import pytest
 
-from .envmap import read_exr, write_exr
-from .compare import luminance
+from .color import luminance
+from .exr import read_exr, write_exr
+from .errors import InputError, UsageError
 from .imagediff import metric
 
 NOISE_KEY = "shbake_noise_rel_rmse"
@@ -43,10 +44,10 @@ def read_reference(path) -> tuple[np.ndarray, float]:
     """(image, recorded noise) of a stored reference."""
     import OpenEXR
 
-    img = read_exr(path, any_aspect=True).image
+    img = read_exr(path).pixels
     header = OpenEXR.File(os.fspath(path), header_only=True).header()
     if NOISE_KEY not in header:
-        raise ValueError(f"{path}: not a shbake reference (no '{NOISE_KEY}' attribute)")
+        raise InputError(f"{path}: not a shbake reference (no '{NOISE_KEY}' attribute)")
     return img, float(header[NOISE_KEY])
 
 
@@ -76,7 +77,7 @@ def assert_image_matches(image, reference, *, noise: float | None = None, mask=N
     reference = os.fspath(reference)
     if regenerate:
         if noise is None:
-            raise ValueError("assert_image_matches(): regenerating needs the image's noise")
+            raise UsageError("assert_image_matches(): regenerating needs the image's noise")
         write_reference(reference, image, noise)
         return 0.0
     if not os.path.exists(reference):

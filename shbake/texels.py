@@ -13,7 +13,11 @@ plane coordinates, q×q nodes per texel, with the Jacobian of the mapping:
   corners [1], so a constant map is exact to rounding.  The six faces are the canonical face
   under the signed permutations M_f of the face table, so only one face's ``T`` is computed and
   ``L = Σ_f B(M_f) Σ_texels T · L_f`` with the exact band matrices ``Y_l(M d) = B_l(M) Y_l(d)``
-  (:func:`shbake.project.band_matrices`).
+  (:func:`shbake.frames.band_matrices`).
+  Two texel grids: ``box`` (OpenGL/KTX: texel centres at ``2(i + ½)/N - 1``, N equal texels)
+  and ``edge`` (OpenEXR's cube-face envmap [4]: centres at ``2i/(N - 1) - 1``, on the face
+  edges, each texel the part of the face nearest its centre, so edge texels are half and
+  corner texels quarter texels).  :func:`texel_edges` gives both.
 * angular map [2], ``θ = π r``: ``dω = π sin(π r)/r du dv``; nodes outside the disc have no
   weight, and pixels whose centre is outside it are ignored.
 
@@ -31,6 +35,7 @@ References
 [2] P. Debevec, Light Probe Image Gallery, angular map format.
 [3] R. Green, Spherical Harmonic Lighting: The Gritty Details, GDC 2003 (the basis, §"SH
     projection" as a sum over texels weighted by their solid angle).
+[4] OpenEXR, ``ImfEnvmap.cpp``: ``CubeMap::direction`` (pixel position / (N - 1) · 2 - 1).
 """
 
 from __future__ import annotations
@@ -43,11 +48,25 @@ import numpy as np
 from . import backend
 from . import conventions as cv
 from .basis import sh_eval
+from .errors import UsageError
+from .frames import mirror_signs, transform
 
 #: Largest cached canonical-face table (bytes); bigger ones are recomputed per call.
 CACHE_BYTES = 256 << 20
 #: Float64 values per kernel launch (bounds memory: one array per coefficient).
 _VALUES_PER_LAUNCH = 1 << 22
+
+
+GRIDS = ("box", "edge")
+
+
+def texel_edges(n: int, grid: str = "box") -> np.ndarray:
+    """The n + 1 texel edges along one axis of a face (or an angular map) in [-1, 1]."""
+    assert grid in GRIDS, grid
+    if grid == "box" or n == 1:
+        return np.linspace(-1.0, 1.0, n + 1)
+    h = 2.0 / (n - 1)
+    return np.concatenate([[-1.0], -1.0 + h * (np.arange(n - 1) + 0.5), [1.0]])
 
 
 def nodes_per_texel(n: int, l_max: int) -> int:
@@ -59,7 +78,8 @@ def nodes_per_texel(n: int, l_max: int) -> int:
 
 
 @backend.serialized
-def _integrate(kind: str, n: int, l_max: int, q: int, row0: int, rows: int, cols: int) -> tuple:
+def _integrate(kind: str, n: int, l_max: int, q: int, row0: int, rows: int, cols: int,
+               grid: str = "box") -> tuple:
     """(T, Σw): T (N, rows, cols) the basis integrated over the texels in rows row0.. and
     columns 0..cols-1 of the canonical cube face (kind "cube") or of an angular map
     ("angular"), and the node weights' sums (rows, cols).  One Dr.Jit Float64 kernel; the
@@ -77,10 +97,12 @@ def _integrate(kind: str, n: int, l_max: int, q: int, row0: int, rows: int, cols
     row = dr.opaque(t.UInt32, row0) + texel // dr.opaque(t.UInt32, cols)
     gx, gw = t.Float64(xs), t.Float64(ws)
     ka, kb = node % q, node // q
-    h = 2.0 / n
-    a = -1.0 + (t.Float64(col) + dr.gather(t.Float64, gx, ka)) * h  # sc, or u
-    b = -1.0 + (t.Float64(row) + dr.gather(t.Float64, gx, kb)) * h  # tc, or -v
-    w = dr.gather(t.Float64, gw, ka) * dr.gather(t.Float64, gw, kb) * (h * h)
+    e = texel_edges(n, grid)
+    e0, de = t.Float64(e[:-1]), t.Float64(np.diff(e))
+    wa, wb = dr.gather(t.Float64, de, col), dr.gather(t.Float64, de, row)
+    a = dr.gather(t.Float64, e0, col) + dr.gather(t.Float64, gx, ka) * wa  # sc, or u
+    b = dr.gather(t.Float64, e0, row) + dr.gather(t.Float64, gx, kb) * wb  # tc, or -v
+    w = dr.gather(t.Float64, gw, ka) * dr.gather(t.Float64, gw, kb) * wa * wb
     if kind == "cube":
         inv = dr.rsqrt(1.0 + a * a + b * b)
         x, y, z = a * inv, b * inv, inv
@@ -100,24 +122,22 @@ def _integrate(kind: str, n: int, l_max: int, q: int, row0: int, rows: int, cols
     return table, np.asarray(wsum, dtype=np.float64).reshape(rows, cols)
 
 
-def _table_rows(kind: str, n: int, l_max: int):
+def _table_rows(kind: str, n: int, l_max: int, grid: str = "box"):
     """Yield (row slice, T (N, rows, n)) blocks covering the whole n×n table.
 
     Only the top-left quadrant is integrated: mirroring a column (sc or u → -sc) is x → -x and
     mirroring a row is y → -y, both of which only flip the signs of some Y_k."""
-    q = nodes_per_texel(n, l_max)
+    q = nodes_per_texel(n - 1 if grid == "edge" and n > 1 else n, l_max)  # widest texel
     half = (n + 1) // 2
     per = max(1, _VALUES_PER_LAUNCH // (cv.n_coeffs(l_max) * half * q * q))
-    from .project import mirror_signs
-
     sx, sy = mirror_signs("x", l_max), mirror_signs("y", l_max)
-    omega = cv.cube_texel_solid_angles(n) if kind == "cube" else None
+    omega = cv.cube_texel_solid_angles(n, texel_edges(n, grid)) if kind == "cube" else None
     if kind == "angular":
         u, v = cv.angular_pixel_uv(n)
         outside = np.hypot(u[None, :], v[:, None]) > 1.0  # [row, column]
     for r0 in range(0, half, per):
         rows = min(per, half - r0)
-        table, wsum = _integrate(kind, n, l_max, q, r0, rows, half)
+        table, wsum = _integrate(kind, n, l_max, q, r0, rows, half, grid)
         if kind == "cube":  # node weights scaled to the closed-form solid angle of each texel
             table *= (omega[r0:r0 + rows, :half] / wsum)[None]
         else:
@@ -131,47 +151,86 @@ def _table_rows(kind: str, n: int, l_max: int):
 
 
 @functools.lru_cache(maxsize=4)
-def _cached_table(kind: str, n: int, l_max: int) -> np.ndarray:
+def _cached_table(kind: str, n: int, l_max: int, grid: str) -> np.ndarray:
     out = np.empty((cv.n_coeffs(l_max), n, n))
-    for rows, t in _table_rows(kind, n, l_max):
+    for rows, t in _table_rows(kind, n, l_max, grid):
         out[:, rows] = t
     return out
 
 
-def _tables(kind: str, n: int, l_max: int):
+def _tables(kind: str, n: int, l_max: int, grid: str = "box"):
     """(row slice, T) blocks: from the cache when the table is small enough."""
     if cv.n_coeffs(l_max) * n * n * 8 <= CACHE_BYTES:
-        yield slice(0, n), _cached_table(kind, n, l_max)
+        yield slice(0, n), _cached_table(kind, n, l_max, grid)
     else:
-        yield from _table_rows(kind, n, l_max)
+        yield from _table_rows(kind, n, l_max, grid)
 
 
-def project_cube(faces: np.ndarray, l_max: int) -> np.ndarray:
-    """World-frame radiance coefficients (N, 3) float64 of a cube map (6, n, n, 3), faces in
-    the order +X, -X, +Y, -Y, +Z, -Z of :mod:`shbake.conventions`."""
-    from .project import band_matrices
+def project_cube(faces: np.ndarray, l_max: int, grid: str = "box") -> np.ndarray:
+    """Exact world-frame radiance coefficients of a cube map, texel by texel.
 
+    Parameters
+    ----------
+    faces : array_like
+        (6, n, n, 3) faces in the order +X, -X, +Y, -Y, +Z, -Z and the orientation of the
+        OpenGL face table (:mod:`shbake.conventions`).
+    l_max : int
+        Highest band, in [0, 32].
+    grid : {"box", "edge"}
+        Where the texel centres lie (module docstring): OpenGL's box texels, or OpenEXR's
+        texels centred on the face edges.
+
+    Returns
+    -------
+    numpy.ndarray
+        (N, 3) float64 radiance coefficients, N = (l_max+1)².
+
+    Raises
+    ------
+    UsageError
+        Wrongly shaped faces, an unknown grid, or l_max out of range.
+    """
+    l_max = cv.check_l_max(l_max, "project_cube()")
     f = np.asarray(faces)
     if f.ndim != 4 or f.shape[0] != 6 or f.shape[1] != f.shape[2] or f.shape[3] != 3:
-        raise ValueError(f"project_cube(): faces must have shape (6, n, n, 3), got {f.shape}")
+        raise UsageError(f"project_cube(): faces must have shape (6, n, n, 3), got {f.shape}")
+    if grid not in GRIDS:
+        raise UsageError(f"project_cube(): grid must be one of {', '.join(GRIDS)}, got {grid!r}")
     n = f.shape[1]
-    per_face = np.zeros((cv.n_coeffs(l_max), 6, 3))
-    for rows, table in _tables("cube", n, l_max):
+    per_face = np.zeros((6, cv.n_coeffs(l_max), 3))
+    for rows, table in _tables("cube", n, l_max, grid):
         block = f[:, rows].reshape(6, -1, 3).astype(np.float64)
-        per_face += np.tensordot(table.reshape(len(table), -1), block, axes=([1], [1]))
+        per_face += np.einsum("kp,fpc->fkc", table.reshape(len(table), -1), block)
     out = np.zeros((cv.n_coeffs(l_max), 3))
-    for face in range(6):
-        for l, b in enumerate(band_matrices(cv.cube_face_matrix(face), l_max)):
-            sl = slice(l * l, (l + 1) ** 2)
-            out[sl] += b @ per_face[sl, face]
+    for face in range(6):  # face f is the canonical face moved by M_f: c += B(M_f) c_f
+        out += transform(per_face[face], cv.cube_face_matrix(face))
     return out
 
 
 def project_angular(image: np.ndarray, l_max: int) -> np.ndarray:
-    """World-frame radiance coefficients (N, 3) float64 of an angular map (n, n, 3)."""
+    """Exact world-frame radiance coefficients of an angular map (Debevec), pixel by pixel.
+
+    Parameters
+    ----------
+    image : array_like
+        (n, n, 3) angular map; pixels whose centre is outside the circle are ignored.
+    l_max : int
+        Highest band, in [0, 32].
+
+    Returns
+    -------
+    numpy.ndarray
+        (N, 3) float64 radiance coefficients.
+
+    Raises
+    ------
+    UsageError
+        A wrongly shaped image or l_max out of range.
+    """
+    l_max = cv.check_l_max(l_max, "project_angular()")
     img = np.asarray(image)
     if img.ndim != 3 or img.shape[0] != img.shape[1] or img.shape[2] != 3:
-        raise ValueError(f"project_angular(): image must have shape (n, n, 3), got {img.shape}")
+        raise UsageError(f"project_angular(): image must have shape (n, n, 3), got {img.shape}")
     out = np.zeros((cv.n_coeffs(l_max), 3))
     for rows, table in _tables("angular", img.shape[0], l_max):
         block = img[rows].reshape(-1, 3).astype(np.float64)

@@ -40,11 +40,126 @@ import math
 
 import numpy as np
 
+import dataclasses
+
 from .basis import sh_eval_np
+from .color import luminance_coeffs
+from .errors import UsageError
 from .irradiance import a_hat_per_index
 from .reconstruct import eval_sh
 
-WINDOWS = ("none", "hann", "lanczos", "sloan:<lambda>", "auto")
+
+@dataclasses.dataclass(frozen=True)
+class Window:
+    """A registered window: ``name``, its parameter's name (``sloan:<lambda>``) if it takes
+    one, a one-line ``summary``, and ``weights(l_max, param)`` → w_l (None for ``auto``, which
+    chooses Sloan's λ itself)."""
+
+    name: str
+    summary: str
+    weights: object = None
+    param: str | None = None
+
+    @property
+    def usage(self) -> str:
+        return f"{self.name}:<{self.param}>" if self.param else self.name
+
+
+def _ls(l_max):
+    return np.arange(l_max + 1, dtype=np.float64)
+
+
+#: The windows, in the order the help text lists them (module docstring).
+WINDOWS = {w.name: w for w in (
+    Window("none", "no window (default)", lambda l_max, p: np.ones(l_max + 1)),
+    Window("hann", "w_l = (1 + cos(pi l / (L+1))) / 2",
+           lambda l_max, p: 0.5 * (1 + np.cos(math.pi * _ls(l_max) / (l_max + 1)))),
+    Window("lanczos", "w_l = sinc(pi l / (L+1)), the sigma factor",
+           lambda l_max, p: np.sinc(_ls(l_max) / (l_max + 1))),  # numpy: sin(πx)/(πx)
+    Window("sloan", "Sloan's Laplacian penalty, w_l = 1 / (1 + lambda l^2 (l+1)^2)",
+           lambda l_max, p: 1.0 / (1.0 + p * _ls(l_max) ** 2 * (_ls(l_max) + 1) ** 2),
+           param="lambda"),
+    Window("auto", "the weakest Sloan window (smallest lambda) with E >= 0 everywhere"),
+)}
+
+
+@dataclasses.dataclass(frozen=True)
+class Spec:
+    """A parsed window specification: the registered window and its parameter."""
+
+    window: Window
+    param: float | None = None
+
+    @property
+    def name(self) -> str:
+        return self.window.name
+
+    @property
+    def text(self) -> str:
+        return f"{self.name}:{self.param:.6g}" if self.param is not None else self.name
+
+
+def names() -> tuple:
+    """The window specifications the command line accepts, as written in its help."""
+    return tuple(w.usage for w in WINDOWS.values())
+
+
+def help_text() -> str:
+    return ", ".join(names())
+
+
+def parse(spec: str, l_max: int | None = None) -> Spec:
+    """Parse ``none``, ``hann``, ``lanczos``, ``sloan:<lambda>`` or ``auto``.
+
+    Parameters
+    ----------
+    spec : str
+        The window as written on the command line.
+    l_max : int, optional
+        Unused; kept so that callers can validate before any work.
+
+    Returns
+    -------
+    Spec
+        The window and its parameter.
+
+    Raises
+    ------
+    UsageError
+        An unknown window, a missing or bad parameter.
+    """
+    text = str(spec)
+    name, _, arg = text.partition(":")
+    w = WINDOWS.get(name)
+    if w is None:
+        raise UsageError(f"window must be one of {help_text()}, got {text!r}")
+    if w.param is None:
+        if arg:
+            raise UsageError(f"window {name} takes no parameter, got {text!r}")
+        return Spec(w)
+    try:
+        value = float(arg)
+    except ValueError:
+        value = float("nan")
+    if not (value >= 0 and math.isfinite(value)):
+        raise UsageError(f"window: {w.usage} needs a finite {w.param} >= 0, got {text!r}")
+    return Spec(w, value)
+
+
+def apply(spec: Spec, coeffs: np.ndarray, high: np.ndarray) -> dict:
+    """The window record of a bake: the weights for ``coeffs`` (``auto`` chooses λ from them)
+    and the cost against the unwindowed ``high``-order E (module docstring)."""
+    l_max = math.isqrt(len(coeffs)) - 1
+    chosen = spec
+    info = {"type": spec.name}
+    if spec.name == "auto":
+        lam = auto_lambda(coeffs)
+        chosen = Spec(WINDOWS["sloan"], lam)
+        info["lambda"] = lam
+    weights = chosen.window.weights(l_max, chosen.param)
+    info.update(spec=chosen.text, weights=[float(w) for w in weights],
+                cost_rel_rmse=window_cost(high, l_max, weights))
+    return info
 
 
 def high_order(l_max: int) -> int:
@@ -128,32 +243,34 @@ def minimum(e_coeffs: np.ndarray, seeds: int = 8, steps: int = 30):
 
 
 def window_weights(spec: str, l_max: int) -> np.ndarray:
-    """w_l for l = 0..l_max of a window spec (see the module docstring)."""
-    ls = np.arange(l_max + 1, dtype=np.float64)
-    if spec == "none":
-        return np.ones(l_max + 1)
-    if spec == "hann":
-        return 0.5 * (1 + np.cos(math.pi * ls / (l_max + 1)))
-    if spec == "lanczos":
-        return np.sinc(ls / (l_max + 1))  # numpy's sinc(x) = sin(πx)/(πx)
-    if spec.startswith("sloan:"):
-        try:
-            lam = float(spec.split(":", 1)[1])
-        except ValueError:
-            lam = float("nan")
-        if not (lam >= 0 and math.isfinite(lam)):
-            raise ValueError(f"window: sloan:<lambda> needs a finite lambda >= 0, got {spec!r}")
-        return 1.0 / (1.0 + lam * ls ** 2 * (ls + 1) ** 2)
-    raise ValueError(f"window: must be one of {', '.join(WINDOWS)}, got {spec!r}")
+    """w_l for l = 0..l_max of a window spec with its parameter (not ``auto``).
+
+    Parameters
+    ----------
+    spec : str
+        ``none``, ``hann``, ``lanczos`` or ``sloan:<lambda>``.
+    l_max : int
+        Highest band.
+
+    Returns
+    -------
+    numpy.ndarray
+        (l_max + 1,) weights.
+
+    Raises
+    ------
+    UsageError
+        An unknown spec, or ``auto`` (it depends on the coefficients: use :func:`apply`).
+    """
+    s = parse(spec)
+    if s.window.weights is None:
+        raise UsageError("window auto depends on the coefficients: bake(window='auto') chooses it")
+    return s.window.weights(l_max, s.param)
 
 
 def per_index(weights: np.ndarray) -> np.ndarray:
     l_max = len(weights) - 1
     return np.repeat(weights, 2 * np.arange(l_max + 1) + 1)
-
-
-def luminance_coeffs(c: np.ndarray) -> np.ndarray:
-    return c @ np.array([0.2126, 0.7152, 0.0722])
 
 
 def window_cost(high: np.ndarray, l_max: int, weights: np.ndarray) -> float:
@@ -181,13 +298,13 @@ def auto_lambda(radiance: np.ndarray, tol: float = 1e-3) -> float:
     if min_e(0.0) >= 0:
         return 0.0
     if radiance[0].min() <= 0:
-        raise ValueError("window auto: the map's mean radiance is not positive in every channel, "
+        raise UsageError("window auto: the map's mean radiance is not positive in every channel, "
                          "so no window can make E >= 0")
     hi = 1e-4
     while min_e(hi) < 0:
         hi *= 4
         if hi > 1e6:
-            raise ValueError("window auto: no Sloan window up to lambda 1e6 makes E >= 0")
+            raise UsageError("window auto: no Sloan window up to lambda 1e6 makes E >= 0")
     lo = hi / 4 if hi > 1e-4 else 0.0
     while hi - lo > tol * hi:
         mid = 0.5 * (lo + hi)

@@ -39,7 +39,7 @@ def test_cli_batch_jobs_and_failures(maps, tmp_path):
     for r in (r1, r2):
         assert r.returncode == 1, r.stderr  # some failed
         assert "6 maps: 5 baked, 1 failed" in r.stdout and "broken.exr" in r.stdout
-        assert r.stderr.count("\n") == 1 and "not an OpenEXR file" in r.stderr
+        assert r.stderr.count("\n") == 1 and "bad magic number" in r.stderr
     names = [f"m{k}.json" for k in range(5)]
     assert sorted(os.listdir(out1)) == names == sorted(os.listdir(out2))
     assert _same(out1, out2, names)  # bit-identical across --jobs

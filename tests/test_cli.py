@@ -48,7 +48,7 @@ def test_bake_json_schema_and_irradiance_map(tmp_path, env_exr):
     assert np.array_equal(rad, shbake.bake(img, l_max=4).radiance)  # bit-identical to the API
     assert np.allclose(e, shbake.irradiance_coeffs(rad), rtol=1e-15)
     assert data["source"]["path"] == path and data["source"]["width"] == 32
-    emap = shbake.read_exr(irr).image
+    emap = shbake.read_exr(irr).pixels
     assert emap.shape == (32, 64, 3)
     sh = shbake.read_json(out)
     assert np.allclose(emap, sh.irradiance_at(cv.latlong_directions(64, 32)), rtol=1e-6)

@@ -50,7 +50,7 @@ def test_noise_estimate_matches_independent_render(sunny, reports):
     (other seeds): sqrt(2)·noise, within 10 %."""
     a = reports[8]
     b = compare(sunny, l_max=8, spp=256, size=96, passes=8, seed=100)
-    from shbake.compare import luminance
+    from shbake.color import luminance
 
     m = a.mask & b.mask
     d = luminance(a.groundtruth)[m] - luminance(b.groundtruth)[m]
@@ -132,7 +132,7 @@ def test_compare_cli_report(tmp_path, sunny):
                 "predicted_truncation_rel_rmse", "predicted_truncation_rel_rmse_sphere"):
         assert key in m
     assert (out / "sheet.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    gt = shbake.read_exr(out / "groundtruth.exr", any_aspect=True).image
+    gt = shbake.read_exr(out / "groundtruth.exr").pixels
     assert gt.shape == (48, 48, 3)
     # --tol judges the error beyond noise: the 9-term error here is far above 1e-4
     r = run_cli("compare", env, "-o", tmp_path / "r2", "--spp", "64", "--size", "48",
@@ -155,7 +155,7 @@ def test_diff_cli(tmp_path, rng):
     assert run_cli("diff", pb, pa).returncode == 0
     r = run_cli("diff", pc, pa, "--diff-image", tmp_path / "d.exr")
     assert r.returncode == 1 and "FAIL" in r.stdout
-    d = shbake.read_exr(tmp_path / "d.exr", any_aspect=True).image
+    d = shbake.read_exr(tmp_path / "d.exr").pixels
     assert np.allclose(d, a * 1.2 - a, atol=1e-6)
     assert run_cli("diff", pc, pa, "--metric", "psnr", "--tol", "10").returncode == 0
     assert run_cli("diff", pc, pa, "--metric", "max-rel", "--tol", "0.21").returncode == 0

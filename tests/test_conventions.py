@@ -28,9 +28,9 @@ def test_index_roundtrip():
 def test_check_l_max_messages():
     with pytest.raises(ValueError, match=r"bake\(\): l_max must be in \[0, 32\], got -1"):
         cv.check_l_max(-1)
-    with pytest.raises(TypeError, match=r"l_max must be an integer in \[0, 32\], got 2.5"):
+    with pytest.raises(ValueError, match=r"l_max must be an integer in \[0, 32\], got 2.5"):
         cv.check_l_max(2.5)
-    with pytest.raises(TypeError):
+    with pytest.raises(ValueError):
         cv.check_l_max(True)
 
 
@@ -139,5 +139,5 @@ def test_scene_file_envmap_matches_read_exr(mi, rng, tmp_path):
     si = dr.zeros(mi.SurfaceInteraction3f, d.shape[0])
     si.wi = mi.Vector3f(-d.T.astype(np.float32))
     ref = np.asarray(em.eval(si)).T
-    ours = cv.latlong_lookup(shbake.read_exr(path).image, *d.T)
+    ours = cv.latlong_lookup(shbake.read_exr(path).pixels, *d.T)
     assert np.abs(ours - ref).max() < F32 * np.abs(ref).max()

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 import shbake
-from shbake.envmap import chroma_to_rec709, read_exr, to_bitmap, write_exr
+from shbake.color import chroma_to_rec709
+from shbake.exr import read_exr, to_bitmap, write_exr
 from tests.conftest import write_exr as raw_write
 
 REC2020 = (0.708, 0.292, 0.170, 0.797, 0.131, 0.046, 0.3127, 0.3290)
@@ -25,23 +26,23 @@ def test_rgb_float_and_half(tmp_path, img):
     for comp in ("ZIP", "PIZ", "ZSTD", "NO", "RLE", "PXR24"):
         p = raw_write(tmp_path / f"{comp}.exr", {"RGB": img},
                       {"compression": getattr(OpenEXR, f"{comp}_COMPRESSION")})
-        got = read_exr(p).image
+        got = read_exr(p).pixels
         tol = 1e-3 if comp == "PXR24" else 0  # PXR24 keeps 24 of float32's 32 bits
         assert got.dtype == np.float32 and np.allclose(got, img, rtol=tol, atol=0), comp
     p = raw_write(tmp_path / "half.exr", {"RGB": img.astype(np.float16)})
     env = read_exr(p)
-    assert env.image.dtype == np.float32 and env.source["pixel_type"] == "float16"
-    assert np.array_equal(env.image, img.astype(np.float16).astype(np.float32))
+    assert env.pixels.dtype == np.float32 and env.source["pixel_type"] == "float16"
+    assert np.array_equal(env.pixels, img.astype(np.float16).astype(np.float32))
 
 
 def test_rgba_separate_and_luminance(tmp_path, img):
     rgba = np.concatenate([img, np.full(img.shape[:2] + (1,), 0.25, np.float32)], -1)
-    assert np.array_equal(read_exr(raw_write(tmp_path / "a.exr", {"RGBA": rgba})).image, img)
+    assert np.array_equal(read_exr(raw_write(tmp_path / "a.exr", {"RGBA": rgba})).pixels, img)
     sep = {c: img[..., i] for i, c in enumerate("RGB")}
-    assert np.array_equal(read_exr(raw_write(tmp_path / "s.exr", sep)).image, img)
+    assert np.array_equal(read_exr(raw_write(tmp_path / "s.exr", sep)).pixels, img)
     y = img[..., 1]
     env = read_exr(raw_write(tmp_path / "y.exr", {"Y": y}))
-    assert env.source["channels"] == "Y" and np.array_equal(env.image, np.stack([y] * 3, -1))
+    assert env.source["channels"] == "Y" and np.array_equal(env.pixels, np.stack([y] * 3, -1))
 
 
 @pytest.mark.parametrize("chroma", [REC2020, ACES_AP0])
@@ -50,15 +51,15 @@ def test_chromaticities_converted_like_mitsuba(mi, tmp_path, img, chroma):
     env = read_exr(p)
     ref = np.asarray(mi.Bitmap(p))[..., :3]
     assert env.source["converted_to"] == "rec709"
-    assert np.abs(env.image - ref).max() < 1e-6 * np.abs(ref).max()  # float32 rounding
-    assert np.abs(env.image - img).max() > 0.1  # and it did change something
+    assert np.abs(env.pixels - ref).max() < 1e-6 * np.abs(ref).max()  # float32 rounding
+    assert np.abs(env.pixels - img).max() > 0.1  # and it did change something
 
 
 def test_rec709_chromaticities_untouched(tmp_path, img):
     p = raw_write(tmp_path / "r.exr", {"RGB": img},
                   {"chromaticities": (0.64, 0.33, 0.30, 0.60, 0.15, 0.06, 0.3127, 0.3290)})
     env = read_exr(p)
-    assert "converted_to" not in env.source and np.array_equal(env.image, img)
+    assert "converted_to" not in env.source and np.array_equal(env.pixels, img)
 
 
 def test_conversion_matrix_keeps_white_with_same_white_point():
@@ -71,7 +72,7 @@ def test_write_noncontiguous_array_roundtrips(tmp_path, img):
     view = rgba[..., :3]  # the pitfall: a non-contiguous view
     assert not view.flags["C_CONTIGUOUS"]
     write_exr(tmp_path / "v.exr", view)
-    assert np.array_equal(read_exr(tmp_path / "v.exr").image, img)
+    assert np.array_equal(read_exr(tmp_path / "v.exr").pixels, img)
 
 
 def test_bitmap_is_the_same_array(mi, img):
@@ -99,9 +100,9 @@ def test_bad_files_raise_one_line_input_error(tmp_path, img, kind, rng):
     elif kind == "empty":
         p, pat = bad_file(tmp_path, "e.exr", b""), "empty file"
     elif kind == "random":
-        p, pat = bad_file(tmp_path, "r.exr", rng.bytes(4096)), "not an OpenEXR file"
+        p, pat = bad_file(tmp_path, "r.exr", rng.bytes(4096)), "bad magic number"
     elif kind == "png":
-        p, pat = bad_file(tmp_path, "p.exr", b"\x89PNG\r\n\x1a\n" + rng.bytes(100)), "not an OpenEXR"
+        p, pat = bad_file(tmp_path, "p.exr", b"\x89PNG\r\n\x1a\n" + rng.bytes(100)), "bad magic number"
     else:
         good = raw_write(tmp_path / "g.exr", {"RGB": img})
         data = open(good, "rb").read()
@@ -115,7 +116,8 @@ def test_bad_files_raise_one_line_input_error(tmp_path, img, kind, rng):
 def test_not_2_to_1_is_refused(tmp_path, rng):
     p = raw_write(tmp_path / "sq.exr", {"RGB": rng.uniform(0, 1, (8, 8, 3)).astype(np.float32)})
     with pytest.raises(shbake.InputError, match=r"2:1 .* got 8x8; shbake does not resample"):
-        read_exr(p)
+        shbake.bake(p, layout="latlong")
+    assert read_exr(p).pixels.shape == (8, 8, 3)  # the file reader itself takes any shape
 
 
 def test_no_rgb_channels_lists_what_there_is(tmp_path, img):
@@ -131,8 +133,8 @@ def test_layered_exr_lists_layers_and_layer_picks_one(tmp_path, img):
     with pytest.raises(shbake.InputError,
                        match=r"no plain R,G,B or Y channels; layers: diffuse, spec \(pick one with --layer NAME\)"):
         read_exr(p)
-    assert np.array_equal(read_exr(p, layer="diffuse").image, img)  # R, G, B in order
-    assert np.array_equal(read_exr(p, layer="spec").image, 2 * img)
+    assert np.array_equal(read_exr(p, layer="diffuse").pixels, img)  # R, G, B in order
+    assert np.array_equal(read_exr(p, layer="spec").pixels, 2 * img)
     with pytest.raises(shbake.InputError, match=r"no layer 'nope' \(layers: diffuse, spec\)"):
         read_exr(p, layer="nope")
 
@@ -175,12 +177,18 @@ def test_huge_header_refused_before_allocating(tmp_path, img):
 def test_pixel_limit_is_configurable(tmp_path, img, monkeypatch):
     p = raw_write(tmp_path / "ok.exr", {"RGB": img})  # 12x6 = 72 pixels
     with pytest.raises(shbake.InputError, match=r"72 pixels is over the limit of 50"):
-        read_exr(p, max_pixels_=50)
-    monkeypatch.setenv("SHBAKE_MAX_PIXELS", "60")
-    with pytest.raises(shbake.InputError, match=r"over the limit of 60"):
-        read_exr(p)
-    monkeypatch.setenv("SHBAKE_MAX_PIXELS", "100")
-    assert read_exr(p).image.shape == (6, 12, 3)
+        read_exr(p, max_pixels=50)
+    before = shbake.settings.current()
+    try:
+        shbake.configure(max_pixels=60)  # the explicit setting (--max-pixels)
+        with pytest.raises(shbake.InputError, match=r"over the limit of 60"):
+            read_exr(p)
+        shbake.configure(max_pixels=100)
+        assert read_exr(p).pixels.shape == (6, 12, 3)
+    finally:
+        shbake.configure(before)
+    monkeypatch.setenv("SHBAKE_MAX_PIXELS", "60")  # the environment is where settings start
+    assert shbake.settings.from_environment().max_pixels == 60
 
 
 def test_nan_pixels_refused_with_location(img):

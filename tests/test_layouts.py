@@ -218,7 +218,7 @@ def test_mirror_and_flip_conventions(rng):
     assert np.array_equal(shbake.bake(faces[:, ::-1], flip=True).radiance, shbake.bake(faces).radiance)
     with pytest.raises(ValueError, match="--flip applies to cube layouts"):
         shbake.bake(img, flip=True)
-    with pytest.raises(ValueError, match="mirror must be x, y or z, got 'w'"):
+    with pytest.raises(ValueError, match="mirror must be one of x, y, z, got .w."):
         shbake.bake(img, mirror="w")
 
 
@@ -283,7 +283,7 @@ def test_layout_errors_are_one_line(tmp_path):
     r = run_cli("bake", sq, "-o", tmp_path / "o.json")
     assert r.returncode == 2 and r.stderr.count("\n") == 1
     assert "sq.exr: cannot tell the layout of a 8x8 image (square" in r.stderr
-    assert "choose one with --layout latlong|hcross|vcross|faces|angular" in r.stderr
+    assert f"choose one with --layout {'|'.join(shbake.layouts.names())}" in r.stderr  # the registry
     odd = write_exr(tmp_path / "odd.exr", {"RGB": np.ones((9, 10, 3), np.float32)})
     r = run_cli("bake", odd, "--layout", "hcross", "-o", tmp_path / "o.json")
     assert r.returncode == 2 and "a hcross is 4N x 3N pixels (N the face size), got 10x9" in r.stderr
@@ -353,7 +353,7 @@ def test_convert_from_faces_round_trip(tmp_path):
     assert r.returncode == 0, r.stderr
     r = run_cli("convert", tmp_path / "x.exr", "--to", "faces", "-o", tmp_path / "back", "-q")
     assert r.returncode == 0, r.stderr
-    back = np.stack([shbake.read_exr(tmp_path / "back" / f"{n}.exr", any_aspect=True).image
+    back = np.stack([shbake.read_exr(tmp_path / "back" / f"{n}.exr").pixels
                      for n in cv.CUBE_FILES])
     assert np.allclose(back, faces, rtol=1e-6, atol=1e-7)
     r = run_cli("convert", *paths[:2], "--to", "hcross", "-o", tmp_path / "y.exr")

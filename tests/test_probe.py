@@ -143,7 +143,8 @@ def test_object_shaded_from_grid_matches_mitsuba_render(image_regression, tmp_pa
     of the sphere's pixels against Mitsuba's own E(x, n) in the empty room: trilinear
     interpolation (E falls like 1/d² from the light: 21 % between the sphere's top and
     centre), l_max 4 truncation and probe noise together, and the measurement's own noise."""
-    from shbake.compare import NORMAL_COHERENCE, luminance
+    from shbake.color import luminance
+    from shbake.compare import NORMAL_COHERENCE
     from shbake.render import render_passes
 
     mi = shbake.backend.mitsuba()

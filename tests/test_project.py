@@ -161,5 +161,5 @@ def test_bake_validates_l_max():
     img = np.ones((4, 8, 3), np.float32)
     with pytest.raises(ValueError, match=r"bake\(\): l_max must be in \[0, 32\], got 33"):
         shbake.bake(img, l_max=33)
-    with pytest.raises(TypeError, match=r"bake\(\): l_max must be an integer"):
+    with pytest.raises(ValueError, match=r"bake\(\): l_max must be an integer"):
         shbake.bake(img, l_max="2")

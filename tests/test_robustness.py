@@ -30,9 +30,9 @@ def _cases(tmp_path, good, rng):
         "directory": (tmp_path, "is a directory"),
         "empty": (b"", "empty file"),
         "truncated": (data[: len(data) // 2], "cannot decode EXR"),
-        "png": (b"\x89PNG\r\n\x1a\n" + rng.bytes(200), "not an OpenEXR file"),
-        "jpeg": (b"\xff\xd8\xff\xe0\x00\x10JFIF\x00" + rng.bytes(200), "not an OpenEXR file"),
-        "random": (rng.bytes(5000), "not an OpenEXR file"),
+        "png": (b"\x89PNG\r\n\x1a\n" + rng.bytes(200), "bad magic number"),
+        "jpeg": (b"\xff\xd8\xff\xe0\x00\x10JFIF\x00" + rng.bytes(200), "bad magic number"),
+        "random": (rng.bytes(5000), "bad magic number"),
         "square": (("RGB", rng.uniform(0, 1, (8, 8, 3))), r"square: an angular map or a single face"),
         "5:3": (("RGB", rng.uniform(0, 1, (6, 10, 3))), r"10x6 image \(no layout has this shape\)"),
         "1x1": (("RGB", np.ones((1, 1, 3))), "cannot tell the layout of a 1x1 image"),
@@ -237,7 +237,7 @@ def test_interrupt_leaves_no_partial_file_and_keeps_the_old_one(tmp_path):
             assert keep.read_text() == "old" and sorted(os.listdir(out)) == ["env.json"], os.listdir(out)
         else:  # the bake finished just before the signal: its outputs must be whole
             assert p.returncode == 0, (sig, p.returncode, err)
-            assert shbake.read_json(keep).l_max == 32 and shbake.read_exr(out / "irr.exr").height > 0
+            assert shbake.read_json(keep).l_max == 32 and shbake.read_exr(out / "irr.exr").header.height > 0
             assert sorted(os.listdir(out)) == ["env.json", "irr.exr"]
         start = min(start + 1, len(sizes) - 1)  # more margin for the next signal
     assert 130 in outcomes, outcomes
@@ -273,7 +273,7 @@ def test_kernels_run_under_the_lock(monkeypatch, rng):
     sh.irradiance_at([[0, 1, 0]])
     sh.eval([[1, 0, 0]])
     sh.rotated(shbake.axis_angle([0, 1, 0], 30))
-    shbake.rotation_matrices(np.eye(3), 2)
+    shbake.rotation_matrices(np.stack([np.eye(3)] * 2), 2)  # a batch: one Dr.Jit kernel
     assert len(seen) >= 5 and all(seen)
 
 

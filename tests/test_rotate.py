@@ -8,7 +8,7 @@ import pytest
 
 import shbake
 from shbake import conventions as cv
-from shbake.rotate import (axis_angle, check_rotation, euler_zyz_to_matrix, matrix_to_euler_zyz,
+from shbake.frames import (axis_angle, check_rotation, euler_zyz_to_matrix, matrix_to_euler_zyz,
                            rotate_coeffs, rotation_matrices)
 
 F64 = 1e-11  # float64 rounding of the exact quadrature

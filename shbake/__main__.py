@@ -1,0 +1,5 @@
+"""``python -m shbake``: the command line (:mod:`shbake.cli`)."""
+
+from .cli import main
+
+raise SystemExit(main())

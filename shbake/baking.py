@@ -1,0 +1,223 @@
+"""``bake()``: lighting in, SH coefficients out (any layout, any image format)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import warnings
+
+import numpy as np
+
+from . import conventions as cv
+from .errors import InputError, UsageError
+from .frames import MIRROR_AXES, mirror_signs
+from .irradiance import a_hat_per_index
+from .result import SH
+
+
+class NegativePixelsWarning(UserWarning):
+    """The map has negative pixel values (kept unless clamp_negative)."""
+
+
+NAN_POLICIES = ("refuse", "zero")
+
+
+def load(source, layer: str | None = None, max_pixels: int | None = None, layout: str = "auto",
+         flip: bool = False):
+    """Decode lighting into an environment of its layout's model.
+
+    Parameters
+    ----------
+    source : str, os.PathLike, list, array_like, Environment or None
+        An image path (six for ``layout="faces"``), an array ((H, W, 3) image in a layout's
+        packing, or (6, N, N, 3) faces), a decoded environment, or None for the default sky.
+    layer : str, optional
+        An EXR layer.
+    max_pixels : int, optional
+        The pixel limit (default: the limit in force).
+    layout : str
+        "auto" or a name in :data:`shbake.layouts.REGISTRY`.
+    flip : bool
+        Cube faces are stored bottom row first.
+
+    Returns
+    -------
+    shbake.layouts.Environment
+        A :class:`~shbake.LatLong`, :class:`~shbake.CubeMap` or :class:`~shbake.AngularMap`.
+
+    Raises
+    ------
+    InputError
+        An unreadable file, or one that fits no (or not this) layout.
+    UsageError
+        An unknown layout, or a source of an unsupported type.
+    """
+    from . import layouts
+
+    if source is None:
+        from .sky import default_sky
+
+        return default_sky()
+    if isinstance(source, layouts.Environment):
+        return layouts.flipped(source, flip)
+    if isinstance(source, (str, os.PathLike)) or (
+            isinstance(source, (list, tuple)) and source
+            and all(isinstance(p, (str, os.PathLike)) for p in source)):
+        return layouts.read(source, layout, layer=layer, max_pixels=max_pixels, flip=flip)
+    if isinstance(source, (list, tuple)) and not source:
+        raise InputError("no input file")
+    if isinstance(source, np.ndarray) or hasattr(source, "__array__"):
+        arr = np.asarray(source)
+        if layout == "auto":
+            if arr.ndim == 4:
+                layout = "faces"
+            elif arr.ndim == 3:
+                layout = layouts.detect(arr.shape[1], arr.shape[0], "array")[0]
+            else:
+                raise InputError(f"array: expected an (H, W, 3) image or (6, N, N, 3) faces, got "
+                                 f"shape {arr.shape}")
+        env = layouts.from_image(arr, layout, {"array": "array"})
+        src = dict(env.source, width=arr.shape[-2], height=arr.shape[-3])
+        return layouts.flipped(dataclasses.replace(env, source=src), flip)
+    raise UsageError(f"bake(): source must be a path (or six, for faces), an (H, W, 3) image, "
+                     f"(6, N, N, 3) faces, a decoded environment or None, got "
+                     f"{type(source).__name__}")
+
+
+def _check_finite(env, coeffs: np.ndarray) -> None:
+    """Refuse NaN/Inf pixels, found for free: a single one makes the coefficients non-finite."""
+    if np.isfinite(coeffs).all():
+        return
+    bad = ~np.isfinite(env.image)
+    first = np.argwhere(bad)[0]
+    where = env.source.get("path") or env.source.get("array") or "map"
+    at = f"row {first[-3]}, column {first[-2]}"
+    if bad.ndim == 4:
+        at = f"face {cv.CUBE_FACES[first[0]]}, " + at
+    raise InputError(f"{where}: {int(bad.sum())} non-finite (NaN or Inf) pixel values, first at {at}")
+
+
+def condition(env, nan: str = "refuse", clamp: float | None = None,
+              clamp_negative: bool = False):
+    """Apply the explicit input policies; what they changed is recorded in ``source``.
+
+    * ``nan="zero"`` sets NaN and ±Inf pixel values to 0 (default "refuse": bake() raises).
+    * ``clamp=MAX`` limits values (and +Inf) to MAX.
+    * negative values are kept, with a :class:`NegativePixelsWarning` and their count, unless
+      ``clamp_negative`` sets them to 0.
+    """
+    if nan not in NAN_POLICIES:
+        raise UsageError(f"bake(): nan must be one of {', '.join(NAN_POLICIES)}, got {nan!r}")
+    if clamp is not None and not (np.isfinite(clamp) and clamp > 0):
+        raise UsageError(f"bake(): clamp must be a positive finite number, got {clamp!r}")
+    img, src = env.image, dict(env.source)
+    src["input_policy"] = {"nan": nan, "clamp": clamp, "clamp_negative": bool(clamp_negative)}
+    if nan == "zero":
+        bad = ~np.isfinite(img)
+        src["nonfinite_zeroed"] = int(bad.sum())
+        if src["nonfinite_zeroed"]:
+            img = np.where(bad, np.float32(0), img)
+    if clamp is not None:
+        over = img > clamp
+        src["clamped_above"] = int(over.sum())
+        if src["clamped_above"]:
+            img = np.minimum(img, np.float32(clamp))
+    if img.min(initial=0.0) < 0:  # one fast reduction; count only when there is something
+        neg = sum(int(np.count_nonzero(img[r:r + 256] < 0)) for r in range(0, img.shape[0], 256))
+        where = src.get("path") or src.get("array") or "map"
+        if clamp_negative:
+            src["negative_clamped"] = neg
+            img = np.maximum(img, np.float32(0))
+        else:
+            src["negative_pixels"] = neg
+            warnings.warn(f"{where}: {neg} negative pixel values kept (--clamp-negative / "
+                          f"clamp_negative=True sets them to 0)", NegativePixelsWarning, stacklevel=3)
+    return dataclasses.replace(env, image=np.ascontiguousarray(img), source=src)
+
+
+def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None = None,
+         nan: str = "refuse", clamp: float | None = None, clamp_negative: bool = False,
+         max_pixels: int | None = None, diagnostics: bool = True, layout: str = "auto",
+         flip: bool = False, mirror: str | None = None) -> SH:
+    """Project lighting onto real SH up to ``l_max`` exactly.
+
+    Every layout's model integrates its own radiance function exactly (lat-long:
+    :mod:`shbake.project`; cube and angular maps: :mod:`shbake.texels`).  With ``diagnostics``
+    the map is projected once to l_high = max(8, 2·l_max + 4) and the result is its exact
+    prefix, so the truncation error is predicted with no second pass (:mod:`shbake.window`).
+
+    Parameters
+    ----------
+    source : str, os.PathLike, list, array_like, Environment or None
+        An image file (EXR or Radiance HDR; six for ``layout="faces"``), an (H, W, 3) float
+        array in a layout's packing, (6, N, N, 3) faces, a decoded environment, or None for
+        the built-in default sky.
+    l_max : int
+        Highest band, in [0, 32] (default 2: 9 coefficients).
+    window : str
+        Deringing: a name in :data:`shbake.window.WINDOWS` ("none", "hann", "lanczos",
+        "sloan:<lambda>", "auto").
+    layer : str, optional
+        An EXR layer ("diffuse" for diffuse.R/G/B).
+    nan : {"refuse", "zero"}
+        NaN/Inf pixels: refuse the map, or set them to 0 (:func:`condition`).
+    clamp : float, optional
+        Limit pixel values (and +Inf) to this.
+    clamp_negative : bool
+        Set negative pixel values to 0 (by default they are kept, with a warning).
+    max_pixels : int, optional
+        The pixel limit for this file (default: the limit in force).
+    diagnostics : bool
+        Record min E, its direction, the E < 0 fraction and the truncation error.
+    layout : str
+        "auto" or a name in :data:`shbake.layouts.REGISTRY`.
+    flip : bool
+        Cube faces are stored bottom row first.
+    mirror : {"x", "y", "z"}, optional
+        The file's directions are mirrored in this axis (applied exactly to the coefficients).
+
+    Returns
+    -------
+    SH
+        The frozen result; ``source`` records the input, the layout, the policies, the
+        projection and the variant that baked it.
+
+    Raises
+    ------
+    InputError
+        An unreadable or unusable input (the message names the file and the problem).
+    UsageError
+        A bad option value.
+    BackendError
+        The Dr.Jit backend cannot run here.
+    """
+    from . import window as win
+    from .backend import variant
+
+    l_max = cv.check_l_max(l_max, "bake()")
+    spec = win.parse(window, l_max)  # validated before any work
+    if mirror is not None and mirror not in MIRROR_AXES:
+        raise UsageError(f"bake(): mirror must be one of {', '.join(MIRROR_AXES)}, got {mirror!r}")
+    env = condition(load(source, layer, max_pixels, layout, flip), nan, clamp, clamp_negative)
+    need_high = diagnostics or spec.name != "none"
+    high = env.project(win.diagnostic_order(l_max) if need_high else l_max)
+    _check_finite(env, high)
+    src = dict(env.source)
+    if mirror:
+        high = high * mirror_signs(mirror, math.isqrt(len(high)) - 1)[:, None]
+        src["mirror"] = mirror
+    coeffs = high[: cv.n_coeffs(l_max)]
+    diag, info = None, None
+    if spec.name != "none":
+        info = win.apply(spec, coeffs, high)
+        coeffs = coeffs * win.per_index(np.array(info["weights"]))[:, None]
+    if diagnostics:
+        diag = win.diagnose(high, l_max, None if info is None else np.array(info["weights"]))
+        if info is not None:
+            raw_e = high[: cv.n_coeffs(l_max)] * a_hat_per_index(l_max)[:, None]
+            info["unwindowed_min_irradiance"] = win.minimum(raw_e)[0]  # the minimum alone
+    kind = "exact-bilinear" if env.layout == "latlong" else "exact-texel"
+    src.update(projection=kind, variant=variant())
+    return SH(radiance=coeffs, source=src,
+              diagnostics=None if diag is None else dict(diag, window=info or {"type": "none"}))

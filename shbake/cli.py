@@ -1,0 +1,501 @@
+"""The ``shbake`` command line: parsing and printing only, over the :mod:`shbake` API.
+
+Choices and validators come from the library (:mod:`shbake.options`, which reads the
+registries), report text from :mod:`shbake.formats`, signal handling from
+:mod:`shbake.signals`, and explicit settings (variant, threads, pixel limit) go to
+:func:`shbake.settings.configure`.
+
+Exit status: 0 success; 1 a failed check (``diff``, ``compare --tol``, a batch with failed
+files) or an internal error (a bug: the traceback is printed with a request to report it);
+2 bad usage or bad input (one line on stderr naming the file or option and the problem, no
+traceback unless ``--debug``, no output file left behind); 3 the backend cannot run here (e.g.
+an unsupported libLLVM); 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import traceback
+import warnings
+
+from . import options as opt
+from . import signals
+from ._version import __version__
+from .errors import BUG_REPORT, InputError, OutputError, UsageError
+
+EXIT_FAIL = 1
+EXIT_USAGE = 2
+EXIT_BACKEND = 3
+EXIT_INTERRUPT = 130
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a usage error in one line."""
+
+    def error(self, message):
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _t(parse):
+    """An argparse type from a library parser (UsageError → argparse's one-line error)."""
+    def convert(text):
+        try:
+            return parse(text)
+        except UsageError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+    convert.__name__ = getattr(parse, "__name__", "value")
+    return convert
+
+
+def _say(args, line: str | None) -> None:
+    if line and not args.quiet:
+        print(line, file=sys.stderr)
+
+
+def _rotation(args, required: bool):
+    return opt.rotation(args.axis, args.angle, args.euler_zyz, args.matrix, required=required)
+
+
+def _check_output(*paths) -> None:
+    """Fail before any work if an output cannot be written (missing folder, no permission)."""
+    from .atomic import check_writable
+
+    for path in paths:
+        if path is not None:
+            check_writable(path)
+
+
+# ----------------------------------------------------------------------------------------------
+# Commands
+# ----------------------------------------------------------------------------------------------
+def _bake_options(args) -> dict:
+    return {"l_max": args.lmax, "window": args.window, "layer": args.layer, "nan": args.nan,
+            "clamp": args.clamp, "clamp_negative": args.clamp_negative,
+            "max_pixels": args.max_pixels, "layout": args.layout, "flip": args.flip,
+            "mirror": args.mirror}
+
+
+def cmd_bake_many(args) -> int:
+    from . import batch, formats
+
+    if args.irradiance_map:
+        raise UsageError("--irradiance-map takes one input")
+    if _rotation(args, required=False) is not None:
+        raise UsageError("rotation options take one input (rotate the JSON files afterwards)")
+    if not args.output:
+        raise UsageError("several inputs need -o OUTPUT_FOLDER")
+    bar = None
+    if not args.quiet and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        tqdm.monitor_interval = 0  # no monitor thread: workers can then be forked (batch.start_method)
+        bar = tqdm(total=len(args.input), desc="maps", unit="map", leave=False)
+    results = batch.bake_many(args.input, args.output, jobs=args.jobs, scheduler=args.scheduler,
+                              options=_bake_options(args),
+                              progress=(lambda r: bar.update(1)) if bar else None)
+    if bar is not None:
+        bar.close()
+    if not args.quiet:
+        sys.stdout.write(formats.batch_summary(results))
+    failed = [r for r in results if not r.ok]
+    for r in failed:
+        print(f"shbake bake: error: {r.error}", file=sys.stderr)
+    return EXIT_FAIL if failed else 0
+
+
+def cmd_bake(args) -> int:
+    from . import formats
+    from .baking import bake
+
+    faces = args.layout == "faces"
+    if faces and len(args.input) != 6:
+        raise UsageError(f"--layout faces takes 6 inputs (+X -X +Y -Y +Z -Z), got {len(args.input)}")
+    if faces and (args.jobs != 1 or args.scheduler):
+        raise UsageError("--layout faces bakes one map; --jobs and --scheduler are for several maps")
+    if (len(args.input) > 1 and not faces) or args.jobs != 1 or args.scheduler:
+        return cmd_bake_many(args)
+    source = args.input if faces else args.input[0] if args.input else None
+    rot = _rotation(args, required=False)
+    _check_output(args.output, args.irradiance_map)
+    sh = bake(source, **_bake_options(args))
+    if rot is not None:
+        sh = sh.rotated(rot)
+    formats.write_bake_outputs(sh, args.output, args.irradiance_map, args.size)
+    signals.commit()
+    _say(args, formats.bake_message(sh, args.output))
+    if not args.output:
+        sys.stdout.write(formats.table(sh))
+    return 0
+
+
+def cmd_rotate(args) -> int:
+    from . import formats
+
+    rot = _rotation(args, required=True)
+    _check_output(args.output)
+    sh = formats.read_json(args.input).rotated(rot)
+    formats.write_json(sh, args.output)
+    _say(args, formats.rotate_message(sh, args.output))
+    return 0
+
+
+def cmd_compare(args) -> int:
+    from . import formats
+    from .compare import compare, write_report
+
+    rep = compare(args.input, scene=args.scene, l_max=args.lmax, spp=args.spp, size=args.size,
+                  passes=args.passes, seed=args.seed, quiet=args.quiet)
+    write_report(rep, args.output)
+    if not args.quiet:
+        sys.stdout.write(formats.compare_summary(rep.metrics))
+    _say(args, formats.compare_written(args.output))
+    fail = None if args.tol is None else formats.compare_failure(rep.metrics, args.tol)
+    if fail:
+        print(fail, file=sys.stderr)
+        return EXIT_FAIL
+    return 0
+
+
+def cmd_diff(args) -> int:
+    from . import formats
+    from .imagediff import DEFAULT_TOL, diff_files, passes
+
+    value, _ = diff_files(args.image, args.reference, args.metric, args.mask, args.diff_image)
+    tol = DEFAULT_TOL[args.metric] if args.tol is None else args.tol
+    ok = passes(value, args.metric, tol)
+    print(formats.diff_line(args.metric, value, tol, ok))
+    return 0 if ok else EXIT_FAIL
+
+
+def cmd_probe(args) -> int:
+    from . import formats
+    from .probe import bake_probe
+
+    _check_output(args.output)
+    p = bake_probe(args.scene, args.at, spp=args.spp, l_max=args.lmax, height=args.height,
+                   batches=args.batches, seed=args.seed)
+    if args.output:
+        formats.write_json(p.sh, args.output)
+    for line in formats.probe_messages(p, args.at, args.output):
+        print(line, file=sys.stderr) if "warning" in line else _say(args, line)
+    if not args.output:
+        sys.stdout.write(formats.table(p.sh))
+    return 0
+
+
+def cmd_grid(args) -> int:
+    from . import formats
+    from .probe import bake_grid, save_grid
+
+    _check_output(args.output)
+    g = bake_grid(args.scene, args.bbox, res=tuple(int(v) for v in args.res), spp=args.spp,
+                  l_max=args.lmax, height=args.height, batches=args.batches, seed=args.seed,
+                  quiet=args.quiet, scheduler=args.scheduler)
+    save_grid(g, args.output)
+    _say(args, formats.grid_message(g, args.output))
+    return 0
+
+
+def cmd_convert(args) -> int:
+    from . import formats, layouts
+
+    if args.layout != "faces" and len(args.input) != 1:
+        raise UsageError("convert takes one input (six with --layout faces)")
+    if args.to != "faces":
+        _check_output(args.output)
+    info = layouts.convert(args.input if args.layout == "faces" else args.input[0], args.to,
+                           args.output, size=args.size, layout=args.layout, layer=args.layer,
+                           flip=args.flip)
+    signals.commit()
+    _say(args, formats.convert_message(info, args.output))
+    return 0
+
+
+def cmd_info(args) -> int:
+    from . import formats
+
+    sys.stdout.write(formats.info_text(formats.read_json(args.input), args.input))
+    return 0
+
+
+def cmd_export(args) -> int:
+    from . import export, formats
+
+    _check_output(args.output)
+    sh = formats.read_json(args.input)
+    export.write(sh, args.to, args.output, frame=args.frame, mirror=args.mirror)
+    _say(args, formats.export_message(args.to, args.frame or export.target(args.to).frame,
+                                      args.mirror, args.output))
+    return 0
+
+
+# ----------------------------------------------------------------------------------------------
+# The parser
+# ----------------------------------------------------------------------------------------------
+def _add_rotation_args(p) -> None:
+    g = p.add_argument_group("rotation (as Mitsuba's envmap to_world; values may start with '-', "
+                             "as in --matrix -0.5,... or --matrix=-0.5,...)")
+    g.add_argument("--axis", type=_t(opt.floats(3, "--axis")), metavar="X,Y,Z",
+                   help="rotation axis (normalized), with --angle")
+    g.add_argument("--angle", type=float, metavar="DEG", help="rotation angle in degrees about --axis")
+    g.add_argument("--euler-zyz", type=_t(opt.floats(3, "--euler-zyz")), metavar="A,B,G",
+                   help="R = Rz(A)·Ry(B)·Rz(G), degrees")
+    g.add_argument("--matrix", type=_t(opt.floats(9, "--matrix")), metavar="R00,...,R22",
+                   help="row-major 3x3 rotation (orthonormal, det +1, to 1e-4)")
+
+
+def _add_layout_args(p) -> None:
+    p.add_argument("--layout", default="auto", choices=("auto",) + opt.layouts(),
+                   help=f"how the image holds the sphere: auto (default: OpenEXR's envmap "
+                        f"attribute, else the shape), {opt.layout_help()}")
+    p.add_argument("--flip", action="store_true", help="cube faces are stored bottom row first")
+
+
+def _add_probe_args(p) -> None:
+    p.add_argument("scene", help="Mitsuba scene XML (its own integrator is used)")
+    p.add_argument("--lmax", type=_t(opt.l_max), default=2, help="highest band (default 2)")
+    p.add_argument("--height", type=_t(opt.count("--height", 3)), default=64,
+                   help="capture map height (width 2x; default 64)")
+    p.add_argument("--batches", type=_t(opt.count("--batches", 2)), default=16,
+                   help="independent batches for std_error (default 16)")
+    p.add_argument("--seed", type=int, default=0)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every command (its choices come from the library)."""
+    p = _Parser(prog="shbake", description="Spherical-harmonic irradiance baking on Mitsuba 3.")
+    p.add_argument("--version", action="version", version=f"shbake {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    b = sub.add_parser("bake", help="project an environment map (or the default sky) onto SH",
+                       description="Project an environment map onto real SH exactly, texel by "
+                                   "texel, in any layout (lat-long read as Mitsuba's envmap "
+                                   "reads it, cube maps, angular maps) from EXR or Radiance HDR "
+                                   "files. Without INPUT: the built-in default sky (Mitsuba's "
+                                   "sunsky).")
+    b.add_argument("input", nargs="*", help="image file (EXR or HDR); omit for the default sky; "
+                                            "several: one JSON each in the -o folder; six with "
+                                            "--layout faces")
+    b.add_argument("-o", "--output", help="write the coefficients as JSON (shbake.sh/1) here "
+                                          "(a folder for several inputs); without it, print a table")
+    b.add_argument("--jobs", type=_t(opt.count("--jobs")), default=1, metavar="N",
+                   help="bake several inputs in N worker processes (default 1)")
+    b.add_argument("--scheduler", metavar="ADDRESS",
+                   help="bake several inputs on a Dask cluster (tcp://host:8786; pip install 'shbake[dask]')")
+    b.add_argument("--lmax", type=_t(opt.l_max), default=2, help="highest band (default 2: 9 coefficients)")
+    b.add_argument("--irradiance-map", metavar="EXR", help="also write E(n) as a lat-long EXR")
+    b.add_argument("--size", type=_t(opt.image_size), default=(256, 128), metavar="WxH",
+                   help="size of --irradiance-map (default 256x128)")
+    b.add_argument("--window", type=_t(opt.window), default="none", metavar="W",
+                   help=f"deringing: {opt.window_help()} (default none; auto: the weakest window "
+                        f"with E >= 0 everywhere)")
+    b.add_argument("--layer", metavar="NAME", help="EXR layer to read (e.g. diffuse for diffuse.R/G/B)")
+    b.add_argument("--nan", choices=opt.nan_policies(), default="refuse",
+                   help="NaN/Inf pixels: refuse the map (default) or set them to 0")
+    b.add_argument("--clamp", type=_t(opt.positive("--clamp")), metavar="MAX",
+                   help="limit pixel values (and +Inf) to MAX")
+    b.add_argument("--clamp-negative", action="store_true", help="set negative pixel values to 0")
+    _add_layout_args(b)
+    b.add_argument("--mirror", choices=opt.mirror_axes(),
+                   help="the file's directions are mirrored in this axis (cmgen's default cube "
+                        "output: x; a left-handed D3D cube: z)")
+    b.set_defaults(func=cmd_bake)
+    _add_rotation_args(b)
+
+    r = sub.add_parser("rotate", help="rotate a coefficient file (no re-projection)",
+                       description="Rotate shbake.sh/1 coefficients by R, giving the lighting "
+                                   "f'(w) = f(R^-1 w): the same as Mitsuba's envmap with "
+                                   "to_world = R.")
+    r.add_argument("input", help="coefficient JSON (shbake.sh/1)")
+    r.add_argument("-o", "--output", required=True, help="rotated coefficient JSON")
+    r.set_defaults(func=cmd_rotate)
+    _add_rotation_args(r)
+
+    c = sub.add_parser("compare", help="Mitsuba ground truth vs SH reconstruction, with a report",
+                       description="Render a diffuse convex object lit by the map (Mitsuba, direct "
+                                   "lighting only) and compare it with the SH irradiance shading "
+                                   "of the same pixels. Writes groundtruth.exr, sh.exr, error.exr, "
+                                   "sheet.png, metrics.json.")
+    c.add_argument("input", nargs="?", help="lat-long map (2:1); omit for the default sky")
+    c.add_argument("-o", "--output", required=True, help="report folder")
+    c.add_argument("--scene", default=None, help="Mitsuba scene XML using $envmap, $spp, $size "
+                                                 "(default: shbake's sphere.xml)")
+    c.add_argument("--lmax", type=_t(opt.l_max), default=2, help="SH order to test (default 2)")
+    c.add_argument("--spp", type=_t(opt.count("--spp", 2)), default=256,
+                   help="samples per pixel (default 256)")
+    c.add_argument("--size", type=_t(opt.count("--size", 8)), default=128,
+                   help="image width and height (default 128)")
+    c.add_argument("--passes", type=_t(opt.count("--passes", 2)), default=8,
+                   help="independent passes for the noise (default 8)")
+    c.add_argument("--seed", type=int, default=0, help="seed of the first pass (default 0)")
+    c.add_argument("--tol", type=_t(opt.positive("--tol")),
+                   help="fail (exit 1) if the SH error beyond noise exceeds this")
+    c.set_defaults(func=cmd_compare)
+
+    d = sub.add_parser("diff", help="image regression check: exit 0 pass, 1 fail",
+                       description="Compare IMAGE against REFERENCE on luminance. rel-rmse and "
+                                   "max-rel pass at or below --tol, psnr at or above.")
+    d.add_argument("image")
+    d.add_argument("reference")
+    d.add_argument("--metric", choices=opt.metrics(), default="rel-rmse")
+    d.add_argument("--tol", type=float, help="threshold (default 0.01, 40 dB, 0.05)")
+    d.add_argument("--mask", help="EXR whose pixels with luminance > 0.5 are compared")
+    d.add_argument("--diff-image", metavar="EXR", help="write IMAGE - REFERENCE here")
+    d.set_defaults(func=cmd_diff)
+
+    pr = sub.add_parser("probe", help="SH of the radiance Mitsuba renders at a point in a scene",
+                        description="Capture the incident radiance at a point through the "
+                                    "scene's integrator and project it exactly; the JSON has "
+                                    "std_error for every coefficient.")
+    _add_probe_args(pr)
+    pr.add_argument("--at", type=_t(opt.floats(3, "--at")), required=True, metavar="X,Y,Z")
+    pr.add_argument("--spp", type=_t(opt.count("--spp", 2)), default=256,
+                    help="rays per capture texel (default 256)")
+    pr.add_argument("-o", "--output", help="probe JSON; without it, print a table")
+    pr.set_defaults(func=cmd_probe)
+
+    gr = sub.add_parser("grid", help="a regular 3D grid of probes, saved as .npz",
+                        description="Bake probes on a regular grid over a box (vectorized over "
+                                    "probes); probes inside geometry are flagged.")
+    _add_probe_args(gr)
+    gr.add_argument("--bbox", type=_t(opt.floats(6, "--bbox")), required=True,
+                    metavar="X0,Y0,Z0,X1,Y1,Z1")
+    gr.add_argument("--res", type=_t(opt.floats(3, "--res")), default=[4, 4, 4], metavar="NX,NY,NZ")
+    gr.add_argument("--spp", type=_t(opt.count("--spp", 2)), default=64,
+                    help="rays per capture texel (default 64)")
+    gr.add_argument("-o", "--output", required=True, help="grid file (.npz)")
+    gr.add_argument("--scheduler", metavar="ADDRESS",
+                    help="trace the grid's batches of rays on a Dask cluster (tcp://host:8786); "
+                         "its workers must read SCENE at the same path (pip install 'shbake[dask]')")
+    gr.set_defaults(func=cmd_grid)
+
+    cv_ = sub.add_parser("convert", help="convert an environment between layouts",
+                         description="Resample an environment into another layout (bilinear, "
+                                     "supersampled when shrinking); chromaticities, pixel type "
+                                     "and header attributes are kept; the output is atomic.")
+    cv_.add_argument("input", nargs="+", help="image file (six with --layout faces)")
+    cv_.add_argument("--to", required=True, choices=opt.layouts())
+    cv_.add_argument("-o", "--output", required=True,
+                     help="output image (.exr, or .hdr for Radiance RGBE; a folder for --to "
+                          "faces: px.exr ... nz.exr)")
+    cv_.add_argument("--size", type=_t(opt.count("--size")), metavar="N",
+                     help="face size (cube layouts), height (latlong) or diameter (angular); "
+                          "default: about as many pixels as the input")
+    cv_.add_argument("--layer", metavar="NAME", help="EXR layer to read")
+    _add_layout_args(cv_)
+    cv_.set_defaults(func=cmd_convert)
+
+    inf = sub.add_parser("info", help="conventions and diagnostics of a coefficient file",
+                         description="Print a shbake.sh/1 file's conventions, l_max, minimum "
+                                     "irradiance, negative fraction, truncation error and window.")
+    inf.add_argument("input", help="coefficient JSON (shbake.sh/1)")
+    inf.set_defaults(func=cmd_info)
+
+    ex = sub.add_parser("export", help="write 9-term irradiance for an engine",
+                        description="Write the coefficients in a target's own convention "
+                                    "(see README: one table of targets, frames and units).")
+    ex.add_argument("input", help="coefficient JSON (shbake.sh/1)")
+    ex.add_argument("--to", required=True, choices=opt.targets())
+    ex.add_argument("-o", "--output", required=True)
+    ex.add_argument("--frame", choices=opt.frames(),
+                    help="target frame (default: the target's own; see README)")
+    ex.add_argument("--mirror", choices=opt.mirror_axes(), help="mirror one more axis")
+    ex.set_defaults(func=cmd_export)
+
+    for sp in (b, r, c, d, pr, gr, cv_, inf, ex):
+        sp.add_argument("--variant", choices=opt.variants(),
+                        help="Dr.Jit/Mitsuba variant, for this process and every worker "
+                             "(default: $SHBAKE_VARIANT or auto: CUDA where Dr.Jit finds a GPU, "
+                             "else LLVM)")
+        sp.add_argument("--threads", type=_t(opt.count("--threads")), metavar="N",
+                        help="decode and kernel threads (default: all cores; $SHBAKE_THREADS)")
+        sp.add_argument("--max-pixels", type=_t(opt.count("--max-pixels")), metavar="N",
+                        help="refuse larger maps (default $SHBAKE_MAX_PIXELS or 2^27)")
+        sp.add_argument("-q", "--quiet", action="store_true", help="print only errors")
+        sp.add_argument("--debug", action="store_true", help="show tracebacks")
+    return p
+
+
+NEEDS_DRJIT = {"bake", "rotate", "compare", "probe", "grid", "info", "export", "diff", "convert"}
+NEEDS_MITSUBA = {"compare", "probe", "grid"}
+
+
+def _load_extensions(args) -> None:
+    """Load what the command will need while signals are deferred, then let them through."""
+    from . import backend
+
+    workers = getattr(args, "scheduler", None) or getattr(args, "jobs", 1) != 1
+    if args.command in NEEDS_DRJIT and not workers:  # with workers, only they bake
+        if args.command in NEEDS_MITSUBA or (args.command == "bake" and not args.input):
+            backend.mitsuba()  # the variant's extension too (after the libLLVM checks)
+        else:
+            backend.arrays()
+    signals.current.go_live()
+
+
+def main(argv=None) -> int:
+    """Run the command line; returns the exit status (module docstring)."""
+    # First of all, so that an interrupt during start-up is handled like any other.  An
+    # interrupt inside a C extension's initialization can surface as another exception, so the
+    # flag, not the exception type, decides.
+    state = signals.start()
+    try:
+        rc = _main(argv)
+    except BaseException:
+        if not state.interrupted:
+            raise
+        rc = EXIT_INTERRUPT
+    if state.interrupted and not state.committed:
+        print("shbake: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPT
+    return rc
+
+
+def _main(argv=None) -> int:
+    from .backend import BackendError
+
+    argv = opt.join_negative_values(list(sys.argv[1:] if argv is None else argv))
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        from .settings import configure
+
+        configure(variant=args.variant, threads=args.threads, max_pixels=args.max_pixels)
+        if getattr(args, "max_pixels", None) is not None:
+            args.max_pixels = None  # in force through the settings
+        _load_extensions(args)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            rc = args.func(args)
+        signals.commit()
+        for w in caught:
+            if not args.quiet:
+                print(f"shbake {args.command}: warning: {w.message}", file=sys.stderr)
+        return rc
+    except (InputError, UsageError, OutputError) as e:
+        if args.debug:
+            raise
+        print(f"shbake {args.command}: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except BackendError as e:
+        if args.debug:
+            raise
+        print(f"shbake {args.command}: error: {e}", file=sys.stderr)
+        # Leave without interpreter teardown: once, a process whose Dr.Jit had rejected its
+        # libLLVM hung at exit.  Nothing is left to clean up (outputs are atomic).
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(EXIT_BACKEND)
+    except KeyboardInterrupt:
+        return EXIT_INTERRUPT
+    except Exception:  # a broken internal contract: a bug, never the user's input
+        traceback.print_exc()
+        print(f"shbake {args.command}: internal error: {BUG_REPORT}", file=sys.stderr)
+        return EXIT_FAIL
+
+
+if __name__ == "__main__":
+    sys.exit(main())

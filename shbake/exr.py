@@ -1,0 +1,251 @@
+"""OpenEXR files: reading (header first) and writing, and the hand-off to Mitsuba.
+
+Reading follows what Mitsuba's ``envmap`` emitter does when it loads the same file, so that a
+file baked by shbake and rendered by Mitsuba describe the same lighting:
+
+* RGB or RGBA (alpha ignored), half or float32, any compression OpenEXR supports (ZSTD and
+  HTJ2K included, which ``mi.Bitmap`` cannot read), separate R/G/B channels, or luminance-only
+  ``Y`` (taken as grey).
+* A ``chromaticities`` attribute other than Rec.709/sRGB is converted to linear Rec.709 as
+  Mitsuba does (:mod:`shbake.color`); a half file's converted values are rounded to half
+  again, as Mitsuba stores them.  The attribute is validated first (finite, y > 0).
+* The header is read first and shown to the caller's ``check`` (layout size rules, the pixel
+  limit: :func:`shbake.images.read_image`) before any pixel is allocated.
+* The file is decoded once; the same float32 array feeds the projection and, where a render
+  needs it, Mitsuba (:func:`to_bitmap`).
+
+Pitfall: the OpenEXR binding writes non-contiguous arrays (``img[..., :3]``) as garbage, so every
+array is made C-contiguous before it is written.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import tempfile
+
+import numpy as np
+
+from .atomic import atomic_path
+from .backend import LOCK
+from .color import check_chromaticities, chroma_to_rec709, is_rec709
+from .errors import InputError, UsageError
+
+MAGIC = (b"\x76\x2f\x31\x01",)
+
+def _layers(names) -> list:
+    """Layer names of channel names ("diffuse.R" → "diffuse"), in order of appearance."""
+    out = []
+    for n in names:
+        if "." in n and n.rsplit(".", 1)[0] not in out:
+            out.append(n.rsplit(".", 1)[0])
+    return out
+
+
+def _channels_to_rgb(path: str, channels: dict, layer: str | None) -> tuple[np.ndarray, str]:
+    """RGB pixels of the plain channels (or of ``layer``), and which channels were used."""
+    prefix = f"{layer}." if layer else ""
+    for group in ("RGB", "RGBA"):
+        key = f"{layer}" if layer else group
+        ch = channels.get(key)
+        if ch is not None and ch.pixels.ndim == 3 and ch.pixels.shape[2] in (3, 4):
+            return ch.pixels[..., :3], f"{prefix}{group}"
+    if all(f"{prefix}{c}" in channels for c in "RGB"):
+        return np.stack([channels[f"{prefix}{c}"].pixels for c in "RGB"], axis=-1), f"{prefix}R,G,B"
+    if f"{prefix}Y" in channels:
+        y = channels[f"{prefix}Y"].pixels
+        return np.repeat(y[..., None], 3, axis=-1), f"{prefix}Y"
+    raise InputError(f"{path}: no {prefix}R,{prefix}G,{prefix}B or {prefix}Y channels "
+                     f"(has {', '.join(sorted(channels))})")
+
+
+def _check_channels(path: str, header: dict, layer: str | None) -> None:
+    """Refuse what the header's channel list shows to be unusable, before pixels are read."""
+    names = [c.name for c in header.get("channels", [])]
+    plain = {"R", "G", "B"} <= set(names) or "Y" in names
+    layers = _layers(names)
+    if layer is None and not plain:
+        what = f"layers: {', '.join(layers)} (pick one with --layer NAME)" if layers else \
+            f"has {', '.join(sorted(names))}"
+        raise InputError(f"{path}: no plain R,G,B or Y channels; {what}")
+    if layer is not None and layer not in layers:
+        raise InputError(f"{path}: no layer {layer!r} (layers: {', '.join(layers) or 'none'})")
+
+
+@contextlib.contextmanager
+def _captured_fds():
+    """Capture what C code prints on fds 1 and 2 (the binding reports corrupt files there).
+
+    Yields a list that receives the captured text once the block ends.  Process-global, so it
+    runs under the backend lock.
+    """
+    out = []
+    with LOCK, tempfile.TemporaryFile(mode="w+b") as tmp:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        saved = [os.dup(1), os.dup(2)]
+        try:
+            os.dup2(tmp.fileno(), 1)
+            os.dup2(tmp.fileno(), 2)
+            yield out
+        finally:
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            for fd in saved:
+                os.close(fd)
+            tmp.seek(0)
+            out.append(tmp.read().decode("utf-8", "replace"))
+
+
+def _reason(printed: str, exc: Exception) -> str:
+    """The most telling line: OpenEXR's own error code if it printed one, else the exception."""
+    for line in printed.splitlines():
+        if "EXR_ERR_" in line:
+            return " ".join(line.split(": ", 1)[-1].split())
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def read(path, layer: str | None = None, check=None):
+    """Decode an EXR file header first (the :mod:`shbake.images` format protocol).
+
+    ``check(header)`` sees an :class:`~shbake.images.Header` (``attributes``: the OpenEXR
+    header) before any pixel is allocated.  Returns an :class:`~shbake.images.Image`.
+    """
+    import OpenEXR
+
+    from .images import Header, Image
+
+    path = os.fspath(path)
+
+    def decode(header_only: bool):
+        printed = []
+        try:
+            with _captured_fds() as printed:
+                exr = OpenEXR.File(path, header_only=header_only, num_threads=threads())
+                n_parts = len(exr.parts)
+                if n_parts == 1:
+                    return dict(exr.header()), (None if header_only else exr.channels())
+        except Exception as e:  # the binding raises RuntimeError/ValueError with OpenEXR's text
+            raise InputError(f"{path}: cannot decode EXR ({_reason(''.join(printed), e)})") from None
+        if n_parts == 0:
+            raise InputError(f"{path}: cannot decode EXR (no readable part: truncated or corrupt)")
+        raise InputError(f"{path}: multi-part EXR ({n_parts} parts); shbake reads single-part "
+                         f"files")
+
+    attrs, _ = decode(header_only=True)
+    lo, hi = (np.asarray(v, dtype=np.int64) for v in attrs["dataWindow"])
+    w, h = (int(v) for v in (hi - lo + 1))
+    header = Header(path=path, format="exr", width=w, height=h, attributes=attrs)
+    if check is not None:
+        check(header)
+    _check_channels(path, attrs, layer)
+    chroma = attrs.get("chromaticities")
+    if chroma is not None:
+        chroma = check_chromaticities(chroma, path)
+    attrs, channels = decode(header_only=False)
+    pixels, used = _channels_to_rgb(path, channels, layer)
+    src = {"path": path, "format": "exr", "channels": used, "pixel_type": str(pixels.dtype),
+           "compression": str(attrs.get("compression", "")).split(".")[-1]}
+    if pixels.ndim != 3 or not np.issubdtype(pixels.dtype, np.floating):
+        raise InputError(f"{path}: expected float (half or float32) pixels, got {pixels.dtype}")
+    image = np.ascontiguousarray(pixels[..., :3], dtype=np.float32)
+    if chroma is not None and not is_rec709(chroma):
+        m = chroma_to_rec709(chroma).astype(np.float32)
+        image = np.ascontiguousarray(image @ m.T)
+        if pixels.dtype == np.float16:  # Mitsuba keeps a half file in half after converting
+            image = image.astype(np.float16).astype(np.float32)
+        src["chromaticities"] = [round(float(c), 6) for c in chroma]
+        src["converted_to"] = "rec709"
+    src["width"], src["height"] = image.shape[1], image.shape[0]
+    return Image(pixels=image, source=src, header=header)
+
+
+def read_exr(path, layer: str | None = None, max_pixels: int | None = None):
+    """Decode an EXR file of any shape into linear Rec.709 float32.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The EXR file.
+    layer : str, optional
+        Read layer ``NAME.R``, ``NAME.G``, ``NAME.B`` of a layered file.
+    max_pixels : int, optional
+        Refuse larger files from their header (default: the limit in force).
+
+    Returns
+    -------
+    shbake.images.Image
+        ``pixels`` (H, W, 3) float32, ``source``, ``header``.
+
+    Raises
+    ------
+    InputError
+        A missing, corrupt, multi-part or unsupported file, or one over the pixel limit.
+    """
+    from .images import read_image, sniff
+
+    if sniff(path) != "exr":
+        raise InputError(f"{os.fspath(path)}: not an OpenEXR file (bad magic number)")
+    return read_image(path, layer=layer, max_pixels=max_pixels)
+
+
+def threads() -> int:
+    """Decoder threads: the configured thread count, or -1 (OpenEXR's default)."""
+    from .settings import current
+
+    return current().threads or -1
+
+
+def write_exr(path, image: np.ndarray, compression: str = "ZIP", attributes: dict | None = None,
+              pixel_type: str = "float32") -> None:
+    """Write an (H, W, 3) EXR atomically (a temporary file in the target folder, then rename).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The output file.
+    image : array_like
+        (H, W, 3) linear RGB.
+    compression : str
+        An OpenEXR compression name (ZIP, NO, PIZ, ZSTD, ...).
+    attributes : dict, optional
+        More header attributes.
+    pixel_type : {"float32", "float16"}
+        The stored pixel type.
+
+    Raises
+    ------
+    UsageError
+        A bad pixel type, compression or image shape.
+    OutputError
+        The file cannot be written.
+    """
+    import OpenEXR
+
+    if pixel_type not in ("float32", "float16"):
+        raise UsageError(f"write_exr(): pixel_type must be float32 or float16, got {pixel_type!r}")
+    img = np.ascontiguousarray(np.asarray(image, dtype=pixel_type))
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise UsageError(f"write_exr(): image must have shape (H, W, 3), got {img.shape}")
+    if not hasattr(OpenEXR, f"{compression.upper()}_COMPRESSION"):
+        raise UsageError(f"write_exr(): unknown compression {compression!r}")
+    comp = getattr(OpenEXR, f"{compression.upper()}_COMPRESSION")
+    header = {"compression": comp, "type": OpenEXR.scanlineimage}
+    header.update(attributes or {})
+    with atomic_path(path, suffix=".exr") as tmp:
+        with OpenEXR.File(header, {"RGB": img}) as f:
+            f.write(tmp)
+
+
+def write(path, pixels, attributes: dict | None = None, pixel_type: str = "float32") -> None:
+    """The :mod:`shbake.images` format protocol's writer: a ZIP-compressed EXR."""
+    write_exr(path, pixels, attributes=attributes, pixel_type=pixel_type)
+
+
+def to_bitmap(image: np.ndarray):
+    """A ``mi.Bitmap`` of the same float32 array (for an ``envmap`` emitter's ``bitmap``)."""
+    from .backend import mitsuba
+
+    mi = mitsuba()
+    return mi.Bitmap(np.ascontiguousarray(image, dtype=np.float32))

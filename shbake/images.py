@@ -1,0 +1,162 @@
+"""Image files: one registry of the formats shbake reads and writes.
+
+==========  ============  ====================  ===============================================
+format      extensions    magic                 module
+==========  ============  ====================  ===============================================
+exr         .exr          ``76 2f 31 01``       :mod:`shbake.exr` (OpenEXR, every compression)
+hdr         .hdr, .pic    ``#?RADIANCE``,       :mod:`shbake.rgbe` (Radiance RGBE, flat or
+                          ``#?RGBE``            run-length encoded scanlines)
+==========  ============  ====================  ===============================================
+
+Every format reads the same way, as Mitsuba's ``mi.Bitmap`` reads it when an ``envmap`` loads
+the file: linear Rec.709 RGB, float32, row 0 at the top.  Reading is header-first: the header
+is parsed and shown to ``check`` (the layout's size rules, :mod:`shbake.layouts`) and to the
+pixel limit before any pixel is allocated.  A new format is one module with ``MAGIC``,
+``read(path, layer, limit, check)`` and ``write(path, pixels, attributes, pixel_type)``, plus its
+line in :data:`FORMATS`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import os
+
+from .errors import InputError, UsageError
+
+#: name -> (module, file extensions, magic prefixes)
+FORMATS = {
+    "exr": ("shbake.exr", (".exr",), (b"\x76\x2f\x31\x01",)),
+    "hdr": ("shbake.rgbe", (".hdr", ".pic", ".rgbe"), (b"#?RADIANCE", b"#?RGBE")),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Header:
+    """What a file's header says, before its pixels are read.
+
+    ``attributes`` are the format's own header fields (OpenEXR attributes; RGBE variables).
+    """
+
+    path: str
+    format: str
+    width: int
+    height: int
+    attributes: dict
+
+
+@dataclasses.dataclass(frozen=True)
+class Image:
+    """A decoded image: ``pixels`` (H, W, 3) float32 C-contiguous linear Rec.709, ``source``
+    (JSON-ready: path, format, channels, pixel type, conversions) and the header."""
+
+    pixels: object
+    source: dict
+    header: Header
+
+
+def module(name: str):
+    """The module that implements format ``name``."""
+    if name not in FORMATS:
+        raise UsageError(f"image format must be one of {', '.join(FORMATS)}, got {name!r}")
+    return importlib.import_module(FORMATS[name][0])
+
+
+def sniff(path) -> str:
+    """The format of the file at ``path`` from its first bytes, or InputError in one line."""
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise InputError(f"{path}: no such file")
+    if os.path.isdir(path):
+        raise InputError(f"{path}: is a directory, not an image file")
+    try:
+        with open(path, "rb") as fh:
+            magic = fh.read(16)
+    except OSError as e:
+        raise InputError(f"{path}: cannot read ({e.strerror})") from None
+    if not magic:
+        raise InputError(f"{path}: empty file")
+    for name, (_, _, magics) in FORMATS.items():
+        if any(magic.startswith(m) for m in magics):
+            return name
+    raise InputError(f"{path}: not an OpenEXR or Radiance HDR file (bad magic number)")
+
+
+def format_for_output(path) -> str:
+    """The format an output path asks for by its extension (.exr unless another matches)."""
+    ext = os.path.splitext(os.fspath(path))[1].lower()
+    for name, (_, exts, _) in FORMATS.items():
+        if ext in exts:
+            return name
+    return "exr"
+
+
+def read_image(path, layer: str | None = None, max_pixels: int | None = None,
+               check=None) -> Image:
+    """Decode an image file of any registered format, header first.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file; its format is found from its first bytes, not its name.
+    layer : str, optional
+        An EXR layer ("diffuse" for diffuse.R, diffuse.G, diffuse.B).
+    max_pixels : int, optional
+        Refuse larger images from their header (default :func:`shbake.settings.max_pixels`).
+    check : callable, optional
+        ``check(header)`` is called with the :class:`Header` before any pixel is allocated
+        (the layout's size rules); it raises :class:`InputError` to refuse the file.
+
+    Returns
+    -------
+    Image
+        The pixels, their source record and the header.
+
+    Raises
+    ------
+    InputError
+        A missing, unreadable, corrupt or unsupported file, or one over the pixel limit.
+    """
+    from .settings import max_pixels as limit_in_force
+
+    path = os.fspath(path)
+    fmt = sniff(path)
+    limit = limit_in_force() if max_pixels is None else int(max_pixels)
+
+    def checked(header: Header) -> None:
+        w, h = header.width, header.height
+        if w < 1 or h < 1:
+            raise InputError(f"{path}: empty data window ({w}x{h})")
+        if w * h > limit:
+            raise InputError(f"{path}: {w}x{h} = {w * h} pixels is over the limit of {limit} "
+                             f"(raise it with --max-pixels or SHBAKE_MAX_PIXELS)")
+        if check is not None:
+            check(header)
+
+    return module(fmt).read(path, layer=layer, check=checked)
+
+
+def write_image(path, pixels, attributes: dict | None = None, pixel_type: str = "float32",
+                format: str | None = None) -> None:
+    """Write an (H, W, 3) image atomically in ``format`` (default: by the path's extension).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The output file.
+    pixels : array_like
+        (H, W, 3) linear RGB.
+    attributes : dict, optional
+        Header attributes to keep (EXR).
+    pixel_type : {"float32", "float16"}
+        EXR pixel type.
+    format : str, optional
+        A name in :data:`FORMATS`.
+
+    Raises
+    ------
+    OutputError
+        The file cannot be written.
+    """
+    fmt = format or format_for_output(path)
+    module(fmt).write(path, pixels, attributes=attributes, pixel_type=pixel_type)

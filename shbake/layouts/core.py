@@ -1,0 +1,498 @@
+"""The layout protocol and the operations every layout shares.
+
+A :class:`Layout` says how an image file holds the sphere:
+
+* **shape rules** (:meth:`Layout.fits` for ``--layout auto``, :meth:`Layout.check_size`), checked
+  from the file's header before its pixels are read;
+* **read/write**: :meth:`Layout.read` (one file, or six for ``faces``) and :meth:`Layout.write`;
+* **packing**: :meth:`Layout.unpack` turns decoded pixels into its *model*, :meth:`Layout.pack`
+  turns a model array back into the file's pixels;
+* **resampling target**: :meth:`Layout.target` gives the directions of k×k sub-samples of every
+  texel, :meth:`Layout.default_size` a size with about as many pixels as a source.
+
+Its *model* (an :class:`Environment` subclass: :class:`~shbake.layouts.latlong.LatLong`,
+:class:`~shbake.layouts.cube.CubeMap`, :class:`~shbake.layouts.angular.AngularMap`) owns the
+direction ↔ texel mapping (from :mod:`shbake.conventions`), the radiance lookup
+(:meth:`Environment.radiance`) and the exact projection (:meth:`Environment.project`).
+
+``--layout auto`` reads OpenEXR's ``envmap`` header attribute first (``latlong`` → latlong,
+``cube`` → strip); without it, the image's shape picks the one layout whose rule fits (2:1
+latlong, 4:3 hcross, 3:4 vcross, 1:6 strip).  A square image is ambiguous (an angular map, or
+one face) and is refused with the list of layouts.
+
+Converting (:func:`convert`) samples the source's radiance function with bilinear filtering
+(lat-long: Mitsuba's interpolant; cube: within each face, clamped at its edges; angular: pixels
+outside the circle have no weight).  When the target has fewer pixels than the source, every
+target texel averages k×k samples, k = ⌈2√(source pixels / target pixels)⌉ (at most 16: the
+factor 2 covers the lat-long's denser texels near its poles); otherwise k = 1.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+
+import numpy as np
+
+from .. import conventions as cv
+from ..errors import InputError, UsageError
+
+
+@dataclasses.dataclass(frozen=True)
+class Environment:
+    """A decoded environment: the model's array ``image`` and its ``source`` record."""
+
+    image: np.ndarray
+    source: dict
+
+    @property
+    def layout(self) -> str:
+        """The layout the environment was read from (``source["layout"]``)."""
+        return self.source.get("layout", "latlong")
+
+    def radiance(self, dirs: np.ndarray) -> np.ndarray:  # pragma: no cover - protocol
+        """The radiance function at unit directions (..., 3) → (..., 3) float64."""
+        raise NotImplementedError
+
+    def project(self, l_max: int) -> np.ndarray:  # pragma: no cover - protocol
+        """Exact world-frame radiance coefficients (N, 3) float64."""
+        raise NotImplementedError
+
+
+class Layout:
+    """How an image file holds the sphere (module docstring).  Subclasses set the fields."""
+
+    name: str = ""
+    #: Aspect (width units, height units) that ``--layout auto`` recognizes; None: never.
+    ratio: tuple | None = None
+    #: Files per environment.
+    files: int = 1
+    #: OpenEXR ``envmap`` attribute value that means this layout (written by convert too).
+    envmap: str | None = None
+    #: Smallest size (lat-long height, face size, diameter).
+    min_size: int = 1
+
+    def fits(self, w: int, h: int) -> bool:
+        """Whether a w×h image has this layout's shape (``--layout auto``)."""
+        if self.ratio is None:
+            return False
+        cw, ch = self.ratio
+        return w % cw == 0 and h % ch == 0 and w // cw == h // ch and w >= cw
+
+    def check_size(self, w: int, h: int, where: str) -> None:
+        """InputError unless a w×h image can hold this layout (shape and smallest size)."""
+        if not self.fits(w, h):
+            raise InputError(f"{where}: a {self.name} is {self.shape_text()} pixels (N the face "
+                             f"size), got {w}x{h}")
+        if self.size_of(w, h) < self.min_size:
+            raise InputError(f"{where}: a {self.name} needs a size of at least {self.min_size}, "
+                             f"got {w}x{h}")
+
+    def shape_text(self) -> str:
+        from . import REGISTRY
+
+        return REGISTRY[self.name][1]
+
+    def size_of(self, w: int, h: int) -> int:
+        """The layout's size (lat-long height, face size, diameter) of a fitting w×h image."""
+        return w // self.ratio[0]
+
+    def unpack(self, pixels: np.ndarray, source: dict) -> Environment:
+        raise NotImplementedError  # pragma: no cover - protocol
+
+    def pack(self, model: np.ndarray) -> np.ndarray:
+        """The file's pixels from a model array (identity unless the layout rearranges)."""
+        return model
+
+    def target_shape(self, size: int) -> tuple:
+        """(rows, columns) of the model array of this size, cube faces stacked (6N rows)."""
+        raise NotImplementedError  # pragma: no cover - protocol
+
+    def target(self, size: int, k: int, rows: slice):
+        """Directions (rows, cols, k·k, 3) of k×k sub-samples of the model's texels in a block
+        of rows, and their validity (same shape without the 3)."""
+        raise NotImplementedError  # pragma: no cover - protocol
+
+    def default_size(self, pixels: int) -> int:
+        """A size with about ``pixels`` pixels."""
+        raise NotImplementedError  # pragma: no cover - protocol
+
+    def model_shape(self, size: int) -> tuple:
+        """The model array's shape for this size (without the colour axis)."""
+        return self.target_shape(size)
+
+    def read(self, paths: list, layer=None, max_pixels=None, check=None):
+        """(Environment, header) of one file (six for ``faces``); ``check(header)`` runs on
+        each header before its pixels are read."""
+        from ..images import read_image
+
+        if len(paths) != self.files:
+            raise InputError(f"{paths[0]}: {len(paths)} files for one {self.name} map")
+        img = read_image(paths[0], layer=layer, max_pixels=max_pixels, check=check)
+        return self.unpack(img.pixels, dict(img.source, layout=self.name)), img.header
+
+    def write(self, output, pixels: np.ndarray, attributes: dict, pixel_type: str) -> None:
+        """Write this layout's pixels (atomically; several files as one set)."""
+        from ..images import format_for_output, write_image
+
+        attrs = dict(attributes)
+        if self.envmap and format_for_output(output) == "exr":
+            import OpenEXR
+
+            attrs["envmap"] = OpenEXR.ENVMAP_CUBE if self.envmap == "cube" else OpenEXR.ENVMAP_LATLONG
+        write_image(output, pixels, attributes=attrs, pixel_type=pixel_type)
+
+
+# ----------------------------------------------------------------------------------------------
+# Detection and reading
+# ----------------------------------------------------------------------------------------------
+def _envmap_attribute(attributes: dict) -> str | None:
+    """OpenEXR's ``envmap`` header attribute as "latlong" or "cube", if the file has one."""
+    value = attributes.get("envmap") if attributes else None
+    if value is None:
+        return None
+    text = str(getattr(value, "name", value)).lower()
+    return "cube" if "cube" in text or text == "1" else "latlong" if "lat" in text or text == "0" \
+        else text
+
+
+def detect(w: int, h: int, where: str, attributes: dict | None = None) -> tuple:
+    """(layout name, how it was chosen) for ``--layout auto``.
+
+    Parameters
+    ----------
+    w, h : int
+        The image size.
+    where : str
+        The file, for messages.
+    attributes : dict, optional
+        The file's header attributes (OpenEXR's ``envmap`` is honoured).
+
+    Returns
+    -------
+    tuple of str
+        The layout name and ``"envmap attribute"`` or ``"shape"``.
+
+    Raises
+    ------
+    InputError
+        No layout (or more than one) fits, or the ``envmap`` attribute contradicts the shape.
+    """
+    from . import REGISTRY, get
+
+    env = _envmap_attribute(attributes or {})
+    if env is not None:
+        by_attr = [n for n in REGISTRY if get(n).envmap == env]
+        if not by_attr:
+            raise InputError(f"{where}: header attribute envmap = {env!r} is not a layout shbake "
+                             f"knows (latlong or cube)")
+        lay = get(by_attr[0])
+        if not lay.fits(w, h):
+            raise InputError(f"{where}: header attribute envmap = {env} says {lay.name} "
+                             f"({lay.shape_text()}), but the image is {w}x{h}")
+        return lay.name, "envmap attribute"
+    fits = [n for n in REGISTRY if get(n).fits(w, h)]
+    if len(fits) == 1:
+        return fits[0], "shape"
+    why = "square: an angular map or a single face" if w == h else \
+        f"fits {' and '.join(fits)}" if fits else "no layout has this shape"
+    raise InputError(f"{where}: cannot tell the layout of a {w}x{h} image ({why}); choose one "
+                     f"with --layout {'|'.join(REGISTRY)}")
+
+
+def read(paths, layout: str = "auto", layer: str | None = None, max_pixels: int | None = None,
+         flip: bool = False, keep_header: bool = False):
+    """Read an environment from image files in any registered layout and format.
+
+    Parameters
+    ----------
+    paths : str, os.PathLike or list
+        One file (six for ``faces``, in the order px nx py ny pz nz).
+    layout : str
+        "auto" or a registered layout name.
+    layer : str, optional
+        An EXR layer.
+    max_pixels : int, optional
+        The pixel limit (default: the limit in force); six faces count together.
+    flip : bool
+        Cube faces are stored bottom row first.
+    keep_header : bool
+        Also return the first file's :class:`~shbake.images.Header`.
+
+    Returns
+    -------
+    Environment or tuple
+        The environment (and the header with ``keep_header``).
+
+    Raises
+    ------
+    InputError
+        An unreadable file, or one whose header fits no (or not this) layout.
+    UsageError
+        An unknown layout name, or ``flip`` for a non-cube layout.
+    """
+    from . import REGISTRY, get
+
+    paths = [os.fspath(p) for p in ([paths] if isinstance(paths, (str, os.PathLike)) else paths)]
+    if not paths:
+        raise InputError("no input file")
+    if layout != "auto" and layout not in REGISTRY:
+        raise UsageError(f"layout must be one of auto, {', '.join(REGISTRY)}, got {layout!r}")
+    chosen = {}
+    if layout == "auto" and len(paths) == 6:
+        layout = "faces"  # six files can only be faces; the command line says so explicitly
+    if layout == "auto":
+        path = paths[0]
+        if len(paths) != 1:
+            raise InputError(f"{path}: {len(paths)} files for one map (six with --layout faces)")
+
+        def check(header):
+            chosen["name"], chosen["how"] = detect(header.width, header.height, path,
+                                                   header.attributes)
+            get(chosen["name"]).check_size(header.width, header.height, path)
+        from ..images import read_image
+
+        img = read_image(path, layer=layer, max_pixels=max_pixels, check=check)
+        lay = get(chosen["name"])
+        src = dict(img.source, layout=lay.name, layout_chosen="auto", layout_by=chosen["how"])
+        env, header = lay.unpack(img.pixels, src), img.header
+    else:
+        lay = get(layout)
+
+        def check(header):
+            lay.check_size(header.width, header.height, header.path)
+        env, header = lay.read(paths, layer=layer, max_pixels=max_pixels, check=check)
+    env = flipped(env, flip)
+    return (env, header) if keep_header else env
+
+
+def from_image(image, layout: str, source: dict | None = None) -> Environment:
+    """Wrap a decoded image ((6, N, N, 3) for ``faces``) as the environment of ``layout``.
+
+    Parameters
+    ----------
+    image : array_like
+        The pixels, in the layout's packing.
+    layout : str
+        A registered layout name.
+    source : dict, optional
+        The source record (default: an array).
+
+    Returns
+    -------
+    Environment
+        The layout's model.
+
+    Raises
+    ------
+    InputError
+        The image does not have the layout's shape.
+    """
+    from . import get
+
+    lay = get(layout)
+    src = dict(source or {"array": "array"}, layout=layout)
+    img = np.asarray(image)
+    where = src.get("path", src.get("array", "array"))
+    if layout != "faces":
+        if img.ndim != 3 or img.shape[2] not in (3, 4):
+            raise InputError(f"{where}: expected an (H, W, 3) array, got shape {img.shape}")
+        if not np.issubdtype(img.dtype, np.floating):
+            raise InputError(f"{where}: expected a float array, got dtype {img.dtype}")
+        lay.check_size(img.shape[1], img.shape[0], where)
+        img = np.ascontiguousarray(img[..., :3], dtype=np.float32)
+    return lay.unpack(img, src)
+
+
+def flipped(env: Environment, flip: bool) -> Environment:
+    """``env`` with its cube faces read bottom row first when ``flip`` (cube layouts only)."""
+    if not flip:
+        return env
+    from .cube import CubeMap
+
+    if not isinstance(env, CubeMap):
+        raise UsageError(f"--flip applies to cube layouts; for a {env.layout} map a vertical "
+                         f"flip is --mirror y")
+    return dataclasses.replace(env, image=np.ascontiguousarray(env.image[:, ::-1]),
+                               source=dict(env.source, flip=True))
+
+
+# ----------------------------------------------------------------------------------------------
+# Projection, mirroring, radiance
+# ----------------------------------------------------------------------------------------------
+def project(env: Environment, l_max: int) -> np.ndarray:
+    """Exact world-frame radiance coefficients (N, 3) of any environment (its model's rule)."""
+    return env.project(l_max)
+
+
+def radiance(env: Environment, dirs) -> np.ndarray:
+    """The environment's radiance function (bilinear) at unit directions (..., 3), float64."""
+    return env.radiance(np.asarray(dirs, dtype=np.float64))
+
+
+def mirror(coeffs: np.ndarray, axis: str) -> np.ndarray:
+    """Coefficients of the lighting reflected in ``axis`` (x → -x etc.): L'(d) = L(M d)."""
+    from ..frames import mirror_signs
+
+    return coeffs * mirror_signs(axis, math.isqrt(coeffs.shape[0]) - 1)[:, None]
+
+
+def bilinear(img: np.ndarray, col, row, weight=None) -> np.ndarray:
+    """Bilinear lookup at continuous pixel coordinates, clamped to the image; with ``weight``
+    (H, W), texels are weighted by it and the weights renormalized (0 where all are 0)."""
+    h, w = img.shape[:2]
+    col = np.clip(col, 0.0, w - 1)
+    row = np.clip(row, 0.0, h - 1)
+    c0 = np.minimum(np.floor(col).astype(np.int64), max(w - 2, 0))
+    r0 = np.minimum(np.floor(row).astype(np.int64), max(h - 2, 0))
+    fc, fr = col - c0, row - r0
+    c1, r1 = np.minimum(c0 + 1, w - 1), np.minimum(r0 + 1, h - 1)
+    acc = np.zeros(np.shape(col) + (img.shape[2],))
+    wsum = np.zeros(np.shape(col))
+    for rr, wr in ((r0, 1 - fr), (r1, fr)):
+        for cc, wc in ((c0, 1 - fc), (c1, fc)):
+            k = wr * wc * (1.0 if weight is None else weight[rr, cc])
+            acc += k[..., None] * img[rr, cc]
+            wsum += k
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(wsum[..., None] > 0, acc / wsum[..., None], 0.0)
+
+
+# ----------------------------------------------------------------------------------------------
+# Conversion
+# ----------------------------------------------------------------------------------------------
+def default_size(env: Environment, layout: str) -> int:
+    """A target size in ``layout`` with about as many pixels as ``env``."""
+    from . import get
+
+    return get(layout).default_size(env.image[..., 0].size)
+
+
+def resample(env: Environment, layout: str, size: int | None = None) -> np.ndarray:
+    """The environment's radiance resampled into ``layout``'s pixels.
+
+    Parameters
+    ----------
+    env : Environment
+        The source.
+    layout : str
+        A registered layout name.
+    size : int, optional
+        Lat-long height, face size or angular diameter (default: :func:`default_size`).
+
+    Returns
+    -------
+    numpy.ndarray
+        (H, W, 3) float32, or (6, N, N, 3) for ``faces``.
+
+    Raises
+    ------
+    UsageError
+        An unknown layout or a size below the layout's minimum.
+    """
+    from . import get
+
+    lay = get(layout)
+    size = default_size(env, layout) if size is None else int(size)
+    if size < lay.min_size:
+        raise UsageError(f"convert: size {size} is too small for {layout} (at least "
+                         f"{lay.min_size})")
+    shape = lay.target_shape(size)
+    ratio = env.image[..., 0].size / (shape[0] * shape[1])
+    k = 1 if ratio <= 1 else int(min(16, math.ceil(2 * math.sqrt(ratio))))
+    out = np.zeros(shape + (3,))
+    per = max(1, (1 << 20) // (shape[1] * k * k))
+    for r0 in range(0, shape[0], per):
+        rows = slice(r0, min(shape[0], r0 + per))
+        d, ok = lay.target(size, k, rows)
+        val = env.radiance(d) * ok[..., None]
+        cnt = ok.sum(axis=-1)[..., None]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out[rows] = np.where(cnt > 0, val.sum(axis=-2) / np.maximum(cnt, 1), 0.0)
+    return lay.pack(out.astype(np.float32).reshape(lay.model_shape(size) + (3,)))
+
+
+#: Header attributes that describe the file itself, not its content: never copied by convert.
+_STRUCTURAL = {"channels", "compression", "dataWindow", "displayWindow", "lineOrder", "type",
+               "tiles", "chunkCount", "version", "name", "envmap", "chromaticities"}
+
+
+def convert(paths, to: str, output, size: int | None = None, layout: str = "auto",
+            layer: str | None = None, flip: bool = False) -> dict:
+    """Convert an environment file to another layout and write it atomically.
+
+    Chromaticities, pixel type and the header's other attributes are kept; OpenEXR's
+    ``envmap`` attribute is written for the layouts it names (latlong, strip).
+
+    Parameters
+    ----------
+    paths : str, os.PathLike or list
+        The source file (six for ``faces``).
+    to : str
+        The target layout.
+    output : str or os.PathLike
+        An image file (``.exr``, or ``.hdr`` for RGBE), or for ``to="faces"`` a folder that
+        receives px.exr ... nz.exr (all six staged, then renamed).
+    size : int, optional
+        Target size (lat-long height, face size, angular diameter).
+    layout : str
+        The source's layout ("auto" by default).
+    layer : str, optional
+        The source's EXR layer.
+    flip : bool
+        The source's cube faces are stored bottom row first.
+
+    Returns
+    -------
+    dict
+        ``from``, ``to``, ``size``, ``pixel_type``.
+
+    Raises
+    ------
+    InputError
+        An unreadable source.
+    UsageError
+        An unknown layout or a bad size.
+    OutputError
+        The output cannot be written.
+    """
+    from ..color import chroma_to_rec709
+    from . import get
+
+    target = get(to)
+    env, header = read(paths, layout, layer=layer, flip=flip, keep_header=True)
+    src = dict(env.source)
+    size = default_size(env, to) if size is None else int(size)
+    img = resample(env, to, size)
+    attrs = {k: v for k, v in header.attributes.items() if k not in _STRUCTURAL} \
+        if header.format == "exr" else {}
+    if "converted_to" in src:  # back to the file's own primaries (resampling is linear)
+        chroma = header.attributes.get("chromaticities")
+        img = (img @ np.linalg.inv(chroma_to_rec709(chroma)).T.astype(np.float32)).astype(np.float32)
+        attrs["chromaticities"] = chroma
+    ptype = "float16" if src.get("pixel_type") == "float16" else "float32"
+    target.write(output, img, attrs, ptype)
+    return {"from": src.get("layout"), "to": to, "size": size, "pixel_type": ptype}
+
+
+# Cube and angular helpers some callers use directly.
+def faces_from_cross(image: np.ndarray, layout: str) -> np.ndarray:
+    """(6, N, N, 3) faces of a cross image (see the conventions table)."""
+    from .cube import faces_from_cross as f
+
+    return f(image, layout)
+
+
+def cross_from_faces(faces: np.ndarray, layout: str) -> np.ndarray:
+    """The cross image of (6, N, N, C) faces; cells without a face are 0."""
+    from .cube import cross_from_faces as f
+
+    return f(faces, layout)
+
+
+def outside_mask(n: int) -> np.ndarray:
+    """(n, n) True where an angular map's pixel centre is outside the circle."""
+    from .angular import outside_mask as f
+
+    return f(n)

@@ -1,0 +1,182 @@
+"""Cube-map layouts in the OpenGL / KTX convention: crosses (``hcross``, ``vcross``) and six
+face files (``faces``).  The model, :class:`CubeMap`, holds six faces in the OpenGL face table's
+order and orientation (:mod:`shbake.conventions`), box texels, projected exactly texel by texel
+(:mod:`shbake.texels`).  OpenEXR's strip (:mod:`shbake.layouts.strip`) uses the same model with
+its own texel grid.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+
+import numpy as np
+
+from .. import conventions as cv
+from ..errors import InputError
+from .core import Environment, Layout, bilinear
+
+
+@dataclasses.dataclass(frozen=True)
+class CubeMap(Environment):
+    """A cube map: ``image`` (6, N, N, 3) float32 faces +X, -X, +Y, -Y, +Z, -Z (row 0 = t 0);
+    ``grid``: "box" (OpenGL texels) or "edge" (OpenEXR's texel centres on the face edges)."""
+
+    grid: str = "box"
+
+    @property
+    def size(self) -> int:
+        return self.image.shape[1]
+
+    def face_coordinates(self, s):
+        """Continuous pixel coordinates of face coordinates s ∈ [-1, 1] (texel centres at
+        integers), for this grid."""
+        n = self.size
+        return (s + 1) * n / 2 - 0.5 if self.grid == "box" else (s + 1) * (n - 1) / 2
+
+    def radiance(self, dirs):
+        d = np.asarray(dirs, dtype=np.float64)
+        face, sc, tc = cv.dir_to_cube(d[..., 0], d[..., 1], d[..., 2])
+        out = np.empty(d.shape[:-1] + (3,))
+        for f in range(6):
+            sel = face == f
+            out[sel] = bilinear(self.image[f], self.face_coordinates(sc[sel]),
+                                self.face_coordinates(tc[sel]))
+        return out
+
+    def project(self, l_max: int) -> np.ndarray:
+        from ..texels import project_cube
+
+        return project_cube(self.image, l_max, self.grid)
+
+
+def faces_from_cross(image: np.ndarray, layout: str) -> np.ndarray:
+    """(6, N, N, 3) faces of a cross image (see the conventions table)."""
+    (cw, _), cells = cv.CROSSES[layout]
+    n = image.shape[1] // cw
+    faces = []
+    for col, row, rotated in cells:
+        f = image[row * n:(row + 1) * n, col * n:(col + 1) * n]
+        faces.append(f[::-1, ::-1] if rotated else f)
+    return np.ascontiguousarray(np.stack(faces))
+
+
+def cross_from_faces(faces: np.ndarray, layout: str) -> np.ndarray:
+    """The cross image of (6, N, N, C) faces; cells without a face are 0."""
+    (cw, ch), cells = cv.CROSSES[layout]
+    n = faces.shape[1]
+    out = np.zeros((ch * n, cw * n) + faces.shape[3:], dtype=faces.dtype)
+    for f, (col, row, rotated) in zip(faces, cells):
+        out[row * n:(row + 1) * n, col * n:(col + 1) * n] = f[::-1, ::-1] if rotated else f
+    return out
+
+
+class CubeLayout(Layout):
+    """The shared part of every cube layout: the model's resampling grid and sizes."""
+
+    grid = "box"
+
+    def target_shape(self, size):
+        return (6 * size, size)
+
+    def model_shape(self, size):
+        return (6, size, size)
+
+    def default_size(self, pixels):
+        return max(1, round(math.sqrt(pixels / 6)))
+
+    def target(self, size, k, rows):
+        from ..texels import texel_edges
+
+        n = size
+        off = (np.arange(k) + 0.5) / k
+        e = texel_edges(n, self.grid)
+        a = e[:-1, None] + np.diff(e)[:, None] * off[None, :]  # (n, k) inside each texel
+        g = np.arange(6 * n)[rows]  # stacked face rows
+        face, j = g // n, g % n
+        sc = np.broadcast_to(a[None, :, None, :], (len(g), n, k, k))
+        tc = np.broadcast_to(a[j][:, None, :, None], (len(g), n, k, k))
+        ff = np.broadcast_to(face[:, None, None, None], (len(g), n, k, k))
+        d = cv.cube_to_dir(ff, sc, tc).reshape(len(g), n, k * k, 3)
+        return d, np.ones(d.shape[:-1], bool)
+
+    def cube(self, faces, source):
+        return CubeMap(image=np.ascontiguousarray(faces, dtype=np.float32),
+                       source=dict(source, face_size=int(faces.shape[1])), grid=self.grid)
+
+
+class CrossLayout(CubeLayout):
+    def __init__(self, name: str):
+        self.name = name
+        self.ratio = cv.CROSSES[name][0]
+
+    def unpack(self, pixels, source):
+        return self.cube(faces_from_cross(pixels, self.name), source)
+
+    def pack(self, model):
+        return cross_from_faces(model, self.name)
+
+
+class FacesLayout(CubeLayout):
+    """Six N×N files, px nx py ny pz nz; ``write`` stages all six in a folder, then renames."""
+
+    name = "faces"
+    files = 6
+    min_size = 1
+
+    def fits(self, w, h):
+        return False  # never chosen by shape: six files say it
+
+    def check_size(self, w, h, where):
+        if w != h or w < 1:
+            raise InputError(f"{where}: a cube face is square, got {w}x{h}")
+
+    def read(self, paths, layer=None, max_pixels=None, check=None):
+        from ..images import read_image
+        from ..settings import max_pixels as limit_in_force
+
+        if len(paths) != 6:
+            raise InputError(f"--layout faces takes 6 files (+X -X +Y -Y +Z -Z), got {len(paths)}")
+        limit = limit_in_force() if max_pixels is None else int(max_pixels)
+        first = {}
+
+        def face_check(header):  # from each header, before its pixels are decoded
+            if check is not None:
+                check(header)
+            fw, fh = first.setdefault("size", (header.width, header.height))
+            if (header.width, header.height) != (fw, fh):
+                raise InputError(f"{header.path}: {header.width}x{header.height}, but {paths[0]} "
+                                 f"is {fw}x{fh}: the six faces must be one size")
+            if 6 * fw * fh > limit:
+                raise InputError(f"{header.path}: six faces of {fw}x{fh} = {6 * fw * fh} pixels "
+                                 f"are over the limit of {limit} (raise it with --max-pixels or "
+                                 f"SHBAKE_MAX_PIXELS)")
+
+        imgs = [read_image(p, layer=layer, max_pixels=max_pixels, check=face_check) for p in paths]
+        src = dict(imgs[0].source, path=paths[0], faces=paths, layout="faces")
+        return self.unpack(np.stack([i.pixels for i in imgs]), src), imgs[0].header
+
+    def unpack(self, pixels, source):
+        img = np.asarray(pixels)
+        if img.ndim != 4 or img.shape[0] != 6 or img.shape[1] != img.shape[2] or img.shape[3] != 3:
+            raise InputError(f"{source.get('path', 'array')}: faces must be (6, N, N, 3), got "
+                             f"{img.shape}")
+        return self.cube(img, source)
+
+    def write(self, output, pixels, attributes, pixel_type):
+        import contextlib
+
+        from ..atomic import atomic_path, make_folder
+        from ..images import write_image
+
+        make_folder(output)
+        with contextlib.ExitStack() as stage:
+            for name, face in zip(cv.CUBE_FILES, pixels):
+                tmp = stage.enter_context(atomic_path(os.path.join(os.fspath(output),
+                                                                   f"{name}.exr"), suffix=".exr"))
+                write_image(tmp, face, attributes=attributes, pixel_type=pixel_type, format="exr")
+
+
+LAYOUTS = {"hcross": CrossLayout("hcross"), "vcross": CrossLayout("vcross"),
+           "faces": FacesLayout()}

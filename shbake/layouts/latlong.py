@@ -1,0 +1,95 @@
+"""The lat-long layout: Mitsuba's ``envmap`` mapping, bilinear texels, projected exactly.
+
+Mapping and interpolant: :mod:`shbake.conventions` (lat-long rows); projection:
+:mod:`shbake.project`.  A lat-long map is 2:1 with at least ``conventions.MIN_ROWS`` rows.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from .. import conventions as cv
+from ..errors import InputError
+from .core import Environment, Layout
+
+
+@dataclasses.dataclass(frozen=True)
+class LatLong(Environment):
+    """A decoded lat-long map: ``image`` (H, W, 3) float32, C-contiguous, linear Rec.709."""
+
+    @property
+    def width(self) -> int:
+        return self.image.shape[1]
+
+    @property
+    def height(self) -> int:
+        return self.image.shape[0]
+
+    def radiance(self, dirs):
+        d = np.asarray(dirs, dtype=np.float64)
+        return cv.latlong_lookup(self.image, d[..., 0], d[..., 1], d[..., 2])
+
+    def project(self, l_max: int) -> np.ndarray:
+        from ..project import project_latlong
+
+        return project_latlong(self.image, l_max)
+
+
+def check_latlong_size(w: int, h: int, where: str) -> None:
+    """A lat-long map is 2:1 with at least MIN_ROWS rows (see conventions)."""
+    if h < cv.MIN_ROWS or w < 1:
+        raise InputError(f"{where}: a lat-long map needs at least {cv.MIN_ROWS} rows (Mitsuba maps "
+                         f"smaller images differently), got {w}x{h}")
+    if w != 2 * h:
+        raise InputError(f"{where}: a lat-long map is 2:1 (width = 2 x height), got {w}x{h}; "
+                         f"shbake does not resample")
+
+
+class LatLongLayout(Layout):
+    name = "latlong"
+    ratio = (2, 1)
+    envmap = "latlong"
+    min_size = cv.MIN_ROWS
+
+    def check_size(self, w, h, where):
+        check_latlong_size(w, h, where)
+
+    def size_of(self, w, h):
+        return h
+
+    def unpack(self, pixels, source):
+        return LatLong(image=np.ascontiguousarray(pixels, dtype=np.float32), source=source)
+
+    def target_shape(self, size):
+        return (size, 2 * size)
+
+    def default_size(self, pixels):
+        return max(cv.MIN_ROWS, round(math.sqrt(pixels / 2)))
+
+    def target(self, size, k, rows):
+        off = (np.arange(k) + 0.5) / k
+        h, w = size, 2 * size
+        j = np.arange(h)[rows].astype(float)
+        dv = 1.0 / (h - 1)
+        v0 = np.maximum(j * dv - dv / 2, 0.0)
+        v1 = np.minimum(j * dv + dv / 2, 1.0)
+        v = v0[:, None] + (v1 - v0)[:, None] * off[None, :]  # (rows, k): the texel footprint
+        u = (np.arange(w)[:, None] + off[None, :]) / w  # (cols, k)
+        uu = np.broadcast_to(u[None, :, None, :], (len(j), w, k, k))
+        vv = np.broadcast_to(v[:, None, :, None], (len(j), w, k, k))
+        d = np.stack(cv.uv_to_dir(uu, vv), -1).reshape(len(j), w, k * k, 3)
+        return d, np.ones(d.shape[:-1], bool)
+
+
+def from_array(image, name: str = "array") -> LatLong:
+    """Wrap an (H, W, 3) float array already in shbake's lat-long mapping and Rec.709."""
+    from .core import from_image
+
+    env = from_image(image, "latlong", {"array": name})
+    return dataclasses.replace(env, source=dict(env.source, width=env.width, height=env.height))
+
+
+LAYOUTS = {"latlong": LatLongLayout()}

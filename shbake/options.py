@@ -1,0 +1,192 @@
+"""The command line's vocabulary: each option's parser and choice list, from the library.
+
+Every parser turns one option's text into a value with the library's own validator and raises
+:class:`~shbake.errors.UsageError` with a message that echoes the text and the allowed range;
+the command line (:mod:`shbake.cli`) only hands these to argparse.  Choice lists come from the
+registries (layouts, export targets, frames, windows, metrics, variants, mirror axes).
+"""
+
+from __future__ import annotations
+
+import math
+
+from .errors import UsageError
+
+#: Options whose values are comma-separated vectors that may start with '-'.
+VECTOR_OPTIONS = ("--at", "--bbox", "--axis", "--matrix", "--euler-zyz", "--res")
+
+
+def layouts() -> tuple:
+    """``--layout``/``--to`` of convert: the layout registry's names."""
+    from . import layouts as registry
+
+    return registry.names()
+
+
+def layout_help() -> str:
+    from . import layouts as registry
+
+    return registry.help_text()
+
+
+def targets() -> tuple:
+    """``export --to``: the export registry's names."""
+    from .export import TARGETS
+
+    return tuple(TARGETS)
+
+
+def frames() -> tuple:
+    """``--frame``: the named frames."""
+    from .frames import FRAMES
+
+    return tuple(FRAMES)
+
+
+def mirror_axes() -> tuple:
+    from .frames import MIRROR_AXES
+
+    return MIRROR_AXES
+
+
+def nan_policies() -> tuple:
+    from .baking import NAN_POLICIES
+
+    return NAN_POLICIES
+
+
+def metrics() -> tuple:
+    from .imagediff import METRICS
+
+    return METRICS
+
+
+def variants() -> tuple:
+    from .settings import VARIANTS
+
+    return VARIANTS
+
+
+def window_help() -> str:
+    from .window import help_text
+
+    return help_text()
+
+
+def l_max(text: str) -> int:
+    """``--lmax``: an integer in [0, L_MAX_LIMIT]."""
+    from .conventions import L_MAX_LIMIT
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise UsageError(f"--lmax must be an integer in [0, {L_MAX_LIMIT}], got {text!r}") from None
+    if not 0 <= value <= L_MAX_LIMIT:
+        raise UsageError(f"--lmax must be in [0, {L_MAX_LIMIT}], got {value}")
+    return value
+
+
+def positive(name: str):
+    """A parser of a positive finite number for option ``name``."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = float("nan")
+        if not (value > 0 and math.isfinite(value)):
+            raise UsageError(f"{name} must be a positive finite number, got {text!r}")
+        return value
+    return parse
+
+
+def count(name: str, low: int = 1):
+    """A parser of an integer >= ``low`` for option ``name``."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise UsageError(f"{name} must be an integer >= {low}, got {text!r}") from None
+        if value < low:
+            raise UsageError(f"{name} must be an integer >= {low}, got {value}")
+        return value
+    return parse
+
+
+def image_size(text: str) -> tuple:
+    """``--size WxH`` of an irradiance map: at least 1x3, at most 2^26 pixels."""
+    from .conventions import MIN_ROWS
+
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise UsageError(f"--size must be WIDTHxHEIGHT, e.g. 256x128, got {text!r}") from None
+    if w < 1 or h < MIN_ROWS or w * h > 1 << 26:
+        raise UsageError(f"--size must be at least 1x{MIN_ROWS} and at most 2^26 pixels, got "
+                         f"{text!r}")
+    return w, h
+
+
+def floats(n: int, name: str):
+    """A parser of ``n`` comma-separated finite numbers for option ``name``."""
+    def parse(text: str) -> list:
+        try:
+            vals = [float(v) for v in text.split(",")]
+        except ValueError:
+            vals = []
+        if len(vals) != n or not all(map(math.isfinite, vals)):
+            raise UsageError(f"{name} must be {n} comma-separated numbers, got {text!r}")
+        return vals
+    return parse
+
+
+def window(text: str) -> str:
+    """``--window``: a registered window (validated by :func:`shbake.window.parse`)."""
+    from .window import parse
+
+    parse(text)
+    return text
+
+
+def rotation(axis=None, angle=None, euler_zyz=None, matrix=None, required: bool = False):
+    """The 3×3 rotation that ``--axis/--angle``, ``--euler-zyz`` or ``--matrix`` give, or None.
+
+    Raises
+    ------
+    UsageError
+        Two ways given, --axis without --angle, none when ``required``, or a bad rotation.
+    """
+    given = [n for n, v in (("--axis", axis), ("--euler-zyz", euler_zyz), ("--matrix", matrix))
+             if v is not None]
+    if len(given) > 1:
+        raise UsageError("give one of --axis/--angle, --euler-zyz, --matrix")
+    if (axis is None) != (angle is None):
+        raise UsageError("--axis and --angle go together")
+    if not given:
+        if required:
+            raise UsageError("give a rotation: --axis X,Y,Z --angle DEG, --euler-zyz A,B,G or "
+                             "--matrix R00,...,R22")
+        return None
+    from . import frames
+
+    if axis is not None:
+        return frames.axis_angle(axis, angle)
+    if euler_zyz is not None:
+        return frames.euler_zyz_to_matrix(*euler_zyz)
+    import numpy as np
+
+    return frames.check_rotation(np.array(matrix).reshape(3, 3), "--matrix")
+
+
+def join_negative_values(argv: list) -> list:
+    """``--at -0.4,0,1`` → ``--at=-0.4,0,1``: argparse would take '-0.4,0,1' for an option."""
+    out, k = [], 0
+    while k < len(argv):
+        a = argv[k]
+        if a in VECTOR_OPTIONS and k + 1 < len(argv) and argv[k + 1][:1] == "-" \
+                and (argv[k + 1][1:2].isdigit() or argv[k + 1][1:2] == "."):
+            out.append(f"{a}={argv[k + 1]}")
+            k += 2
+            continue
+        out.append(a)
+        k += 1
+    return out

@@ -1,0 +1,107 @@
+"""Explicit settings: the Dr.Jit variant, the thread count and the pixel limit.
+
+One :class:`Settings` value is in force per process (:func:`current`).  It starts from the
+environment (``SHBAKE_VARIANT``, ``SHBAKE_THREADS``, ``SHBAKE_MAX_PIXELS``) and is changed with
+:func:`configure` (the command line's ``--variant``, ``--threads``, ``--max-pixels``).  Batch
+workers never read the environment for these: the parent passes its settings to every local
+worker process and Dask task (:mod:`shbake.batch`), which apply them before baking, so
+``--variant`` reaches them; every JSON records the variant that baked it (``source.variant``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+
+from .errors import UsageError
+
+#: Largest map read by default (16384×8192).
+DEFAULT_MAX_PIXELS = 1 << 27
+#: The variants shbake runs on; "auto" picks CUDA where Dr.Jit finds a GPU.
+VARIANTS = ("auto", "llvm_ad_rgb", "cuda_ad_rgb")
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+    """Process settings: ``variant`` (one of :data:`VARIANTS`), ``threads`` (decode and kernel
+    threads, None: all cores) and ``max_pixels`` (the largest map read)."""
+
+    variant: str = "auto"
+    threads: int | None = None
+    max_pixels: int = DEFAULT_MAX_PIXELS
+
+    def __post_init__(self):
+        if self.variant not in VARIANTS:
+            raise UsageError(f"variant must be one of {', '.join(VARIANTS)}, got {self.variant!r}")
+        if self.threads is not None and (isinstance(self.threads, bool) or
+                                         not isinstance(self.threads, int) or self.threads < 1):
+            raise UsageError(f"threads must be a positive integer, got {self.threads!r}")
+        if isinstance(self.max_pixels, bool) or not isinstance(self.max_pixels, int) \
+                or self.max_pixels < 1:
+            raise UsageError(f"max_pixels must be a positive integer, got {self.max_pixels!r}")
+
+
+def _int_env(name: str):
+    text = os.environ.get(name)
+    if not text:
+        return None
+    try:
+        return int(text)
+    except ValueError:
+        raise UsageError(f"{name} must be an integer, got {text!r}") from None
+
+
+def from_environment() -> Settings:
+    """Settings from ``SHBAKE_VARIANT``, ``SHBAKE_THREADS`` and ``SHBAKE_MAX_PIXELS``."""
+    mp = _int_env("SHBAKE_MAX_PIXELS")
+    return Settings(variant=os.environ.get("SHBAKE_VARIANT") or "auto",
+                    threads=_int_env("SHBAKE_THREADS"),
+                    max_pixels=DEFAULT_MAX_PIXELS if mp is None else mp)
+
+
+_current: Settings | None = None
+
+
+def current() -> Settings:
+    """The settings in force (read from the environment the first time)."""
+    global _current
+    if _current is None:
+        _current = from_environment()
+    return _current
+
+
+def configure(settings: Settings | None = None, **changes) -> Settings:
+    """Put settings in force: a whole :class:`Settings`, or changes to the current ones.
+
+    Parameters
+    ----------
+    settings : Settings, optional
+        Settings to apply as they are.
+    **changes
+        ``variant``, ``threads``, ``max_pixels``: fields to change (None leaves one as it is).
+
+    Returns
+    -------
+    Settings
+        The settings now in force.
+
+    Raises
+    ------
+    UsageError
+        A bad value.
+    shbake.BackendError
+        A different variant after the first kernel has run.
+    """
+    global _current
+    new = settings if settings is not None else dataclasses.replace(
+        current(), **{k: v for k, v in changes.items() if v is not None})
+    from . import backend
+
+    backend.apply(new)
+    _current = new
+    return new
+
+
+def max_pixels() -> int:
+    """The pixel limit in force."""
+    return current().max_pixels
