@@ -19,7 +19,7 @@ from ._version import __version__
 _HOMES = {
     "bake": "baking", "load": "baking", "NegativePixelsWarning": "baking",
     "BackendError": "backend", "set_variant": "backend", "variant": "backend",
-    "Settings": "settings", "configure": "settings",
+    "Settings": "settings", "configure": "backend",
     "K": "basis", "sh_eval": "basis", "sh_eval_np": "basis",
     "dir_to_uv": "conventions", "latlong_directions": "conventions", "n_coeffs": "conventions",
     "sh_index": "conventions", "sh_lm": "conventions", "uv_to_dir": "conventions",

@@ -82,10 +82,47 @@ def _has_cuda() -> bool:
     return bool(dr.has_backend(dr.JitBackend.CUDA))
 
 
-def apply(settings) -> None:
-    """Put a :class:`~shbake.settings.Settings` in force for the backend (variant, threads).
+def configure(settings=None, **changes):
+    """Put settings in force: a whole :class:`~shbake.settings.Settings`, or changes.
 
-    Raises :class:`BackendError` when it asks for another variant after the first kernel."""
+    Parameters
+    ----------
+    settings : shbake.Settings, optional
+        Settings to apply as they are.
+    **changes
+        ``variant``, ``threads``, ``max_pixels``: fields of the current settings to change
+        (None leaves one as it is).
+
+    Returns
+    -------
+    shbake.Settings
+        The settings now in force.
+
+    Raises
+    ------
+    shbake.UsageError
+        A bad value.
+    BackendError
+        Another variant after the first kernel has run.
+    """
+    import dataclasses
+
+    from . import settings as st
+
+    new = settings if settings is not None else dataclasses.replace(
+        st.current(), **{k: v for k, v in changes.items() if v is not None})
+    if not isinstance(new, st.Settings):
+        from .errors import UsageError
+
+        raise UsageError(f"configure(): settings must be a shbake.Settings, got "
+                         f"{type(new).__name__}")
+    _apply(new)
+    st.put(new)
+    return new
+
+
+def _apply(settings) -> None:
+    """The backend's part of :func:`configure`: the variant and the thread count."""
     global _variant
     with LOCK:
         want = None if settings.variant == "auto" else settings.variant
@@ -116,8 +153,6 @@ def set_variant(name: str) -> None:
     BackendError
         Another variant after the first kernel has run.
     """
-    from .settings import configure
-
     configure(variant=name)
 
 

@@ -72,7 +72,8 @@ def bake_file(path: str, output: str, options: dict, settings=None) -> Outcome:
     from .errors import InputError, OutputError, UsageError
 
     if settings is not None:
-        from .settings import configure, current
+        from .backend import configure
+        from .settings import current
 
         if current() != settings:
             configure(settings)
@@ -99,7 +100,7 @@ def _init_worker(settings) -> None:
     at once, like a spawned one."""
     import signal
 
-    from .settings import configure
+    from .backend import configure
 
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)

@@ -3,7 +3,7 @@
 Choices and validators come from the library (:mod:`shbake.options`, which reads the
 registries), report text from :mod:`shbake.formats`, signal handling from
 :mod:`shbake.signals`, and explicit settings (variant, threads, pixel limit) go to
-:func:`shbake.settings.configure`.
+:func:`shbake.configure`.
 
 Exit status: 0 success; 1 a failed check (``diff``, ``compare --tol``, a batch with failed
 files) or an internal error (a bug: the traceback is printed with a request to report it);
@@ -461,7 +461,7 @@ def _main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        from .settings import configure
+        from .backend import configure
 
         configure(variant=args.variant, threads=args.threads, max_pixels=args.max_pixels)
         if getattr(args, "max_pixels", None) is not None:

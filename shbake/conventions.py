@@ -60,6 +60,13 @@ Cube map               The OpenGL / KTX / glTF cube map [3]: faces in the order 
                                                                           [-Z] rotated 180°
 
                        every other face upright, so neighbouring faces meet edge to edge.
+  OpenEXR strip        OpenEXR's cube-face envmap (``envmap = cube``) [5]: N×6N, faces +X, -X, +Y,
+                       -Y, +Z, -Z top to bottom.  Pixel (c, r) of a face is at
+                       ``a = 2c/(N-1) - 1``, ``b = 2r/(N-1) - 1`` (centres *on* the face edges)
+                       and ``+X: (1, -b, a)  -X: (-1, -b, -a)  +Y: (a, 1, -b)  -Y: (a, -1, b)
+                       +Z: (-a, -b, 1)  -Z: (a, -b, -1)``: the OpenGL faces mirrored left-right
+                       (±X, ±Z) or top-bottom (±Y), with edge-centred texels (each the part of
+                       its face nearest its centre).  ``EXR_CUBE_TABLE`` below.
 Angular map            Debevec's light-probe format [4]: an N×N image, the sphere in the
                        inscribed circle.  ``u = 2(i + ½)/N - 1``, ``v = 1 - 2(j + ½)/N``,
                        ``r = √(u² + v²)``, ``θ = π r`` from **+z** (the centre), so
@@ -89,6 +96,7 @@ References
 [3] The OpenGL Graphics System, version 4.6 (Core Profile), §8.13 Cube Map Texture Selection,
     Table 8.19; the KTX 2.0 specification (cube faces +X, -X, +Y, -Y, +Z, -Z, origin top-left).
 [4] P. Debevec. Light Probe Image Gallery, "angular map" format (www.pauldebevec.com/Probes).
+[5] OpenEXR, ``ImfEnvmap.h`` / ``ImfEnvmap.cpp``: ``CubeMap::direction``, ``pixelPosition``.
 """
 
 from __future__ import annotations
@@ -274,6 +282,9 @@ CUBE_TABLE = (
     (2, +1, (0, +1), (1, -1)),
     (2, -1, (0, -1), (1, -1)),
 )
+#: OpenEXR's cube-face envmap, per face: the axis (1: columns, 0: rows) that mirrors the face
+#: as stored into the OpenGL orientation of ``CUBE_TABLE`` (see the table above).
+EXR_CUBE_FLIPS = (1, 1, 0, 0, 1, 1)
 #: Cross layouts: size in faces (columns, rows), and per face (column, row, rotated 180°).
 CROSSES = {
     "hcross": ((4, 3), ((2, 1, False), (0, 1, False), (1, 0, False), (1, 2, False),

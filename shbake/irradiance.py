@@ -18,6 +18,7 @@ import math
 import numpy as np
 
 from .conventions import band_of_index, sh_index
+from .errors import UsageError
 
 
 def a_hat(l: int) -> float:
@@ -27,7 +28,7 @@ def a_hat(l: int) -> float:
     Â_l = 2π (-1)^{l/2-1} / ((l+2)(l-1)) · l! / (2^l ((l/2)!)²).
     """
     if l < 0:
-        raise ValueError(f"a_hat(): l must be >= 0, got {l}")
+        raise UsageError(f"a_hat(): l must be >= 0, got {l}")
     if l == 0:
         return math.pi
     if l == 1:
@@ -71,7 +72,7 @@ def quadratic_form(radiance: np.ndarray) -> np.ndarray:
     """
     lc = np.asarray(radiance, dtype=np.float64)
     if lc.shape[0] < 9:
-        raise ValueError(f"quadratic_form(): needs 9 coefficients (l_max >= 2), got {lc.shape[0]}")
+        raise UsageError(f"quadratic_form(): needs 9 coefficients (l_max >= 2), got {lc.shape[0]}")
     L = {lm: lc[sh_index(*lm)] for lm in [(0, 0), (1, -1), (1, 0), (1, 1), (2, -2), (2, -1),
                                           (2, 0), (2, 1), (2, 2)]}
     m11, m1m1, m21, m2m1 = -L[1, 1], -L[1, -1], -L[2, 1], -L[2, -1]  # undo Condon–Shortley

@@ -155,12 +155,23 @@ def _worker_scene(path: str):
         return _SCENES[key]
 
 
-def _remote_chunk(path, positions, spp, height, batches, seed, l_max, first, count):
+def _in_force(settings) -> None:
+    """A Dask task's first step: the client's settings (variant, threads, pixel limit)."""
+    from .backend import configure
+    from .settings import current
+
+    if current() != settings:
+        configure(settings)
+
+
+def _remote_chunk(path, positions, spp, height, batches, seed, l_max, first, count, settings):
+    _in_force(settings)
     return _chunk_coefficients(_worker_scene(path), positions, spp, height, batches, seed,
                                l_max, first, count)
 
 
-def _remote_backface(path, positions):
+def _remote_backface(path, positions, settings):
+    _in_force(settings)
     return backface_fractions(_worker_scene(path), positions)
 
 
@@ -182,10 +193,13 @@ def _coefficients(scene, positions, spp, height, batches, seed, l_max, scheduler
         from .batch import dask_client
 
         with dask_client(scheduler) as (client, as_completed):
+            from .settings import current
+
+            settings = current()
             futures = {client.submit(_remote_chunk, scene, positions, spp, height, batches, seed, l_max,
-                                     first, count, pure=False): (first, count)
+                                     first, count, settings, pure=False): (first, count)
                        for first, count in chunks}
-            back_f = client.submit(_remote_backface, scene, positions, pure=False)
+            back_f = client.submit(_remote_backface, scene, positions, settings, pure=False)
             for f in as_completed(list(futures)):
                 first, count = futures[f]
                 out[first:first + count] = f.result()

@@ -2,7 +2,8 @@
 
 One :class:`Settings` value is in force per process (:func:`current`).  It starts from the
 environment (``SHBAKE_VARIANT``, ``SHBAKE_THREADS``, ``SHBAKE_MAX_PIXELS``) and is changed with
-:func:`configure` (the command line's ``--variant``, ``--threads``, ``--max-pixels``).  Batch
+:func:`shbake.configure` (:func:`shbake.backend.configure`; the command line's ``--variant``,
+``--threads``, ``--max-pixels``).  Batch
 workers never read the environment for these: the parent passes its settings to every local
 worker process and Dask task (:mod:`shbake.batch`), which apply them before baking, so
 ``--variant`` reaches them; every JSON records the variant that baked it (``source.variant``).
@@ -70,36 +71,11 @@ def current() -> Settings:
     return _current
 
 
-def configure(settings: Settings | None = None, **changes) -> Settings:
-    """Put settings in force: a whole :class:`Settings`, or changes to the current ones.
-
-    Parameters
-    ----------
-    settings : Settings, optional
-        Settings to apply as they are.
-    **changes
-        ``variant``, ``threads``, ``max_pixels``: fields to change (None leaves one as it is).
-
-    Returns
-    -------
-    Settings
-        The settings now in force.
-
-    Raises
-    ------
-    UsageError
-        A bad value.
-    shbake.BackendError
-        A different variant after the first kernel has run.
-    """
+def put(settings: Settings) -> None:
+    """Record ``settings`` as the ones in force (:func:`shbake.backend.configure` calls this
+    after the backend accepted them)."""
     global _current
-    new = settings if settings is not None else dataclasses.replace(
-        current(), **{k: v for k, v in changes.items() if v is not None})
-    from . import backend
-
-    backend.apply(new)
-    _current = new
-    return new
+    _current = settings
 
 
 def max_pixels() -> int:

@@ -28,9 +28,10 @@ REGISTRY = {
 
 #: The generic operations, implemented in :mod:`shbake.layouts.core`.
 _CORE = ("read", "from_image", "detect", "resample", "convert", "project", "radiance",
-         "mirror", "flipped", "default_size", "Layout", "Environment", "outside_mask",
-         "faces_from_cross", "cross_from_faces")
-_MODELS = {"LatLong": "latlong", "CubeMap": "cube", "AngularMap": "angular"}
+         "mirror", "flipped", "default_size", "Layout", "Environment")
+#: Names defined by one layout module.
+_MODELS = {"LatLong": "latlong", "CubeMap": "cube", "AngularMap": "angular",
+           "outside_mask": "angular", "faces_from_cross": "cube", "cross_from_faces": "cube"}
 
 
 def names() -> tuple:

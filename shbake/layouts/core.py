@@ -59,6 +59,11 @@ class Environment:
         """Exact world-frame radiance coefficients (N, 3) float64."""
         raise NotImplementedError
 
+    def flipped(self) -> "Environment":
+        """The environment with its faces read bottom row first (cube models only)."""
+        raise UsageError(f"--flip applies to cube layouts; for a {self.layout} map a vertical "
+                         f"flip is --mirror y")
+
 
 class Layout:
     """How an image file holds the sphere (module docstring).  Subclasses set the fields."""
@@ -307,15 +312,7 @@ def from_image(image, layout: str, source: dict | None = None) -> Environment:
 
 def flipped(env: Environment, flip: bool) -> Environment:
     """``env`` with its cube faces read bottom row first when ``flip`` (cube layouts only)."""
-    if not flip:
-        return env
-    from .cube import CubeMap
-
-    if not isinstance(env, CubeMap):
-        raise UsageError(f"--flip applies to cube layouts; for a {env.layout} map a vertical "
-                         f"flip is --mirror y")
-    return dataclasses.replace(env, image=np.ascontiguousarray(env.image[:, ::-1]),
-                               source=dict(env.source, flip=True))
+    return env.flipped() if flip else env
 
 
 # ----------------------------------------------------------------------------------------------
@@ -474,25 +471,3 @@ def convert(paths, to: str, output, size: int | None = None, layout: str = "auto
     ptype = "float16" if src.get("pixel_type") == "float16" else "float32"
     target.write(output, img, attrs, ptype)
     return {"from": src.get("layout"), "to": to, "size": size, "pixel_type": ptype}
-
-
-# Cube and angular helpers some callers use directly.
-def faces_from_cross(image: np.ndarray, layout: str) -> np.ndarray:
-    """(6, N, N, 3) faces of a cross image (see the conventions table)."""
-    from .cube import faces_from_cross as f
-
-    return f(image, layout)
-
-
-def cross_from_faces(faces: np.ndarray, layout: str) -> np.ndarray:
-    """The cross image of (6, N, N, C) faces; cells without a face are 0."""
-    from .cube import cross_from_faces as f
-
-    return f(faces, layout)
-
-
-def outside_mask(n: int) -> np.ndarray:
-    """(n, n) True where an angular map's pixel centre is outside the circle."""
-    from .angular import outside_mask as f
-
-    return f(n)

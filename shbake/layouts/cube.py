@@ -50,6 +50,10 @@ class CubeMap(Environment):
 
         return project_cube(self.image, l_max, self.grid)
 
+    def flipped(self) -> "CubeMap":
+        return dataclasses.replace(self, image=np.ascontiguousarray(self.image[:, ::-1]),
+                                   source=dict(self.source, flip=True))
+
 
 def faces_from_cross(image: np.ndarray, layout: str) -> np.ndarray:
     """(6, N, N, 3) faces of a cross image (see the conventions table)."""

@@ -8,7 +8,7 @@
   +Z: (-a, -b, 1)   -Z: (a, -b, -1)``
   (in OpenEXR's frame, which is Mitsuba's: its lat-long map has +y up and +z at the centre,
   as Mitsuba's does).  Each face is therefore an OpenGL face (``conventions.CUBE_TABLE``)
-  mirrored left–right (±X, ±Z) or top–bottom (±Y): :data:`FACE_FLIPS`.
+  mirrored left–right (±X, ±Z) or top–bottom (±Y): ``conventions.EXR_CUBE_FLIPS``.
 * Texel centres lie *on* the face edges (``/(N-1)``, not ``(i+½)/N``), so the texel grid is
   ``edge`` (:func:`shbake.texels.texel_edges`): every texel is the part of its face nearest its
   centre, the edge texels half and the corner texels a quarter of the others.
@@ -23,11 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..conventions import EXR_CUBE_FLIPS as FACE_FLIPS
 from .cube import CubeLayout
-
-#: Per face (+X … -Z): the axis that mirrors the stored face into the OpenGL orientation
-#: (1: columns, left–right; 0: rows, top–bottom).
-FACE_FLIPS = (1, 1, 0, 0, 1, 1)
 
 
 def _flip(faces: np.ndarray) -> np.ndarray:

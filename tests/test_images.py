@@ -1,0 +1,257 @@
+"""Image formats and the layouts added through the registries.
+
+* Radiance RGBE (.hdr): decoded bit-for-bit as Mitsuba's own ``mi.Bitmap`` decodes the same file
+  (run-length encoded by Mitsuba's writer, and flat files written here byte by byte), and a bake
+  of an .hdr file against a quadrature of Mitsuba's ``envmap`` emitter loading that file itself.
+* OpenEXR's strip (``envmap = cube``): every pixel pinned against OpenEXR's ImfEnvmap.cpp
+  (``CubeMap::pixelPosition`` and ``CubeMap::direction``), written out literally below, and
+  the header attribute honoured by ``--layout auto``.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+import shbake
+from shbake import conventions as cv
+from tests.conftest import run_cli, sun_map, write_exr
+
+L00_TOL = 1e-4  # the issue's bound, as for EXR files
+
+
+# ---------------------------------------------------------------------------------------------
+# RGBE
+# ---------------------------------------------------------------------------------------------
+def flat_rgbe(path, rgbe: np.ndarray, header: bytes = b"", resolution: bytes | None = None):
+    """A flat (uncompressed) RGBE file, byte by byte: (H, W, 4) uint8 pixels."""
+    h, w = rgbe.shape[:2]
+    res = resolution or f"-Y {h} +X {w}".encode()
+    with open(path, "wb") as fh:
+        fh.write(b"#?RADIANCE\n" + header + b"FORMAT=32-bit_rle_rgbe\n\n" + res + b"\n")
+        fh.write(np.ascontiguousarray(rgbe, np.uint8).tobytes())
+    return str(path)
+
+
+@pytest.fixture
+def hdr_img(rng):
+    img = (rng.uniform(0.0, 2.0, (16, 32, 3)) ** 3).astype(np.float32)
+    img[3, 5] = 40.0
+    img[7:9] = 0.5  # constant rows: run-length runs, not only literals
+    img[10, :4] = 0.0  # zero exponents
+    return img
+
+
+def test_rgbe_rle_decoded_bit_exact_as_mitsuba(mi, tmp_path, hdr_img):
+    for shape in ((16, 32), (5, 300)):  # 300 > 128: literal runs split across packets
+        img = np.resize(hdr_img, shape + (3,)).astype(np.float32)
+        p = str(tmp_path / f"m{shape[1]}.hdr")
+        mi.Bitmap(img).write(p)  # Mitsuba's own RLE writer
+        ours = shbake.read_image(p)
+        assert ours.source["format"] == "hdr" and ours.source["compression"] == "rle"
+        assert np.array_equal(ours.pixels, np.asarray(mi.Bitmap(p)))
+
+
+def test_rgbe_flat_and_narrow_decoded_bit_exact_as_mitsuba(mi, tmp_path, rng):
+    for w in (5, 16):  # below 8 columns files are always flat; 16 columns written flat here
+        px = rng.integers(0, 256, (3, w, 4), dtype=np.uint8)
+        px[..., 3] = rng.integers(120, 140, (3, w))
+        px[0, 0, 3] = 0  # exponent 0 is black
+        p = flat_rgbe(tmp_path / f"f{w}.hdr", px)
+        ours = shbake.read_image(p)
+        assert ours.source["compression"] == "flat"
+        assert np.array_equal(ours.pixels, np.asarray(mi.Bitmap(p)))
+        # Mitsuba's rule, written out: mantissa * 2^(E - 136), no +1/2 offset
+        e = px[..., 3:].astype(np.int32)
+        want = np.where(e > 0, px[..., :3] * np.ldexp(1.0, e - 136), 0.0)
+        assert np.array_equal(ours.pixels, want.astype(np.float32))
+
+
+def emitter_quadrature_of_file(mi, path, h, w, l_max, nodes=6):
+    """∫ L Y_lm dω with L from Mitsuba's envmap emitter loading ``path`` itself."""
+    import drjit as dr
+
+    em = mi.load_dict({"type": "envmap", "filename": str(path)})
+    t, wt = np.polynomial.legendre.leggauss(nodes)
+    t, wt = 0.5 * (t + 1), 0.5 * wt
+    dth, dph = math.pi / (h - 1), 2 * math.pi / w
+    th = ((np.arange(h - 1)[:, None] + t) * dth).ravel()
+    wth = np.tile(wt * dth, h - 1) * np.sin(th)
+    ph = ((np.arange(w)[:, None] + 0.5 + t) * dph).ravel()
+    wph = np.tile(wt * dph, w)
+    T, P = np.meshgrid(th, ph, indexing="ij")
+    d = np.stack(cv.angles_to_dir(T, P), -1).reshape(-1, 3).astype(np.float32)
+    si = dr.zeros(mi.SurfaceInteraction3f, d.shape[0])
+    si.wi = mi.Vector3f(-d[:, 0], -d[:, 1], -d[:, 2])
+    L = np.asarray(em.eval(si)).T.astype(np.float64)
+    Y = dr.sh_eval(mi.Vector3f(d.T), l_max)
+    Y = np.stack([np.broadcast_to(np.asarray(y, np.float64), (d.shape[0],)) for y in Y], -1)
+    return np.einsum("q,qk,qc->kc", np.outer(wth, wph).ravel(), Y, L)
+
+
+def test_hdr_bake_matches_mitsuba_envmap_loading_the_file(mi, tmp_path, hdr_img):
+    p = tmp_path / "env.hdr"
+    mi.Bitmap(hdr_img).write(str(p))
+    ref = emitter_quadrature_of_file(mi, p, 16, 32, l_max=6)
+    sh = shbake.bake(str(p), l_max=6)
+    err = np.abs(sh.radiance - ref).max() / np.abs(ref[0]).max()
+    assert err < L00_TOL
+    assert err < 2e-6  # measured 1e-7 level: float32 emitter values and dr.sh_eval set the floor
+    assert sh.source["format"] == "hdr" and sh.source["layout"] == "latlong"
+
+
+def test_rgbe_header_rules(mi, tmp_path, rng):
+    px = rng.integers(1, 256, (3, 6, 4), dtype=np.uint8)
+    px[..., 3] = 130
+    # other orientations: Mitsuba fails on them, so shbake refuses them by name
+    p = flat_rgbe(tmp_path / "o.hdr", px, resolution=b"+Y 3 +X 6")
+    with pytest.raises(RuntimeError):
+        mi.Bitmap(p)
+    with pytest.raises(shbake.InputError, match=r"o.hdr: RGBE orientation '\+Y 3 \+X 6' is not "
+                                                r"supported \(Mitsuba reads only '-Y H \+X W'"):
+        shbake.read_image(p)
+    # EXPOSURE is ignored by Mitsuba: same pixels, recorded and warned about
+    p = flat_rgbe(tmp_path / "e.hdr", px, header=b"EXPOSURE=2.5\n")
+    with pytest.warns(shbake.rgbe.HeaderWarning, match=r"EXPOSURE=2.5 ignored, as Mitsuba"):
+        img = shbake.read_image(p)
+    assert np.array_equal(img.pixels, np.asarray(mi.Bitmap(p))) and img.source["exposure"] == "2.5"
+    # XYZE: Mitsuba would read XYZ as RGB; refused
+    xyz = tmp_path / "x.hdr"
+    xyz.write_bytes(b"#?RADIANCE\nFORMAT=32-bit_rle_xyze\n\n-Y 3 +X 6\n" + px.tobytes())
+    with pytest.raises(shbake.InputError, match=r"x.hdr: FORMAT=32-bit_rle_xyze is not supported"):
+        shbake.read_image(str(xyz))
+    # truncated pixel data, and a header over the pixel limit (refused before reading pixels)
+    good = open(flat_rgbe(tmp_path / "g.hdr", px), "rb").read()
+    (tmp_path / "t.hdr").write_bytes(good[:-5])
+    with pytest.raises(shbake.InputError, match=r"t.hdr: RGBE pixel data is truncated or corrupt"):
+        shbake.read_image(str(tmp_path / "t.hdr"))
+    (tmp_path / "big.hdr").write_bytes(b"#?RADIANCE\n\n-Y 200000 +X 400000\n")
+    with pytest.raises(shbake.InputError, match=r"400000x200000 = 80000000000 pixels is over"):
+        shbake.read_image(str(tmp_path / "big.hdr"))
+
+
+def test_rgbe_writer_read_back_by_mitsuba(mi, tmp_path, hdr_img):
+    p = str(tmp_path / "w.hdr")
+    shbake.write_image(p, hdr_img)
+    back = np.asarray(mi.Bitmap(p))
+    assert np.array_equal(back, shbake.read_image(p).pixels)
+    # RGBE keeps 8 bits of mantissa for the largest channel of each pixel
+    assert np.all(np.abs(back - hdr_img) <= hdr_img.max(axis=2, keepdims=True) * 2 ** -7)
+
+
+def test_bake_cli_reads_hdr_and_bad_input_is_one_line(mi, tmp_path, hdr_img):
+    p = tmp_path / "env.hdr"
+    mi.Bitmap(hdr_img).write(str(p))
+    r = run_cli("bake", p, "-o", tmp_path / "e.json")
+    assert r.returncode == 0, r.stderr
+    assert np.array_equal(shbake.read_json(tmp_path / "e.json").radiance,
+                          shbake.bake(str(p)).radiance)
+    (tmp_path / "bad.hdr").write_bytes(b"#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n")
+    r = run_cli("bake", tmp_path / "bad.hdr", "-o", tmp_path / "b.json")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "bad.hdr: RGBE header" in r.stderr
+    assert not (tmp_path / "b.json").exists()
+
+
+# ---------------------------------------------------------------------------------------------
+# OpenEXR's cube-face strip, against ImfEnvmap.cpp written out literally
+# ---------------------------------------------------------------------------------------------
+def exr_pixel_position(face, pif, n):
+    """OpenEXR CubeMap::pixelPosition: (x, y) in the strip of position-in-face pif (px, py)."""
+    min_x, min_y = 0, face * n  # dataWindowForFace
+    max_x, max_y = n - 1, face * n + n - 1
+    px, py = pif
+    return {0: (min_x + py, max_y - px), 1: (max_x - py, max_y - px), 2: (min_x + px, max_y - py),
+            3: (min_x + px, min_y + py), 4: (max_x - px, max_y - py), 5: (min_x + px, max_y - py)}[face]
+
+
+def exr_direction(face, pif, n):
+    """OpenEXR CubeMap::direction(face, dataWindow, positionInFace)."""
+    x, y = pif[0] / (n - 1) * 2 - 1, pif[1] / (n - 1) * 2 - 1
+    return {0: (1, x, y), 1: (-1, x, y), 2: (x, 1, y), 3: (x, -1, y), 4: (x, y, 1), 5: (x, y, -1)}[face]
+
+
+def test_strip_mapping_pinned_to_openexr_for_every_pixel(rng):
+    n = 5
+    strip = rng.uniform(0.5, 2.0, (6 * n, n, 3)).astype(np.float32)
+    env = shbake.layouts.from_image(strip, "strip")
+    dirs, want = [], []
+    for face in range(6):  # inner pixels: an edge pixel's direction lies on two faces
+        for px in range(1, n - 1):
+            for py in range(1, n - 1):
+                x, y = exr_pixel_position(face, (px, py), n)
+                d = np.array(exr_direction(face, (px, py), n), float)
+                dirs.append(d / np.linalg.norm(d))
+                want.append(strip[y, x])
+    got = env.radiance(np.array(dirs))  # bilinear at a texel centre is the texel itself
+    assert np.allclose(got, np.array(want), rtol=0, atol=1e-6)
+
+
+def test_strip_single_texel_projects_towards_openexr_direction():
+    n = 6
+    for face in range(6):
+        strip = np.zeros((6 * n, n, 3), np.float32)
+        x, y = exr_pixel_position(face, (1, 2), n)  # an inner texel: its centroid is its centre
+        strip[y, x] = 1.0
+        sh = shbake.bake(strip, l_max=1, layout="strip", diagnostics=False)
+        r = sh.radiance[:, 0]
+        got = np.array([-r[3], -r[1], r[2]])  # Y_1 = ½√(3/π)(-y, z, -x): direction of the lobe
+        want = np.array(exr_direction(face, (1, 2), n), float)
+        cos = got @ want / np.linalg.norm(got) / np.linalg.norm(want)
+        assert cos > math.cos(math.radians(2.0)), (face, cos)  # a texel spans ~18 degrees
+
+
+def test_strip_constant_map_is_exact():
+    c = np.array([0.5, 1.0, 2.0], np.float32)
+    sh = shbake.bake(np.broadcast_to(c, (6 * 7, 7, 3)).copy(), l_max=4, layout="strip")
+    want = 2 * math.sqrt(math.pi) * c.astype(np.float64)  # (float64: NumPy 2 keeps float32 here)
+    assert np.allclose(sh.radiance[0], want, rtol=1e-12, atol=0)  # the texels cover 4π exactly
+    assert np.abs(sh.radiance[1:]).max() < 1e-12
+
+
+def test_strip_bakes_like_the_latlong_it_was_made_from(tmp_path):
+    src = write_exr(tmp_path / "sky.exr", {"RGB": sun_map(128)})
+    ref = shbake.bake(src, l_max=4, diagnostics=False).radiance
+    errs = []
+    for size in (32, 64, 128):
+        out = tmp_path / f"s{size}.exr"
+        shbake.convert(src, "strip", out, size=size)
+        sh = shbake.bake(str(out), l_max=4, diagnostics=False)
+        assert sh.source["layout"] == "strip" and sh.source["layout_by"] == "envmap attribute"
+        errs.append(np.abs(sh.radiance - ref).max() / np.abs(ref[0]).max())
+    # the conversion's own resampling error, falling with size (measured 2.4e-3, 5.5e-4, 7.4e-5;
+    # the same 4-8x per doubling as the other cube layouts)
+    assert errs[2] < 2e-4 and errs[0] > 3 * errs[1] > 9 * errs[2], errs
+
+
+def test_envmap_attribute_decides_auto(tmp_path, rng):
+    import OpenEXR
+
+    img = rng.uniform(0.5, 1.0, (8, 16, 3)).astype(np.float32)
+    p = write_exr(tmp_path / "ll.exr", {"RGB": img}, {"envmap": OpenEXR.ENVMAP_LATLONG})
+    assert shbake.bake(p).source["layout_by"] == "envmap attribute"
+    p = write_exr(tmp_path / "wrong.exr", {"RGB": img}, {"envmap": OpenEXR.ENVMAP_CUBE})
+    with pytest.raises(shbake.InputError, match=r"wrong.exr: header attribute envmap = cube says "
+                                                r"strip \(N x 6N\), but the image is 16x8"):
+        shbake.bake(p)
+    assert shbake.bake(p, layout="latlong").source["layout"] == "latlong"  # explicit wins
+    s = write_exr(tmp_path / "strip.exr", {"RGB": rng.uniform(0.5, 1, (24, 4, 3)).astype(np.float32)})
+    assert shbake.bake(s).source["layout_by"] == "shape"  # 1:6 without the attribute
+    r = run_cli("bake", s, "-o", tmp_path / "s.json")
+    assert r.returncode == 0 and "layout strip (auto)" in r.stderr
+    r = run_cli("bake", tmp_path / "wrong.exr", "-o", tmp_path / "w.json")
+    assert r.returncode == 2 and "header attribute envmap = cube" in r.stderr
+
+
+def test_convert_to_strip_writes_the_attribute_and_reads_back(tmp_path):
+    import OpenEXR
+
+    src = write_exr(tmp_path / "sky.exr", {"RGB": sun_map(32)})
+    out = tmp_path / "strip.exr"
+    r = run_cli("convert", src, "--to", "strip", "--size", "16", "-o", out)
+    assert r.returncode == 0, r.stderr
+    header = OpenEXR.File(str(out), header_only=True).header()
+    assert header["envmap"] == OpenEXR.ENVMAP_CUBE
+    assert shbake.read_image(str(out)).pixels.shape == (96, 16, 3)
+    back = tmp_path / "back.exr"
+    assert run_cli("convert", out, "--to", "latlong", "-o", back, "--size", "32").returncode == 0
+    assert OpenEXR.File(str(back), header_only=True).header()["envmap"] == OpenEXR.ENVMAP_LATLONG
