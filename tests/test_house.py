@@ -1,0 +1,265 @@
+"""The house rules: one home per concept, iterated everywhere.
+
+* The command line's choices, its help and the README's tables come from the registries
+  (layouts, export targets, frames, windows, variants), so a registered entry shows up
+  everywhere and a removed one nowhere.
+* Frame algebra: the one band-matrix implementation, numpy (one matrix, cached) and Dr.Jit (a
+  batch) against each other and against the defining property Y_l(M d) = B_l(M) Y_l(d), for
+  rotations and reflections.
+* Every export target's reference evaluator (its engine's formula) gives shbake's E(n).
+* Errors by kind: a user error is exit 2 in one line; an internal error is exit 1 with a
+  traceback and a request for a bug report, never a line that looks like bad input.
+* Settings are explicit: ``--variant`` reaches ``--jobs`` workers and Dask workers even when
+  their environment says otherwise; every JSON records the variant that baked it.
+* No import cycle among shbake's modules (function-level imports included).
+"""
+
+import ast
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import shbake
+from shbake import export, frames, layouts
+from shbake import window as win
+from tests.conftest import ROOT, run_cli, sun_map, write_exr
+
+
+def _choices(parser, command, option):
+    sub = next(a for a in parser._actions if isinstance(a, __import__("argparse")._SubParsersAction))
+    act = next(a for a in sub.choices[command]._actions if option in a.option_strings)
+    return tuple(act.choices)
+
+
+def test_cli_choices_are_the_registries():
+    from shbake.cli import build_parser
+
+    p = build_parser()
+    assert _choices(p, "bake", "--layout") == ("auto",) + layouts.names()
+    assert _choices(p, "convert", "--to") == layouts.names()
+    assert _choices(p, "export", "--to") == tuple(export.TARGETS)
+    assert _choices(p, "export", "--frame") == tuple(frames.FRAMES)
+    assert _choices(p, "bake", "--mirror") == frames.MIRROR_AXES
+    assert _choices(p, "bake", "--variant") == shbake.settings.VARIANTS
+    r = run_cli("bake", "--help")
+    text = " ".join(r.stdout.split())
+    for name in layouts.names():
+        assert name in text
+    for spec in win.names():
+        assert spec in text
+
+
+def test_readme_tables_are_the_registries():
+    readme = open(os.path.join(ROOT, "README.md"), encoding="utf-8").read()
+    assert layouts.table() in readme, "README's layout table differs from layouts.table()"
+    assert export.table() in readme, "README's export table differs from export.table()"
+
+
+def test_every_registered_layout_reads_writes_and_projects(tmp_path):
+    """Each layout in the registry through the whole protocol: resampled and written by
+    convert, detected (or named) and read back, projected: close to the source's coefficients."""
+    src = write_exr(tmp_path / "sky.exr", {"RGB": sun_map(64)})
+    ref = shbake.bake(src, l_max=2, diagnostics=False).radiance
+    for name in layouts.names():
+        out = tmp_path / name if name == "faces" else tmp_path / f"{name}.exr"
+        shbake.convert(src, name, out, size={"latlong": 64, "angular": 160}.get(name, 48))
+        paths = [str(out / f"{f}.exr") for f in shbake.conventions.CUBE_FILES] \
+            if name == "faces" else str(out)
+        chosen = "faces" if name == "faces" else "angular" if name == "angular" else "auto"
+        sh = shbake.bake(paths, l_max=2, layout=chosen, diagnostics=False)
+        assert sh.source["layout"] == name
+        assert np.abs(sh.radiance - ref).max() < 3e-3 * np.abs(ref[0]).max(), name
+
+
+def test_unknown_names_list_the_registry():
+    with pytest.raises(shbake.UsageError, match="layout must be one of latlong, hcross"):
+        layouts.get("octahedral")
+    with pytest.raises(shbake.UsageError, match="export target must be one of gltf, threejs"):
+        export.target("unreal")
+    with pytest.raises(shbake.UsageError, match=r"window must be one of none, hann, lanczos, "
+                                                r"sloan:<lambda>, auto, got 'box'"):
+        shbake.bake(np.ones((4, 8, 3), np.float32), window="box")
+
+
+def random_orthogonal(rng, n, reflect=False):
+    q, r = np.linalg.qr(rng.normal(size=(n, 3, 3)))
+    q = q * np.sign(np.diagonal(r, axis1=1, axis2=2))[:, None, :]
+    det = np.linalg.det(q)
+    q[:, :, 0] *= np.where(det < 0, -1, 1)[:, None]  # rotations
+    if reflect:
+        q[:, :, 0] *= -1  # det -1
+    return q
+
+
+@pytest.mark.parametrize("reflect", [False, True])
+def test_band_matrices_numpy_and_drjit_agree_and_transform_the_basis(rng, reflect):
+    ms = random_orthogonal(rng, 4, reflect)
+    l_max = 6
+    batched = frames.band_matrices(ms, l_max)  # Dr.Jit, one kernel
+    d = rng.normal(size=(50, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    y = shbake.sh_eval_np(d, l_max)
+    for k, m in enumerate(ms):
+        single = frames.band_matrices(m, l_max)  # numpy, cached
+        ym = shbake.sh_eval_np(d @ m.T, l_max)
+        for l in range(l_max + 1):
+            sl = slice(l * l, (l + 1) ** 2)
+            assert np.abs(single[l] - batched[l][k]).max() < 1e-12
+            assert np.abs(ym[:, sl] - y[:, sl] @ single[l].T).max() < 1e-12  # Y(Md) = B Y(d)
+            assert np.abs(single[l] @ single[l].T - np.eye(2 * l + 1)).max() < 1e-12
+
+
+def test_apply_and_transform_are_the_lighting_moved(rng):
+    """transform(c, M) gives f(M⁻¹ω): evaluated at M·d it is f at d."""
+    c = rng.normal(size=(16, 3))
+    m = random_orthogonal(rng, 1, reflect=True)[0]
+    d = rng.normal(size=(20, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    moved = frames.transform(c, m)
+    assert np.allclose(shbake.sh_eval_np(d @ m.T, 3) @ moved, shbake.sh_eval_np(d, 3) @ c)
+    stack = np.stack([c, 2 * c])  # a coefficient axis that is not the first
+    out = frames.apply(frames.band_matrices(m, 3), stack, axis=1)
+    assert np.allclose(out[1], 2 * moved)
+    assert np.allclose(frames.Rotation(frames.axis_angle([1, 2, 3], 40)).apply(c),
+                       shbake.rotate_coeffs(c, frames.axis_angle([1, 2, 3], 40)))
+    with pytest.raises(shbake.UsageError, match="must be orthogonal"):
+        frames.band_matrices(np.diag([1.0, 1.0, 2.0]), 2)
+
+
+@pytest.mark.parametrize("name", list(export.TARGETS))
+def test_every_export_target_evaluates_to_shbake_irradiance(name, rng):
+    sh = shbake.bake(sun_map(32), l_max=2)
+    n = rng.normal(size=(100, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    t = export.target(name)
+    for frame in frames.FRAMES:
+        m = frames.frame_matrix(frame)
+        got = t.evaluate(export.export(sh, name, frame=frame), n @ m.T)
+        want = sh.irradiance_at(n)
+        # 6 printed digits (three.js's constants) and the 9 of sh.txt / shaders
+        assert np.abs(got - want).max() < 3e-5 * np.abs(want).max(), (name, frame)
+
+
+def test_every_window_is_registered_and_bakes():
+    img = sun_map(16)
+    for spec in ("none", "hann", "lanczos", "sloan:0.05", "auto"):
+        sh = shbake.bake(img, window=spec)
+        assert sh.diagnostics["window"]["type"] == spec.split(":")[0]
+    assert win.parse("sloan:0.5").text == "sloan:0.5"
+    with pytest.raises(shbake.UsageError, match="takes no parameter"):
+        win.parse("hann:2")
+
+
+def test_user_errors_exit_2_and_internal_errors_exit_1_with_a_traceback(monkeypatch, capsys):
+    from shbake import baking, cli
+
+    with pytest.raises(SystemExit) as e:  # argparse's own exit, one line
+        cli.main(["bake", "--lmax", "3", "--window", "box"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "window must be one of" in err
+
+    def broken(*a, **k):
+        raise ValueError("an internal contract broke")  # not a user error, though a ValueError
+
+    monkeypatch.setattr(baking, "bake", broken)
+    assert cli.main(["bake", "-q"]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback (most recent call last)" in err and "an internal contract broke" in err
+    assert "this is a bug in shbake, not a problem with your input" in err
+
+
+def test_python_m_shbake_and_the_launcher():
+    for cmd in ([sys.executable, "-m", "shbake", "--version"], [sys.executable, "cli.py", "--version"]):
+        r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=60)
+        assert r.returncode == 0 and r.stdout.strip() == f"shbake {shbake.__version__}", r
+    assert open(os.path.join(ROOT, "cli.py")).read().count("\n") == 2  # a two-line launcher
+
+
+def _no_cuda():
+    import drjit as dr
+
+    return not dr.has_backend(dr.JitBackend.CUDA)
+
+
+@pytest.mark.skipif("not _no_cuda()", reason="with a GPU, SHBAKE_VARIANT=cuda_ad_rgb would work")
+def test_variant_reaches_jobs_workers(tmp_path):
+    """The workers' environment says CUDA (which cannot run here); --variant says LLVM.  The
+    maps bake, and each JSON records llvm_ad_rgb: the setting reached the workers.  Without
+    --variant the environment rules, and the workers fail (the control)."""
+    paths = [write_exr(tmp_path / f"m{k}.exr", {"RGB": sun_map(8)}) for k in range(2)]
+    env = {"SHBAKE_VARIANT": "cuda_ad_rgb"}
+    r = run_cli("bake", *paths, "-o", tmp_path / "out", "--jobs", "2", "--variant", "llvm_ad_rgb",
+                "-q", env=env)
+    assert r.returncode == 0, r.stderr
+    for k in range(2):
+        data = json.loads((tmp_path / "out" / f"m{k}.json").read_text())
+        assert data["source"]["variant"] == "llvm_ad_rgb"
+    r = run_cli("bake", *paths, "-o", tmp_path / "ctl", "--jobs", "2", "-q", env=env)
+    assert r.returncode != 0 and "CUDA" in r.stderr
+
+
+@pytest.mark.skipif("not _no_cuda()", reason="with a GPU, SHBAKE_VARIANT=cuda_ad_rgb would work")
+def test_settings_reach_dask_workers(tmp_path, monkeypatch):
+    distributed = pytest.importorskip("distributed", reason="the shbake[dask] extra is not installed")
+    from shbake.batch import bake_many
+
+    paths = [write_exr(tmp_path / f"m{k}.exr", {"RGB": sun_map(8)}) for k in range(2)]
+    monkeypatch.setenv("SHBAKE_VARIANT", "cuda_ad_rgb")  # what the workers' environment says
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        with distributed.Client(cluster) as client:
+            out = bake_many(paths, tmp_path / "d", scheduler=client,
+                            settings=shbake.Settings(variant="llvm_ad_rgb", max_pixels=1 << 20))
+            small = bake_many(paths, tmp_path / "s", scheduler=client,
+                              settings=shbake.Settings(variant="llvm_ad_rgb", max_pixels=100))
+    assert all(o.ok for o in out), [o.error for o in out]
+    assert json.loads((tmp_path / "d" / "m0.json").read_text())["source"]["variant"] == "llvm_ad_rgb"
+    assert not any(o.ok for o in small) and "over the limit of 100" in small[0].error
+
+
+def test_no_import_cycles():
+    """Every import between shbake's modules, function-level ones too (the compare ↔ sheet
+    cycle was one), forms a graph without cycles."""
+    pkg = os.path.join(ROOT, "shbake")
+    mods = {}
+    for dp, _, files in os.walk(pkg):
+        for f in files:
+            if f.endswith(".py"):
+                rel = os.path.relpath(os.path.join(dp, f), ROOT)[:-3].replace(os.sep, ".")
+                mods[rel[:-9] if rel.endswith(".__init__") else rel] = os.path.join(dp, f)
+    graph = {m: set() for m in mods}
+    for m, path in mods.items():
+        base = m.split(".") if path.endswith("__init__.py") else m.split(".")[:-1]
+        for node in ast.walk(ast.parse(open(path, encoding="utf-8").read())):
+            if isinstance(node, ast.ImportFrom):
+                stem = ".".join((base[:len(base) - node.level + 1] if node.level else [])
+                                + ([node.module] if node.module else []))
+                for cand in [stem] + [f"{stem}.{a.name}" for a in node.names]:
+                    if cand in mods and cand != m:
+                        graph[m].add(cand)
+            elif isinstance(node, ast.Import):
+                graph[m] |= {a.name for a in node.names if a.name in mods and a.name != m}
+    assert graph["shbake.sheet"] and graph["shbake.baking"]  # the parser sees imports
+
+    state, cycle = {}, []
+
+    def visit(v, stack):
+        state[v] = 1
+        for w in sorted(graph[v]):
+            if state.get(w) == 1:
+                cycle.extend(stack[stack.index(w):] + [w])
+                return True
+            if w not in state and visit(w, stack + [w]):
+                return True
+        state[v] = 2
+        return False
+
+    for v in sorted(graph):
+        if v not in state and visit(v, [v]):
+            break
+    assert not cycle, " -> ".join(cycle)
