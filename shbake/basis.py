@@ -32,13 +32,32 @@ import math
 
 import numpy as np
 
-from .conventions import n_coeffs, sh_index
+from .conventions import check_l_max, n_coeffs, sh_index
+from .errors import UsageError
 
 SQRT2 = math.sqrt(2.0)
 
 
 def K(l: int, m: int) -> float:
-    """Normalization K_l^m = √((2l+1)/(4π) · (l-|m|)!/(l+|m|)!) by a stable product [1]."""
+    """Normalization K_l^m = √((2l+1)/(4π) · (l-|m|)!/(l+|m|)!) by a stable product [1].
+
+    Parameters
+    ----------
+    l, m : int
+        Band and order, |m| <= l.
+
+    Returns
+    -------
+    float
+        K_l^m (it depends on |m| only).
+
+    Raises
+    ------
+    UsageError
+        |m| > l or l < 0.
+    """
+    if l < 0 or abs(m) > l:
+        raise UsageError(f"K(): need 0 <= |m| <= l, got l={l}, m={m}")
     m = abs(m)
     ratio = 1.0
     for k in range(l - m + 1, l + m + 1):  # (l-m)!/(l+m)! = Π 1/k, never forming a factorial
@@ -92,8 +111,24 @@ def azimuthal(x, y, l_max: int):
 def sh_eval(x, y, z, l_max: int) -> list:
     """All (l_max+1)² basis functions at unit vectors (x, y, z), in flat order k = l(l+1)+m.
 
-    Works on numpy arrays (any float dtype) and on Dr.Jit arrays; returns a list of N arrays.
+    Parameters
+    ----------
+    x, y, z : numpy.ndarray or Dr.Jit array
+        Components of unit vectors (any float dtype; Dr.Jit arrays stay Dr.Jit arrays).
+    l_max : int
+        Highest band.
+
+    Returns
+    -------
+    list
+        N = (l_max+1)² arrays of the type of ``z``, Y_k at every vector.
+
+    Raises
+    ------
+    UsageError
+        l_max out of [0, 32].
     """
+    check_l_max(l_max, "sh_eval()")
     q = legendre_q(z, l_max)
     c, s = azimuthal(x, y, l_max)
     out = [None] * n_coeffs(l_max)
@@ -121,6 +156,24 @@ def sphere_rule(l_max: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def sh_eval_np(dirs, l_max: int) -> np.ndarray:
-    """numpy float64 convenience: basis at ``dirs`` of shape (..., 3) → array (..., N)."""
+    """The basis at unit directions in numpy float64.
+
+    Parameters
+    ----------
+    dirs : array_like
+        Unit vectors (..., 3).
+    l_max : int
+        Highest band.
+
+    Returns
+    -------
+    numpy.ndarray
+        (..., N) basis values, N = (l_max+1)², order k = l(l+1)+m.
+
+    Raises
+    ------
+    UsageError
+        l_max out of [0, 32].
+    """
     d = np.asarray(dirs, dtype=np.float64)
     return np.stack(sh_eval(d[..., 0], d[..., 1], d[..., 2], l_max), axis=-1)

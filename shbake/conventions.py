@@ -132,20 +132,68 @@ NATIVE_FROM_WORLD = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]
 # Coefficient indexing
 # ----------------------------------------------------------------------------------------------
 def sh_index(l: int, m: int) -> int:
-    """Flat index k = l(l+1) + m of coefficient (l, m)."""
+    """Flat index k = l(l+1) + m of coefficient (l, m).
+
+    Parameters
+    ----------
+    l, m : int
+        Band and order.
+
+    Returns
+    -------
+    int
+        The flat index.
+
+    Raises
+    ------
+    UsageError
+        |m| > l.
+    """
     if not -l <= m <= l:
         raise UsageError(f"sh_index(): m must be in [-{l}, {l}], got {m}")
     return l * (l + 1) + m
 
 
 def sh_lm(k: int) -> tuple[int, int]:
-    """Inverse of :func:`sh_index`: (l, m) of flat index k."""
+    """Inverse of :func:`sh_index`: (l, m) of flat index k.
+
+    Parameters
+    ----------
+    k : int
+        A flat index >= 0.
+
+    Returns
+    -------
+    tuple of int
+        (l, m).
+
+    Raises
+    ------
+    None
+        Pure arithmetic.
+    """
     l = math.isqrt(k)
     return l, k - l * (l + 1)
 
 
 def n_coeffs(l_max: int) -> int:
-    """Number of coefficients (l_max + 1)² of a band-limited set."""
+    """Number of coefficients (l_max + 1)² of a band-limited set.
+
+    Parameters
+    ----------
+    l_max : int
+        Highest band.
+
+    Returns
+    -------
+    int
+        (l_max + 1)².
+
+    Raises
+    ------
+    None
+        Pure arithmetic.
+    """
     return (l_max + 1) ** 2
 
 
@@ -199,12 +247,44 @@ def angles_to_dir(theta, phi):
 
 
 def uv_to_dir(u, v):
-    """World direction of lat-long coordinates (u, v)."""
+    """World direction of lat-long coordinates (u, v): ``(sin φ sin θ, cos θ, -cos φ sin θ)``.
+
+    Parameters
+    ----------
+    u, v : numpy.ndarray or Dr.Jit array
+        Lat-long coordinates (φ = 2πu, θ = πv).
+
+    Returns
+    -------
+    tuple
+        (x, y, z), arrays of the input's type.
+
+    Raises
+    ------
+    None
+        Pure arithmetic.
+    """
     return angles_to_dir(*uv_to_angles(u, v))
 
 
 def dir_to_uv(x, y, z):
-    """Lat-long (u, v) in [0, 1)×[0, 1] of a unit world direction (x, y, z)."""
+    """Lat-long (u, v) in [0, 1)×[0, 1] of unit world directions (Mitsuba's envmap mapping).
+
+    Parameters
+    ----------
+    x, y, z : numpy.ndarray or Dr.Jit array
+        Components of unit vectors.
+
+    Returns
+    -------
+    tuple
+        (u, v), arrays of the input's type.
+
+    Raises
+    ------
+    None
+        Pure arithmetic: non-unit vectors give the (u, v) of their direction.
+    """
     xp = _xp(x)
     u = xp.atan2(x, -z) * (0.5 / math.pi)
     u = u - xp.floor(u)
@@ -238,7 +318,23 @@ def sample_footprint(i, j, width: int, height: int, xi_u, xi_v):
 
 
 def latlong_directions(width: int, height: int) -> np.ndarray:
-    """(H, W, 3) float64 array of the world direction of every texel centre."""
+    """The world direction of every texel centre of a width×height lat-long map.
+
+    Parameters
+    ----------
+    width, height : int
+        The map's size (height >= 2).
+
+    Returns
+    -------
+    numpy.ndarray
+        (height, width, 3) float64 unit vectors.
+
+    Raises
+    ------
+    UsageError
+        Fewer than 2 rows.
+    """
     i, j = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
     u, v = texel_uv(i, j, width, height)
     return np.stack(uv_to_dir(u, v), axis=-1)

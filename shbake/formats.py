@@ -72,7 +72,20 @@ def dumps(sh: SH) -> str:
 
 
 def write_json(sh: SH, path) -> None:
-    """Write the JSON file atomically."""
+    """Write the JSON file (schema in the module docstring) atomically.
+
+    Parameters
+    ----------
+    sh : SH
+        The coefficients.
+    path : str or os.PathLike
+        The output file.
+
+    Raises
+    ------
+    OutputError
+        The file cannot be written (nothing is left behind).
+    """
     write_text(path, dumps(sh))
 
 
@@ -115,7 +128,23 @@ def from_dict(data, where: str = "coefficients") -> SH:
 
 
 def read_json(path) -> SH:
-    """Read a coefficient file written by :func:`write_json`."""
+    """Read a coefficient file (``shbake.sh/1``, as :func:`write_json` writes it).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The JSON file.
+
+    Returns
+    -------
+    SH
+        The coefficients with their conventions, source and diagnostics.
+
+    Raises
+    ------
+    InputError
+        A missing file, invalid JSON, or a field that is missing or malformed (named).
+    """
     path = os.fspath(path)
     try:
         with open(path, encoding="utf-8") as fh:

@@ -517,15 +517,58 @@ class Rotation:
         self.matrix = m
 
     def blocks(self, l_max: int) -> list:
-        """The per-band blocks up to ``l_max`` (:func:`band_matrices`)."""
+        """The per-band blocks up to ``l_max`` (:func:`band_matrices`).
+
+        Parameters
+        ----------
+        l_max : int
+            Highest band.
+
+        Returns
+        -------
+        list of numpy.ndarray
+            Block l is (2l+1, 2l+1).
+
+        Raises
+        ------
+        UsageError
+            l_max out of range.
+        """
         return band_matrices(self.matrix, l_max)
 
     def apply(self, coeffs) -> np.ndarray:
-        """Rotated coefficients (N, ...) → (N, ...): the lighting f(R⁻¹ω)."""
+        """Rotated coefficients: the lighting f(R⁻¹ω).
+
+        Parameters
+        ----------
+        coeffs : array_like
+            (N, ...) coefficients of any l_max.
+
+        Returns
+        -------
+        numpy.ndarray
+            (N, ...) float64.
+
+        Raises
+        ------
+        UsageError
+            A coefficient count that is not (l_max+1)².
+        """
         return transform(coeffs, self.matrix)
 
     def inverse(self) -> "Rotation":
-        """The inverse rotation."""
+        """The inverse rotation.
+
+        Returns
+        -------
+        Rotation
+            R⁻¹ = Rᵀ.
+
+        Raises
+        ------
+        None
+            A rotation always has one.
+        """
         return Rotation(self.matrix.T)
 
     def __matmul__(self, other: "Rotation") -> "Rotation":

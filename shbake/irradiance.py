@@ -22,10 +22,25 @@ from .errors import UsageError
 
 
 def a_hat(l: int) -> float:
-    """Â_l, the SH coefficient of the clamped cosine max(0, cos θ) times √(4π/(2l+1)) [1, eq. 9].
+    """Â_l, the clamped-cosine coefficient of RH 2001 [1, eq. 9].
 
     Â_0 = π, Â_1 = 2π/3, Â_l = 0 for odd l > 1, and for even l
     Â_l = 2π (-1)^{l/2-1} / ((l+2)(l-1)) · l! / (2^l ((l/2)!)²).
+
+    Parameters
+    ----------
+    l : int
+        The band, >= 0.
+
+    Returns
+    -------
+    float
+        Â_l.
+
+    Raises
+    ------
+    UsageError
+        l < 0.
     """
     if l < 0:
         raise UsageError(f"a_hat(): l must be >= 0, got {l}")
@@ -47,7 +62,23 @@ def a_hat_per_index(l_max: int) -> np.ndarray:
 
 
 def irradiance_coeffs(radiance: np.ndarray) -> np.ndarray:
-    """E_lm = Â_l L_lm [1, eq. 7] for coefficients of shape (N, ...)."""
+    """Irradiance coefficients E_lm = Â_l L_lm [1, eq. 7].
+
+    Parameters
+    ----------
+    radiance : array_like
+        Radiance coefficients (N, ...), N = (l_max+1)².
+
+    Returns
+    -------
+    numpy.ndarray
+        E_lm, float64, same shape.
+
+    Raises
+    ------
+    None
+        The band of each index follows from N.
+    """
     radiance = np.asarray(radiance, dtype=np.float64)
     l_max = math.isqrt(radiance.shape[0]) - 1
     return radiance * a_hat_per_index(l_max).reshape((-1,) + (1,) * (radiance.ndim - 1))
@@ -65,10 +96,24 @@ C5 = a_hat(2) * 0.25 * math.sqrt(5.0 / math.pi)
 
 
 def quadratic_form(radiance: np.ndarray) -> np.ndarray:
-    """M of [1, eq. 12], shape (4, 4, channels), so that E(n) = (n, 1)ᵀ M (n, 1) per channel.
+    """M of [1, eq. 12], so that E(n) = (n, 1)ᵀ M (n, 1) per channel.
 
-    ``radiance``: at least the first 9 radiance coefficients, shape (N >= 9, channels).  The
-    signs of the odd-m terms follow shbake's Condon–Shortley basis (module docstring).
+    The signs of the odd-m terms follow shbake's Condon–Shortley basis (module docstring).
+
+    Parameters
+    ----------
+    radiance : array_like
+        At least the first 9 radiance coefficients, (N >= 9, channels).
+
+    Returns
+    -------
+    numpy.ndarray
+        (4, 4, channels).
+
+    Raises
+    ------
+    UsageError
+        Fewer than 9 coefficients.
     """
     lc = np.asarray(radiance, dtype=np.float64)
     if lc.shape[0] < 9:

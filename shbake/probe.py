@@ -48,7 +48,19 @@ INSIDE_FRACTION = 0.5
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Probe:
-    """One probe: its SH (with ``std_error``), position, batch coefficient sets, inside flag."""
+    """One probe: its SH with standard errors, where it is, and its independent batches.
+
+    Parameters
+    ----------
+    sh : SH
+        The mean of the batches, with ``std_error``.
+    position : tuple
+        The point (x, y, z).
+    batches : numpy.ndarray
+        (B, N, 3) coefficient sets of the independent batches.
+    backface_fraction : float
+        Share of evenly spread rays that hit a back face (``inside`` above 0.5).
+    """
 
     sh: SH
     position: tuple
@@ -64,10 +76,43 @@ class Probe:
         return self.sh.std_error
 
     def irradiance_at(self, normals) -> np.ndarray:
+        """Irradiance E(n) of the probe at unit normals.
+
+        Parameters
+        ----------
+        normals : array_like
+            Normals (..., 3), normalized here.
+
+        Returns
+        -------
+        numpy.ndarray
+            (..., 3) float64.
+
+        Raises
+        ------
+        InputError
+            Zero or non-finite normals, or a last axis that is not 3.
+        """
         return self.sh.irradiance_at(normals)
 
     def irradiance_std_error(self, normals) -> np.ndarray:
-        """Standard error of E(n) from the batches (exact propagation, correlations included)."""
+        """The standard error of E(n), propagated exactly from the batches (correlations included), at unit normals.
+
+        Parameters
+        ----------
+        normals : array_like
+            Normals (..., 3), normalized here.
+
+        Returns
+        -------
+        numpy.ndarray
+            (..., 3) float64.
+
+        Raises
+        ------
+        InputError
+            Zero or non-finite normals, or a last axis that is not 3.
+        """
         from .irradiance import irradiance_coeffs
         from .reconstruct import as_directions, eval_sh
 
@@ -251,10 +296,39 @@ def _probes_from_coefficients(coeffs, positions, back, meta) -> list:
 
 def bake_probe(scene, position, spp: int = 256, l_max: int = 2, height: int = CAPTURE_HEIGHT,
                batches: int = 16, seed: int = 0) -> Probe:
-    """SH of the radiance arriving at ``position`` in ``scene`` (a path or an ``mi.Scene``).
+    """SH of the radiance arriving at a point in a scene, with standard errors.
 
-    ``spp`` rays per capture texel (``2·height²·spp`` rays in all), split into ``batches`` for
-    the standard errors.  Returns a :class:`Probe`.
+    Rays leave ``position`` through the scene's own integrator into a lat-long capture that goes
+    through the exact projection (module docstring).
+
+    Parameters
+    ----------
+    scene : str, os.PathLike or mitsuba.Scene
+        A scene file or a loaded scene.
+    position : array_like
+        The point (3,).
+    spp : int
+        Rays per capture texel (``2·height²·spp`` rays in all), a multiple of ``batches``.
+    l_max : int
+        Highest band.
+    height : int
+        Capture map height (width 2×), >= 3.
+    batches : int
+        Independent batches for ``std_error`` (>= 2).
+    seed : int
+        Sampler seed.
+
+    Returns
+    -------
+    Probe
+        The probe (``sh`` with ``std_error``, its batches, the back-face fraction).
+
+    Raises
+    ------
+    InputError
+        A scene Mitsuba cannot load.
+    UsageError
+        Bad spp, batches, height or l_max.
     """
     l_max = cv.check_l_max(l_max, "bake_probe()")
     _check(spp, batches, height, "bake_probe()")
@@ -268,9 +342,34 @@ def bake_probe(scene, position, spp: int = 256, l_max: int = 2, height: int = CA
 
 @backend.serialized
 def measure_irradiance(scene, point, normals, spp: int = 1 << 16, seed: int = 7):
-    """Mitsuba's own estimate of E(x, n) = ∫ L(x, ω) max(0, n·ω) dω: ``spp`` cosine-weighted
-    rays per normal through the scene's integrator (E = π · mean L).  No lat-long map, no SH: the
-    independent reference for probes.  Returns (E, standard error), each (len(normals), 3)."""
+    """Mitsuba's own estimate of E(x, n) = ∫ L(x, ω) max(0, n·ω) dω, with no SH.
+
+    ``spp`` cosine-weighted rays per normal through the scene's integrator (E = π · mean L): the
+    independent reference for probes.
+
+    Parameters
+    ----------
+    scene : str, os.PathLike or mitsuba.Scene
+        A scene file or loaded scene.
+    point : array_like
+        The point (3,).
+    normals : array_like
+        Unit normals (M, 3) (normalized here).
+    spp : int
+        Rays per normal.
+    seed : int
+        Sampler seed.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        (E, standard error), each (M, 3).
+
+    Raises
+    ------
+    InputError
+        Zero or non-finite normals, or a scene Mitsuba cannot load.
+    """
     mi = backend.mitsuba()
     import drjit as dr
 
@@ -298,8 +397,23 @@ def measure_irradiance(scene, point, normals, spp: int = 1 << 16, seed: int = 7)
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class ProbeGrid:
-    """Probes on a regular grid: ``radiance``/``std_error`` (nx, ny, nz, N, 3), ``inside``
-    (nx, ny, nz) bool, over ``bbox`` = (x0, y0, z0, x1, y1, z1) with ``res`` = (nx, ny, nz)."""
+    """Probes on a regular grid over a box.
+
+    Parameters
+    ----------
+    bbox : tuple
+        (x0, y0, z0, x1, y1, z1).
+    res : tuple
+        (nx, ny, nz).
+    radiance : numpy.ndarray
+        (nx, ny, nz, N, 3) radiance coefficients.
+    std_error : numpy.ndarray
+        Their standard errors, same shape.
+    inside : numpy.ndarray
+        (nx, ny, nz) bool: probes inside geometry (skipped by :meth:`irradiance`).
+    meta : dict
+        Capture settings and provenance (saved as JSON by :func:`save_grid`).
+    """
 
     bbox: tuple
     res: tuple
@@ -313,12 +427,44 @@ class ProbeGrid:
         return math.isqrt(self.radiance.shape[-2]) - 1
 
     def positions(self) -> np.ndarray:
+        """The probe positions: the bbox corners and evenly spaced points between.
+
+        Returns
+        -------
+        numpy.ndarray
+            (nx, ny, nz, 3).
+
+        Raises
+        ------
+        None
+            Computed from bbox and res.
+        """
         return grid_positions(self.bbox, self.res)
 
     def irradiance(self, points, normals) -> np.ndarray:
-        """E at ``points`` (M, 3) for ``normals`` (M, 3): trilinear in space between the
-        probes (flagged probes skipped, weights renormalized), SH in direction.  (M, 3);
-        NaN where all 8 surrounding probes are flagged or the point is outside the bbox."""
+        """E at points for normals: trilinear in space between the probes, SH in direction.
+
+        Probes flagged inside geometry are skipped and the weights renormalized.
+
+        Parameters
+        ----------
+        points : array_like
+            (M, 3) points.
+        normals : array_like
+            (M, 3) normals (normalized here).
+
+        Returns
+        -------
+        numpy.ndarray
+            (M, 3); NaN where all 8 surrounding probes are flagged or the point is outside the bbox.
+
+        Raises
+        ------
+        InputError
+            Zero or non-finite normals.
+        UsageError
+            Points and normals of different shapes.
+        """
         from .irradiance import irradiance_coeffs
         from .reconstruct import as_directions, basis_matrix
 
@@ -352,6 +498,23 @@ class ProbeGrid:
         return e
 
     def probe(self, ix: int, iy: int, iz: int) -> SH:
+        """The SH of one probe of the grid.
+
+        Parameters
+        ----------
+        ix, iy, iz : int
+            Its indices.
+
+        Returns
+        -------
+        SH
+            Its coefficients with ``std_error`` and its position in ``source``.
+
+        Raises
+        ------
+        IndexError
+            Indices outside the grid.
+        """
         return SH(radiance=self.radiance[ix, iy, iz], std_error=self.std_error[ix, iy, iz],
                   source=dict(self.meta, position=self.positions()[ix, iy, iz].tolist()))
 
@@ -367,12 +530,43 @@ def grid_positions(bbox, res) -> np.ndarray:
 def bake_grid(scene, bbox, res=(4, 4, 4), spp: int = 64, l_max: int = 2,
               height: int = CAPTURE_HEIGHT, batches: int = 16, seed: int = 0,
               quiet: bool = True, scheduler=None) -> ProbeGrid:
-    """Probes on a regular grid over ``bbox``, traced in large vectorized batches.
+    """Probes on a regular grid over a box, traced in large vectorized batches of rays.
 
-    ``scheduler``: a Dask address (``tcp://host:8786``) or ``distributed.Client``; the batches
-    of rays (chunks of CHUNK_RAYS) are then traced and projected by the cluster's workers, which
-    load ``scene`` (a path they can read) once each.  The result is identical to a local run:
-    same chunks, same seeds, same code.
+    Parameters
+    ----------
+    scene : str, os.PathLike or mitsuba.Scene
+        A scene file or loaded scene (a path the workers can read, with ``scheduler``).
+    bbox : sequence of float
+        (x0, y0, z0, x1, y1, z1).
+    res : sequence of int
+        Probes per axis (nx, ny, nz).
+    spp : int
+        Rays per capture texel, a multiple of ``batches``.
+    l_max : int
+        Highest band.
+    height : int
+        Capture map height.
+    batches : int
+        Independent batches per probe.
+    seed : int
+        Sampler seed.
+    quiet : bool
+        No progress bar.
+    scheduler : str or distributed.Client, optional
+        Trace the chunks of rays on a Dask cluster: identical to a local run (same chunks and
+        seeds); the workers get this process's settings.
+
+    Returns
+    -------
+    ProbeGrid
+        Radiance, standard errors and inside flags of every probe.
+
+    Raises
+    ------
+    InputError
+        A missing or unloadable scene.
+    UsageError
+        A bad bbox, res, spp, batches, height or l_max, or a loaded scene with a scheduler.
     """
     l_max = cv.check_l_max(l_max, "bake_grid()")
     _check(spp, batches, height, "bake_grid()")
@@ -415,8 +609,21 @@ GRID_FORMAT = "shbake.grid/1"
 
 
 def save_grid(grid: ProbeGrid, path) -> None:
-    """``.npz``: arrays radiance, std_error, inside, positions, and ``meta`` (JSON: format,
-    frame, basis, order, l_max, bbox, res, spp, capture, ...).  Written atomically."""
+    """Write a grid as ``.npz`` atomically: radiance, std_error, inside, positions and ``meta``
+    (JSON: format, frame, basis, order, l_max, bbox, res, spp, capture, ...).
+
+    Parameters
+    ----------
+    grid : ProbeGrid
+        The grid.
+    path : str or os.PathLike
+        The output file.
+
+    Raises
+    ------
+    OutputError
+        The file cannot be written.
+    """
     import json
 
     from .atomic import atomic_path
@@ -431,7 +638,23 @@ def save_grid(grid: ProbeGrid, path) -> None:
 
 
 def load_grid(path) -> ProbeGrid:
-    """Read a grid written by :func:`save_grid` (InputError names what is wrong)."""
+    """Read a grid written by :func:`save_grid`.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The ``.npz`` file.
+
+    Returns
+    -------
+    ProbeGrid
+        The grid.
+
+    Raises
+    ------
+    InputError
+        A missing file, or one that is not a shbake probe grid (named).
+    """
     import json
 
     path = os.fspath(path)

@@ -24,11 +24,26 @@ def _frozen(a: np.ndarray) -> np.ndarray:
 class SH:
     """Radiance SH coefficients of one lighting environment, with their conventions.
 
-    ``radiance``: (N, 3) float64, N = (l_max+1)², ``L_lm = ∫ L Y_lm dω`` in the basis, order and
-    frame of :mod:`shbake.conventions` (recorded in ``basis``, ``order``, ``frame``).
-    ``irradiance``: ``E_lm = Â_l L_lm``.  ``source`` records where the lighting came from.
-    ``std_error``: for Monte-Carlo estimates (probes), the standard error of every radiance
-    coefficient, same shape; None for exact projections.
+    Frozen: the arrays are read-only and ``source``/``diagnostics`` are read-only mappings.
+
+    Parameters
+    ----------
+    radiance : array_like
+        (N, 3), N = (l_max+1)², ``L_lm = ∫ L Y_lm dω`` in the basis, order and frame of
+        :mod:`shbake.conventions`.
+    frame, basis, order : str
+        The conventions (shbake's own by default; recorded in the JSON).
+    source : dict
+        Where the lighting came from (path, layout, policies, projection, variant).
+    std_error : array_like, optional
+        For Monte-Carlo estimates (probes): the standard error of every coefficient.
+    diagnostics : dict, optional
+        What :func:`shbake.bake` recorded (:mod:`shbake.window`).
+
+    Raises
+    ------
+    UsageError
+        A radiance array that is not ((l_max+1)², 3), or a std_error of another shape.
     """
 
     radiance: np.ndarray
@@ -65,23 +80,89 @@ class SH:
         return _frozen(irradiance_coeffs(self.radiance))
 
     def eval(self, dirs) -> np.ndarray:
-        """Reconstructed radiance Σ L_lm Y_lm(d) at directions (..., 3) → (..., 3) float64."""
+        """Reconstructed radiance Σ L_lm Y_lm(d).
+
+        Parameters
+        ----------
+        dirs : array_like
+            Directions (..., 3), normalized here.
+
+        Returns
+        -------
+        numpy.ndarray
+            (..., 3) float64.
+
+        Raises
+        ------
+        InputError
+            Zero or non-finite directions, or a last axis that is not 3.
+        """
         return eval_sh(self.radiance, as_directions(dirs, "SH.eval()"))
 
     def irradiance_at(self, normals) -> np.ndarray:
-        """Irradiance E(n) = Σ Â_l L_lm Y_lm(n) at normals (..., 3) → (..., 3) float64."""
+        """Irradiance E(n) = Σ Â_l L_lm Y_lm(n).
+
+        Parameters
+        ----------
+        normals : array_like
+            Normals (..., 3), normalized here.
+
+        Returns
+        -------
+        numpy.ndarray
+            (..., 3) float64.
+
+        Raises
+        ------
+        InputError
+            Zero or non-finite normals, or a last axis that is not 3.
+        """
         return eval_sh(irradiance_coeffs(self.radiance), as_directions(normals, "SH.irradiance_at()"))
 
     def irradiance_map(self, width: int, height: int) -> np.ndarray:
-        """E(n) at every texel direction of a width×height lat-long map → (H, W, 3) float32."""
+        """E(n) at every texel direction of a width×height lat-long map.
+
+        Parameters
+        ----------
+        width, height : int
+            The map's size (height >= 3).
+
+        Returns
+        -------
+        numpy.ndarray
+            (height, width, 3) float32.
+
+        Raises
+        ------
+        UsageError
+            A size below 1×3.
+        """
         if width < 1 or height < cv.MIN_ROWS:
             raise UsageError(f"SH.irradiance_map(): size must be at least 1x{cv.MIN_ROWS}, "
                              f"got {width}x{height}")
         return self.irradiance_at(cv.latlong_directions(width, height)).astype(np.float32)
 
     def rotated(self, r) -> "SH":
-        """The lighting rotated by the 3×3 rotation R: f'(ω) = f(R⁻¹ω), as Mitsuba's envmap
-        with ``to_world = R`` (see :mod:`shbake.rotate`).  Returns a new result."""
+        """The lighting rotated by R: f'(ω) = f(R⁻¹ω), as Mitsuba's envmap with ``to_world = R``.
+
+        ``source["rotation"]`` records the total rotation; standard errors are dropped (rotating them
+        needs the coefficients' covariance); the minimum's direction rotates with the lighting.
+
+        Parameters
+        ----------
+        r : array_like
+            A (3, 3) rotation.
+
+        Returns
+        -------
+        SH
+            A new result.
+
+        Raises
+        ------
+        UsageError
+            ``r`` is not a rotation.
+        """
         from .frames import check_rotation, rotate_coeffs
 
         m = check_rotation(r, "SH.rotated()")
@@ -100,7 +181,23 @@ class SH:
                                    source=dict(self.source, rotation=total.tolist()))
 
     def truncated(self, l_max: int) -> "SH":
-        """The same lighting band-limited to ``l_max`` (an exact prefix of the coefficients)."""
+        """The same lighting band-limited to ``l_max``: an exact prefix of the coefficients.
+
+        Parameters
+        ----------
+        l_max : int
+            In [0, self.l_max].
+
+        Returns
+        -------
+        SH
+            A new result without diagnostics.
+
+        Raises
+        ------
+        UsageError
+            l_max out of range.
+        """
         cv.check_l_max(l_max, "SH.truncated()")
         if l_max > self.l_max:
             raise UsageError(f"SH.truncated(): l_max must be in [0, {self.l_max}], got {l_max}")

@@ -24,8 +24,22 @@ VARIANTS = ("auto", "llvm_ad_rgb", "cuda_ad_rgb")
 
 @dataclasses.dataclass(frozen=True)
 class Settings:
-    """Process settings: ``variant`` (one of :data:`VARIANTS`), ``threads`` (decode and kernel
-    threads, None: all cores) and ``max_pixels`` (the largest map read)."""
+    """Process settings, passed explicitly to every worker (module docstring).
+
+    Parameters
+    ----------
+    variant : {"auto", "llvm_ad_rgb", "cuda_ad_rgb"}
+        The Dr.Jit/Mitsuba variant; "auto" is CUDA where Dr.Jit finds a GPU, else LLVM.
+    threads : int, optional
+        Decode and kernel threads (None: all cores).
+    max_pixels : int
+        The largest map read (default 2^27); six cube faces count together.
+
+    Raises
+    ------
+    UsageError
+        A value out of range.
+    """
 
     variant: str = "auto"
     threads: int | None = None

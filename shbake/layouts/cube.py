@@ -20,8 +20,18 @@ from .core import Environment, Layout, bilinear
 
 @dataclasses.dataclass(frozen=True)
 class CubeMap(Environment):
-    """A cube map: ``image`` (6, N, N, 3) float32 faces +X, -X, +Y, -Y, +Z, -Z (row 0 = t 0);
-    ``grid``: "box" (OpenGL texels) or "edge" (OpenEXR's texel centres on the face edges)."""
+    """A cube map in the OpenGL face table's order and orientation (:mod:`shbake.conventions`).
+
+    Parameters
+    ----------
+    image : numpy.ndarray
+        (6, N, N, 3) float32 faces +X, -X, +Y, -Y, +Z, -Z, row 0 at t = 0.
+    source : dict
+        Where it came from (path(s), format, layout).
+    grid : {"box", "edge"}
+        Texel centres: OpenGL's box texels, or OpenEXR's texels centred on the face edges
+        (:func:`shbake.texels.texel_edges`).
+    """
 
     grid: str = "box"
 
@@ -30,12 +40,46 @@ class CubeMap(Environment):
         return self.image.shape[1]
 
     def face_coordinates(self, s):
-        """Continuous pixel coordinates of face coordinates s ∈ [-1, 1] (texel centres at
-        integers), for this grid."""
+        """Continuous pixel coordinates of face coordinates s ∈ [-1, 1] for this grid.
+
+        Parameters
+        ----------
+        s : array_like
+            sc or tc values.
+
+        Returns
+        -------
+        numpy.ndarray
+            Pixel coordinates, texel centres at integers.
+
+        Raises
+        ------
+        None
+            Pure arithmetic.
+        """
         n = self.size
         return (s + 1) * n / 2 - 0.5 if self.grid == "box" else (s + 1) * (n - 1) / 2
 
     def radiance(self, dirs):
+        """The radiance function at unit directions.
+
+        Bilinear within each face, clamped at its edges.
+
+        Parameters
+        ----------
+        dirs : array_like
+            Unit vectors (..., 3).
+
+        Returns
+        -------
+        numpy.ndarray
+            (..., 3) float64 radiance.
+
+        Raises
+        ------
+        None
+            Directions are not checked here (:func:`shbake.layouts.radiance` is the public way).
+        """
         d = np.asarray(dirs, dtype=np.float64)
         face, sc, tc = cv.dir_to_cube(d[..., 0], d[..., 1], d[..., 2])
         out = np.empty(d.shape[:-1] + (3,))
@@ -46,11 +90,40 @@ class CubeMap(Environment):
         return out
 
     def project(self, l_max: int) -> np.ndarray:
+        """Exact world-frame radiance coefficients of this map (:func:`shbake.texels.project_cube`).
+
+        Parameters
+        ----------
+        l_max : int
+            Highest band, in [0, 32].
+
+        Returns
+        -------
+        numpy.ndarray
+            (N, 3) float64, N = (l_max+1)².
+
+        Raises
+        ------
+        UsageError
+            l_max out of range.
+        """
         from ..texels import project_cube
 
         return project_cube(self.image, l_max, self.grid)
 
     def flipped(self) -> "CubeMap":
+        """The cube map with every face read bottom row first (``--flip``).
+
+        Returns
+        -------
+        CubeMap
+            A new cube map; ``source["flip"]`` is True.
+
+        Raises
+        ------
+        None
+            Every cube map can be flipped.
+        """
         return dataclasses.replace(self, image=np.ascontiguousarray(self.image[:, ::-1]),
                                    source=dict(self.source, flip=True))
 

@@ -1,0 +1,47 @@
+"""The README's API section, generated from the docstrings ``help()`` shows.
+
+``python -m shbake.apidoc`` prints it; ``tests/test_docs.py`` checks that the README holds
+exactly this text, so the README cannot drift from the code.  One line per public name of
+:data:`shbake.__all__`: its signature and the first line of its docstring.
+"""
+
+from __future__ import annotations
+
+import inspect
+import types
+
+
+def signature(obj) -> str:
+    """``(a, b=1, *, c=None)``: the parameters and defaults, without annotations."""
+    sig = inspect.signature(obj)
+    plain = sig.replace(parameters=[p.replace(annotation=inspect.Parameter.empty)
+                                    for p in sig.parameters.values()],
+                        return_annotation=inspect.Signature.empty)
+    return str(plain).replace("'", '"')
+
+
+def _summary(obj) -> str:
+    doc = inspect.getdoc(obj) or ""
+    return " ".join(doc.split("\n\n", 1)[0].split())
+
+
+def markdown() -> str:
+    """The API section (Markdown): ``name(signature)`` and its docstring's summary, per name."""
+    import shbake
+
+    rows = []
+    for name in shbake.__all__:
+        obj = getattr(shbake, name)
+        if name == "__version__":
+            rows.append(f"- `shbake.__version__`: the version string (`{obj}`)")
+        elif isinstance(obj, types.ModuleType):
+            rows.append(f"- `shbake.{name}` (module): {_summary(obj)}")
+        elif inspect.isclass(obj) and issubclass(obj, BaseException):
+            rows.append(f"- `{name}` (exception): {_summary(obj)}")
+        else:
+            rows.append(f"- `{name}{signature(obj)}`: {_summary(obj)}")
+    return "\n".join(rows) + "\n"
+
+
+if __name__ == "__main__":
+    print(markdown(), end="")
