@@ -140,6 +140,7 @@ def main(argv=None) -> int:
         # VmHWM (peak RSS of this address space; ru_maxrss would inherit the parent's peak
         # across fork/exec), in kB, before and after the work
         mem = ("import re, sys; sys.path.insert(0, {root!r}); import shbake, OpenEXR; "
+               "import shbake.baking, shbake.project, shbake.layouts.latlong, shbake.exr; "
                "rss = lambda: int(re.search(r'VmHWM:\\s+(\\d+)', open('/proc/self/status').read())[1]); "
                "base = rss(); {work}; print(base, rss())")
         peaks = {}
@@ -156,7 +157,7 @@ def main(argv=None) -> int:
                      "note": f"bytes, not seconds; bake = {peaks['bake'] / decoded:.2f}x the "
                              f"decoded image ({decoded / 2**20:.0f} MiB)", "unit": "bytes"})
 
-        from shbake.rotate import rotate_coeffs
+        from shbake.frames import rotate_coeffs
 
         rot = shbake.axis_angle([0.3, 1.0, -0.2], 40.0)
         small = make_map(512, rng)

@@ -25,9 +25,9 @@ def _entry_points():
             if issubclass(obj, BaseException):
                 continue
             yield name, obj, True
-            for mname, m in vars(obj).items():
+            for mname, m in vars(obj).items():  # getattr: an override inherits its base's doc
                 if not mname.startswith("_") and inspect.isfunction(m):
-                    yield f"{name}.{mname}", m, False
+                    yield f"{name}.{mname}", getattr(obj, mname), False
         else:
             yield name, obj, False
 

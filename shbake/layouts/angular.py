@@ -39,25 +39,6 @@ class AngularMap(Environment):
         return self.image.shape[0]
 
     def radiance(self, dirs):
-        """The radiance function at unit directions.
-
-        Bilinear, pixels outside the circle have no weight.
-
-        Parameters
-        ----------
-        dirs : array_like
-            Unit vectors (..., 3).
-
-        Returns
-        -------
-        numpy.ndarray
-            (..., 3) float64 radiance.
-
-        Raises
-        ------
-        None
-            Directions are not checked here (:func:`shbake.layouts.radiance` is the public way).
-        """
         d = np.asarray(dirs, dtype=np.float64)
         n = self.size
         u, v = cv.dir_to_angular(d[..., 0], d[..., 1], d[..., 2])
@@ -65,23 +46,6 @@ class AngularMap(Environment):
                         weight=(~outside_mask(n)).astype(np.float64))
 
     def project(self, l_max: int) -> np.ndarray:
-        """Exact world-frame radiance coefficients of this map (:func:`shbake.texels.project_angular`).
-
-        Parameters
-        ----------
-        l_max : int
-            Highest band, in [0, 32].
-
-        Returns
-        -------
-        numpy.ndarray
-            (N, 3) float64, N = (l_max+1)².
-
-        Raises
-        ------
-        UsageError
-            l_max out of range.
-        """
         from ..texels import project_angular
 
         return project_angular(self.image, l_max)

@@ -52,11 +52,50 @@ class Environment:
         return self.source.get("layout", "latlong")
 
     def radiance(self, dirs: np.ndarray) -> np.ndarray:  # pragma: no cover - protocol
-        """The radiance function at unit directions (..., 3) → (..., 3) float64."""
+        """The model's radiance function at unit directions.
+
+        Lat-long: Mitsuba's bilinear interpolant, periodic in u, clamped in v.  Cube: bilinear
+        within each face, clamped at its edges.  Angular: bilinear, pixels outside the circle
+        have no weight.
+
+        Parameters
+        ----------
+        dirs : array_like
+            Unit vectors (..., 3).
+
+        Returns
+        -------
+        numpy.ndarray
+            (..., 3) float64 radiance.
+
+        Raises
+        ------
+        None
+            Directions are not checked here (:func:`shbake.layouts.radiance` is the public way).
+        """
         raise NotImplementedError
 
     def project(self, l_max: int) -> np.ndarray:  # pragma: no cover - protocol
-        """Exact world-frame radiance coefficients (N, 3) float64."""
+        """Exact world-frame radiance coefficients of this map, by its model's rule.
+
+        Lat-long: :func:`shbake.project.project_latlong`; cube: :func:`shbake.texels.project_cube`;
+        angular: :func:`shbake.texels.project_angular`.
+
+        Parameters
+        ----------
+        l_max : int
+            Highest band, in [0, 32].
+
+        Returns
+        -------
+        numpy.ndarray
+            (N, 3) float64, N = (l_max+1)².
+
+        Raises
+        ------
+        UsageError
+            l_max out of range.
+        """
         raise NotImplementedError
 
     def flipped(self) -> "Environment":

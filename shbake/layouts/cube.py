@@ -61,25 +61,6 @@ class CubeMap(Environment):
         return (s + 1) * n / 2 - 0.5 if self.grid == "box" else (s + 1) * (n - 1) / 2
 
     def radiance(self, dirs):
-        """The radiance function at unit directions.
-
-        Bilinear within each face, clamped at its edges.
-
-        Parameters
-        ----------
-        dirs : array_like
-            Unit vectors (..., 3).
-
-        Returns
-        -------
-        numpy.ndarray
-            (..., 3) float64 radiance.
-
-        Raises
-        ------
-        None
-            Directions are not checked here (:func:`shbake.layouts.radiance` is the public way).
-        """
         d = np.asarray(dirs, dtype=np.float64)
         face, sc, tc = cv.dir_to_cube(d[..., 0], d[..., 1], d[..., 2])
         out = np.empty(d.shape[:-1] + (3,))
@@ -90,23 +71,6 @@ class CubeMap(Environment):
         return out
 
     def project(self, l_max: int) -> np.ndarray:
-        """Exact world-frame radiance coefficients of this map (:func:`shbake.texels.project_cube`).
-
-        Parameters
-        ----------
-        l_max : int
-            Highest band, in [0, 32].
-
-        Returns
-        -------
-        numpy.ndarray
-            (N, 3) float64, N = (l_max+1)².
-
-        Raises
-        ------
-        UsageError
-            l_max out of range.
-        """
         from ..texels import project_cube
 
         return project_cube(self.image, l_max, self.grid)

@@ -37,46 +37,10 @@ class LatLong(Environment):
         return self.image.shape[0]
 
     def radiance(self, dirs):
-        """The radiance function at unit directions.
-
-        Mitsuba's bilinear interpolant, periodic in u, clamped in v.
-
-        Parameters
-        ----------
-        dirs : array_like
-            Unit vectors (..., 3).
-
-        Returns
-        -------
-        numpy.ndarray
-            (..., 3) float64 radiance.
-
-        Raises
-        ------
-        None
-            Directions are not checked here (:func:`shbake.layouts.radiance` is the public way).
-        """
         d = np.asarray(dirs, dtype=np.float64)
         return cv.latlong_lookup(self.image, d[..., 0], d[..., 1], d[..., 2])
 
     def project(self, l_max: int) -> np.ndarray:
-        """Exact world-frame radiance coefficients of this map (:func:`shbake.project.project_latlong`).
-
-        Parameters
-        ----------
-        l_max : int
-            Highest band, in [0, 32].
-
-        Returns
-        -------
-        numpy.ndarray
-            (N, 3) float64, N = (l_max+1)².
-
-        Raises
-        ------
-        UsageError
-            l_max out of range.
-        """
         from ..project import project_latlong
 
         return project_latlong(self.image, l_max)
