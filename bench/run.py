@@ -49,7 +49,7 @@ def timed(fn, repeats: int) -> float:
 def make_map(height: int, rng) -> np.ndarray:
     width = 2 * height
     if os.path.exists(SHARED_MAP):
-        base = shbake.read_exr(SHARED_MAP).image
+        base = shbake.read_exr(SHARED_MAP).pixels
         rows = (np.arange(height) * base.shape[0]) // height
         cols = (np.arange(width) * base.shape[1]) // width
         img = base[rows][:, cols]

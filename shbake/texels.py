@@ -197,13 +197,13 @@ def project_cube(faces: np.ndarray, l_max: int, grid: str = "box") -> np.ndarray
     if grid not in GRIDS:
         raise UsageError(f"project_cube(): grid must be one of {', '.join(GRIDS)}, got {grid!r}")
     n = f.shape[1]
-    per_face = np.zeros((6, cv.n_coeffs(l_max), 3))
+    per_face = np.zeros((cv.n_coeffs(l_max), 6, 3))
     for rows, table in _tables("cube", n, l_max, grid):
         block = f[:, rows].reshape(6, -1, 3).astype(np.float64)
-        per_face += np.einsum("kp,fpc->fkc", table.reshape(len(table), -1), block)
+        per_face += np.tensordot(table.reshape(len(table), -1), block, axes=([1], [1]))  # BLAS
     out = np.zeros((cv.n_coeffs(l_max), 3))
     for face in range(6):  # face f is the canonical face moved by M_f: c += B(M_f) c_f
-        out += transform(per_face[face], cv.cube_face_matrix(face))
+        out += transform(per_face[:, face], cv.cube_face_matrix(face))
     return out
 
 
