@@ -172,7 +172,8 @@ def main(argv=None) -> int:
         row("rotate 1e5 sets (l_max 2), 1e5 different R", t_many,
             "re-project one 1024x512 map (l_max 2)", t_reproj)
         c16 = rng.normal(size=(289, 3))
-        t16 = timed(lambda: rotate_coeffs(c16, rot), reps)
+        fresh = iter([shbake.axis_angle(a, 40.0) for a in rng.normal(size=(4 * reps + 8, 3))])
+        t16 = timed(lambda: rotate_coeffs(c16, next(fresh)), reps)  # a new R each call: uncached
         row("rotate one set at l_max 16", t16, "re-project one 1024x512 map (l_max 16)",
             timed(lambda: project_latlong(small, 16), reps))
 

@@ -32,7 +32,7 @@ import math
 
 import numpy as np
 
-from .conventions import check_l_max, n_coeffs, sh_index
+from .conventions import L_MAX_LIMIT, check_l_max, n_coeffs, sh_index
 from .errors import UsageError
 
 SQRT2 = math.sqrt(2.0)
@@ -128,7 +128,8 @@ def sh_eval(x, y, z, l_max: int) -> list:
     UsageError
         l_max out of [0, 32].
     """
-    check_l_max(l_max, "sh_eval()")
+    if not (isinstance(l_max, int) and 0 <= l_max <= L_MAX_LIMIT):  # cheap: called per search step
+        check_l_max(l_max, "sh_eval()")
     q = legendre_q(z, l_max)
     c, s = azimuthal(x, y, l_max)
     out = [None] * n_coeffs(l_max)

@@ -107,6 +107,21 @@ def _init_worker(settings) -> None:
     configure(settings)
 
 
+#: What a worker imports to bake a file: pure Python and numpy, never Dr.Jit (a forked
+#: process must not inherit Dr.Jit's state).
+WORKER_MODULES = ("baking", "formats", "images", "exr", "project", "texels", "window",
+                  "layouts.core", "layouts.latlong", "layouts.cube", "layouts.strip",
+                  "layouts.angular")
+
+
+def _preload() -> None:
+    import importlib
+
+    for name in WORKER_MODULES:
+        importlib.import_module(f"{__package__}.{name}")
+    assert "drjit" not in __import__("sys").modules, "preloading must not load Dr.Jit"
+
+
 def start_method() -> str:
     """How ``jobs`` workers start: ``fork`` where that is safe, else ``spawn``.
 
@@ -188,6 +203,8 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
     import sys
 
     ctx = multiprocessing.get_context(start_method())
+    if ctx.get_start_method() == "fork":
+        _preload()  # forked workers inherit these imports instead of each importing them
     for stream in (sys.stdout, sys.stderr):  # a forked child would write buffered text again
         stream.flush()
     results = [None] * len(paths)
