@@ -58,6 +58,13 @@ def _rotation(args, required: bool):
     return opt.rotation(args.axis, args.angle, args.euler_zyz, args.matrix, required=required)
 
 
+def _files_per_map(layout: str) -> int:
+    """How many input files one map of ``layout`` takes (the registry's ``files``)."""
+    from . import layouts
+
+    return 1 if layout == "auto" else layouts.get(layout).files
+
+
 def _check_output(*paths) -> None:
     """Fail before any work if an output cannot be written (missing folder, no permission)."""
     from .atomic import check_writable
@@ -109,14 +116,16 @@ def cmd_bake(args) -> int:
     from . import formats
     from .baking import bake
 
-    faces = args.layout == "faces"
-    if faces and len(args.input) != 6:
-        raise UsageError(f"--layout faces takes 6 inputs (+X -X +Y -Y +Z -Z), got {len(args.input)}")
-    if faces and (args.jobs != 1 or args.scheduler):
-        raise UsageError("--layout faces bakes one map; --jobs and --scheduler are for several maps")
-    if (len(args.input) > 1 and not faces) or args.jobs != 1 or args.scheduler:
+    files = _files_per_map(args.layout)
+    if files > 1 and len(args.input) != files:
+        raise UsageError(f"--layout {args.layout} takes {files} inputs (+X -X +Y -Y +Z -Z), got "
+                         f"{len(args.input)}")
+    if files > 1 and (args.jobs != 1 or args.scheduler):
+        raise UsageError(f"--layout {args.layout} bakes one map; --jobs and --scheduler are for "
+                         f"several maps")
+    if (len(args.input) > 1 and files == 1) or args.jobs != 1 or args.scheduler:
         return cmd_bake_many(args)
-    source = args.input if faces else args.input[0] if args.input else None
+    source = args.input if files > 1 else args.input[0] if args.input else None
     rot = _rotation(args, required=False)
     _check_output(args.output, args.irradiance_map)
     sh = bake(source, **_bake_options(args))
@@ -201,11 +210,13 @@ def cmd_grid(args) -> int:
 def cmd_convert(args) -> int:
     from . import formats, layouts
 
-    if args.layout != "faces" and len(args.input) != 1:
-        raise UsageError("convert takes one input (six with --layout faces)")
-    if args.to != "faces":
+    files = _files_per_map(args.layout)
+    if len(args.input) != files:
+        raise UsageError(f"convert takes {files} input{'s' * (files > 1)} for --layout "
+                         f"{args.layout}, got {len(args.input)} (six with --layout faces)")
+    if layouts.get(args.to).files == 1:  # several files go into a folder, made by the layout
         _check_output(args.output)
-    info = layouts.convert(args.input if args.layout == "faces" else args.input[0], args.to,
+    info = layouts.convert(args.input if files > 1 else args.input[0], args.to,
                            args.output, size=args.size, layout=args.layout, layer=args.layer,
                            flip=args.flip)
     signals.commit()

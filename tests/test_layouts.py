@@ -357,4 +357,4 @@ def test_convert_from_faces_round_trip(tmp_path):
                      for n in cv.CUBE_FILES])
     assert np.allclose(back, faces, rtol=1e-6, atol=1e-7)
     r = run_cli("convert", *paths[:2], "--to", "hcross", "-o", tmp_path / "y.exr")
-    assert r.returncode == 2 and "convert takes one input (six with --layout faces)" in r.stderr
+    assert r.returncode == 2 and "convert takes 1 input for --layout auto, got 2 (six with --layout faces)" in r.stderr

@@ -284,8 +284,8 @@ def read(paths, layout: str = "auto", layer: str | None = None, max_pixels: int 
     if layout != "auto" and layout not in REGISTRY:
         raise UsageError(f"layout must be one of auto, {', '.join(REGISTRY)}, got {layout!r}")
     chosen = {}
-    if layout == "auto" and len(paths) == 6:
-        layout = "faces"  # six files can only be faces; the command line says so explicitly
+    if layout == "auto" and len(paths) > 1:  # several files: the layout that takes that many
+        layout = next((n for n in REGISTRY if get(n).files == len(paths)), "auto")
     if layout == "auto":
         path = paths[0]
         if len(paths) != 1:
