@@ -237,8 +237,8 @@ def cmd_export(args) -> int:
     _check_output(args.output)
     sh = formats.read_json(args.input)
     export.write(sh, args.to, args.output, frame=args.frame, mirror=args.mirror)
-    _say(args, formats.export_message(args.to, args.frame or export.target(args.to).frame,
-                                      args.mirror, args.output))
+    _say(args, formats.export_message(args.to, export.placement(sh, args.to, args.frame,
+                                                                args.mirror)[1], args.output))
     return 0
 
 
@@ -412,7 +412,8 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--to", required=True, choices=opt.targets())
     ex.add_argument("-o", "--output", required=True)
     ex.add_argument("--frame", choices=opt.frames(),
-                    help="target frame (default: the target's own; see README)")
+                    help="world axes in this frame, instead of lining up with how the engine "
+                         "shows the source file (the default; see README)")
     ex.add_argument("--mirror", choices=opt.mirror_axes(), help="mirror one more axis")
     ex.set_defaults(func=cmd_export)
 

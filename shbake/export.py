@@ -47,7 +47,7 @@ import warnings
 import numpy as np
 
 from .frames import FRAMES, frame_matrix, transform
-from .irradiance import irradiance_coeffs
+from .irradiance import a_hat, irradiance_coeffs
 from .result import SH
 
 NAMES = ["L00", "L1-1", "L10", "L11", "L2-2", "L2-1", "L20", "L21", "L22"]
@@ -112,18 +112,31 @@ def _gltf_eval(text, n):
     return (_polys(n) * A) @ c
 
 
+def _uuid(values) -> str:
+    """A deterministic UUID for an object (three.js wants one): same coefficients, same file."""
+    import hashlib
+    import uuid
+
+    return str(uuid.UUID(bytes=hashlib.sha256(np.asarray(values, np.float64).tobytes()).digest()[:16],
+                         version=5))
+
+
 def _threejs(rad, note):
     t = rad * CS_SIGN[:, None]
-    return json.dumps({"type": "LightProbe", "intensity": 1.0, "sh": [float(v) for v in t.ravel()],
-                       "shbake": dict(note, normalization=(
-                           "SphericalHarmonics3 coefficients (radiance, three.js basis without "
-                           "Condon-Shortley phase); use new SphericalHarmonics3().fromArray(sh)"))},
-                      indent=1) + "\n"
+    sh = [float(v) for v in t.ravel()]
+    obj = {"uuid": _uuid(sh), "type": "LightProbe", "name": "shbake", "layers": 1,
+           "matrix": [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+           "up": [0.0, 1.0, 0.0], "color": 16777215, "intensity": 1.0, "sh": sh,
+           "userData": {"shbake": dict(note, normalization=(
+               "sh: SphericalHarmonics3 radiance coefficients (three.js basis, without the "
+               "Condon-Shortley phase); three.js applies the cosine kernel in getIrradianceAt"))}}
+    return json.dumps({"metadata": {"version": 4.7, "type": "Object", "generator": "shbake"},
+                       "object": obj}, indent=1) + "\n"
 
 
 def _threejs_eval(text, n):
     """SphericalHarmonics3.getIrradianceAt, with the constants three.js prints."""
-    c = np.array(json.loads(text)["sh"]).reshape(9, 3)
+    c = np.array(json.loads(text)["object"]["sh"]).reshape(9, 3)
     x, y, z = (n[:, i:i + 1] for i in range(3))
     return (c[0] * 0.886227 + c[1] * 2.0 * 0.511664 * y + c[2] * 2.0 * 0.511664 * z
             + c[3] * 2.0 * 0.511664 * x + c[4] * 2.0 * 0.429043 * x * y
@@ -134,20 +147,48 @@ def _threejs_eval(text, n):
 _BABYLON_ORDER = ("x", "y", "z", "xx", "yy", "zz", "yz", "zx", "xy")  # SphericalPolynomial.FromArray
 
 
+#: Babylon's SphericalPolynomial.updateFromHarmonics constants, as Babylon prints them
+#: (Maths/sphericalPolynomial.pure.js; 0.886277 is Babylon's value of π·Y_00 = 0.886227).
+_BAB_C = {"lin": 1.02333, "c00": 0.886277, "c20": 0.247708, "c22": 0.429043, "zz20": 0.495417,
+          "cross": 0.858086}
+
+
+def babylon_polynomial(rad) -> dict:
+    """The SphericalPolynomial Babylon itself computes for radiance coefficients ``rad`` (9, 3)
+    in its frame.
+
+    Babylon's chain (CubeMapToSphericalPolynomialTools, and its glTF loader likewise): the
+    radiance SH are convolved with the cosine kernel (``convertIncidentRadianceToIrradiance``,
+    Â_l), divided by π (``convertIrradianceToLambertianRadiance``), and then turned into a
+    polynomial by ``SphericalPolynomial.FromHarmonics``, whose constants apply the kernel a
+    second time (and divide by π).  So band 1 holds 2/3 and band 2 1/4 of the physical E/π:
+    Babylon's convention,
+    which its default PBR path renders; shbake writes the same numbers Babylon computes.
+    """
+    h = irradiance_coeffs(rad) / math.pi  # what Babylon's SphericalHarmonics hold
+    c = {k: v / math.pi for k, v in _BAB_C.items()}  # updateFromHarmonics ends with 1/π
+    return {"x": -c["lin"] * h[3], "y": -c["lin"] * h[1], "z": c["lin"] * h[2],
+            "xx": c["c00"] * h[0] - c["c20"] * h[6] + c["c22"] * h[8],
+            "yy": c["c00"] * h[0] - c["c20"] * h[6] - c["c22"] * h[8],
+            "zz": c["c00"] * h[0] + c["zz20"] * h[6],
+            "yz": -c["cross"] * h[5], "zx": -c["cross"] * h[7], "xy": c["cross"] * h[4]}
+
+
 def _babylon(rad, note):
-    p = prescaled(rad) / math.pi
-    poly = {"x": p[3], "y": p[1], "z": p[2], "xx": p[0] - p[6] + p[8], "yy": p[0] - p[6] - p[8],
-            "zz": p[0] + 2 * p[6], "xy": p[4], "yz": p[5], "zx": p[7]}
+    poly = babylon_polynomial(rad)
     return json.dumps({**{k: _vec(v) for k, v in poly.items()},
                        "fromArray": [_vec(poly[k]) for k in _BABYLON_ORDER],
                        "shbake": dict(note, normalization=(
-                           "SphericalPolynomial evaluating E(n)/pi (Babylon multiplies it by the "
-                           "albedo); fromArray is in SphericalPolynomial.FromArray order"))},
+                           "SphericalPolynomial in Babylon's own convention, the numbers Babylon "
+                           "computes for an environment texture (SphericalPolynomial.FromArray("
+                           "fromArray)): band 0 is E/pi, band 1 2/3 and band 2 1/4 of E/pi "
+                           "(Babylon applies the cosine kernel twice)"))},
                       indent=1) + "\n"
 
 
 def _babylon_eval(text, n):
-    """Babylon's polynomial shader path (computeEnvironmentIrradiance) × π."""
+    """Babylon's polynomial shader path (computeEnvironmentIrradiance) × π: Babylon's value, in
+    its convention (band factors Â_l/π, see :func:`babylon_polynomial`)."""
     d = json.loads(text)
     g = {k: np.array(d[k]) for k in _BABYLON_ORDER}
     nx, ny, nz = (n[:, i:i + 1] for i in range(3))
@@ -214,11 +255,29 @@ def _shader_eval(text, n):
 
 
 @dataclasses.dataclass(frozen=True)
+class Placement:
+    """How an engine shows a source file of one model: ``matrix`` takes shbake's world
+    directions to the engine's coordinates of the same texel; ``loader`` names the engine's
+    standard loader that shows it so; ``measured`` says where that was measured (the tests)."""
+
+    matrix: np.ndarray
+    loader: str
+    measured: str
+
+
+_RY90 = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # (x, y, z) -> (z, y, -x)
+_MX = np.diag([-1.0, 1.0, 1.0])
+
+
+@dataclasses.dataclass(frozen=True)
 class Target:
-    """An export target: ``name``, ``frame`` (its default, in :data:`shbake.frames.FRAMES`),
+    """An export target: ``name``, ``frame`` (its world axes, in :data:`shbake.frames.FRAMES`),
     file ``extension``, ``holds`` (what the file holds, for the README table), ``writer``
-    (9 radiance coefficients in the target frame, provenance note → text) and ``evaluate``
-    (text, unit normals (M, 3) in the target frame → E(n) (M, 3), the target's own formula)."""
+    (9 radiance coefficients in the target frame, provenance note → text), ``evaluate``
+    (text, unit normals (M, 3) in the target frame → the engine's irradiance value (M, 3), by
+    the target's own formula), ``placements`` (source model → :class:`Placement`: how the
+    engine shows a file of that model, used by default) and ``band_factors`` (per band l, the
+    engine's value relative to the physical E: 1, except Babylon's doubled kernel)."""
 
     name: str
     frame: str
@@ -226,6 +285,15 @@ class Target:
     holds: str
     writer: object
     evaluate: object
+    placements: dict = dataclasses.field(default_factory=dict)
+    band_factors: object = None
+
+    def factors(self, l_max: int = 2) -> np.ndarray:
+        """Per-index factors of the engine's value relative to E (ones by default)."""
+        from .conventions import band_of_index
+
+        f = self.band_factors or (lambda l: 1.0)
+        return np.array([f(int(l)) for l in band_of_index(l_max)])
 
 
 #: The export targets, in the order the command line and the README list them.
@@ -234,13 +302,28 @@ TARGETS = {t.name: t for t in (
            "9×3 = E_lm in shbake's basis (Condon–Shortley); the extension leaves the "
            "normalization open, so the file states it; `specularImages` are not produced",
            _gltf, _gltf_eval),
-    Target("threejs", "y-up", ".json", "`LightProbe` JSON, `sh` = 27 floats for "
-           "`SphericalHarmonics3.fromArray`: radiance coefficients in three.js's basis (no "
+    Target("threejs", "y-up", ".json", "`LightProbe` as `Object3D.toJSON` writes it, for "
+           "`ObjectLoader`: `object.sh` = 27 radiance coefficients in three.js's basis (no "
            "Condon–Shortley phase, so odd m are negated); three.js applies Â itself",
-           _threejs, _threejs_eval),
+           _threejs, _threejs_eval,
+           placements={
+               "latlong": Placement(_RY90, "EXRLoader / RGBELoader with "
+                                    "EquirectangularReflectionMapping",
+                                    "tests/engines/three_view.mjs: EXRLoader's pixels at the "
+                                    "shader's equirectUv"),
+               "cube": Placement(_MX, "CubeTextureLoader (px nx py ny pz nz)",
+                                 "tests/engines/three_view.mjs: LightProbeGenerator."
+                                 "fromCubeTexture")}),
     Target("babylon", "y-up-left", ".json", "`SphericalPolynomial` x, y, z, xx, yy, zz, xy, yz, "
-           "zx (and `fromArray` order): the polynomial `computeEnvironmentIrradiance` "
-           "evaluates, E/π (Babylon multiplies it by the albedo)", _babylon, _babylon_eval),
+           "zx (and `fromArray` order) in Babylon's own convention: the numbers Babylon "
+           "computes for the same file (band 1 is 2/3 and band 2 1/4 of E/π: Babylon applies "
+           "the cosine kernel twice)", _babylon, _babylon_eval,
+           placements={
+               "latlong": Placement(_MX, "EXRCubeTexture / HDRCubeTexture",
+                                    "tests/engines/babylon_view.mjs: EXRCubeTexture's data path"),
+               "cube": Placement(np.eye(3), "CubeTexture (px py pz nx ny nz)",
+                                 "tests/engines/babylon_view.mjs: its cube-map SH tool")},
+           band_factors=lambda l: a_hat(l) / math.pi),
     Target("filament", "y-up", ".txt", "`sh.txt` as `cmgen --sh-shader` writes it: 9 lines "
            "`(r, g, b); // L00, irradiance, pre-scaled base`, E_k·A_k/π", _filament, _filament_eval),
     Target("unity", "y-up-left", ".json", "`SphericalHarmonicsL2` `sh[channel, k]` as `ShadeSH9` "
@@ -271,6 +354,64 @@ def table() -> str:
     return "\n".join(rows) + "\n"
 
 
+def source_model(sh: SH) -> str | None:
+    """The model (latlong, cube, angular) of the file the coefficients were baked from, from
+    ``source.layout``; None for probes, grids and arrays without a layout."""
+    layout = dict(sh.source).get("layout")
+    if not layout:
+        return None
+    from . import layouts
+
+    return getattr(layouts.get(layout), "model", None) if layout in layouts.names() else None
+
+
+def placement(sh: SH, to: str, frame: str | None = None, mirror: str | None = None) -> tuple:
+    """(matrix, description) of the frame an export writes in.
+
+    By default the engine's view of the source file (:class:`Placement` of the source's
+    model), so that the exported lighting lines up with the engine showing that same file
+    through its standard loader; coefficients with no source file (probes, grids, arrays) use
+    the target's world axes.  An explicit ``frame`` selects world axes in that named frame.
+
+    Parameters
+    ----------
+    sh : SH
+        The coefficients (``source.layout`` says the source's model).
+    to : str
+        A name in :data:`TARGETS`.
+    frame : str, optional
+        A name in :data:`shbake.frames.FRAMES`: world axes in that frame.
+    mirror : {"x", "y", "z"}, optional
+        Mirror one more axis.
+
+    Returns
+    -------
+    tuple
+        (3×3 matrix from shbake's world to the written frame, one-line description).
+
+    Raises
+    ------
+    UsageError
+        An unknown target, frame or mirror axis.
+    """
+    t = target(to)
+    model = source_model(sh)
+    if frame is None and model in t.placements:
+        p = t.placements[model]
+        m, what = p.matrix, f"{to}'s view of a {model} file ({p.loader})"
+    else:
+        why = "" if frame is not None else (
+            " (no source file)" if model is None else f" (no {to} loader shows a {model} file)")
+        frame = frame or t.frame
+        m = frame_matrix(frame)
+        what = f"world axes, frame {frame}{why}"
+    if mirror:
+        from .frames import mirror_matrix
+
+        m, what = mirror_matrix(mirror) @ m, f"{what}, mirrored in {mirror}"
+    return m, what
+
+
 def export(sh: SH, to: str, frame: str | None = None, mirror: str | None = None) -> str:
     """The text of target ``to``'s file for these coefficients.
 
@@ -281,9 +422,10 @@ def export(sh: SH, to: str, frame: str | None = None, mirror: str | None = None)
     to : str
         A name in :data:`TARGETS`.
     frame : str, optional
-        A name in :data:`shbake.frames.FRAMES` (default: the target's).
+        World axes in this named frame (:data:`shbake.frames.FRAMES`) instead of the engine's
+        view of the source file (:func:`placement`).
     mirror : {"x", "y", "z"}, optional
-        Mirror one more axis of the target frame.
+        Mirror one more axis.
 
     Returns
     -------
@@ -296,9 +438,8 @@ def export(sh: SH, to: str, frame: str | None = None, mirror: str | None = None)
         An unknown target, frame or mirror axis.
     """
     t = target(to)
-    frame = frame or t.frame
-    m = frame_matrix(frame, mirror)
-    note = {"generator": "shbake", "frame": frame + (f"+mirror-{mirror}" if mirror else ""),
+    m, what = placement(sh, to, frame, mirror)
+    note = {"generator": "shbake", "frame": what, "matrix": [[float(v) for v in r] for r in m],
             "source_frame": sh.frame}
     return t.writer(nine(sh, m), note)
 

@@ -127,6 +127,21 @@ def from_dict(data, where: str = "coefficients") -> SH:
     return SH(radiance=rad, source=data.get("source") or {}, std_error=se, diagnostics=diag)
 
 
+def _refuse_images(path: str) -> None:
+    """An image given where coefficients are expected: say to bake it first."""
+    from .images import FORMATS
+
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(16)
+    except OSError:
+        return  # the JSON reader says what is wrong
+    if any(head.startswith(m) for _, _, magics in FORMATS.values() for m in magics):
+        stem = os.path.splitext(os.path.basename(path))[0]
+        raise InputError(f"{path}: is an image, not coefficients: bake it first (shbake bake "
+                         f"{path} -o {stem}.json)")
+
+
 def read_json(path) -> SH:
     """Read a coefficient file (``shbake.sh/1``, as :func:`write_json` writes it).
 
@@ -146,6 +161,7 @@ def read_json(path) -> SH:
         A missing file, invalid JSON, or a field that is missing or malformed (named).
     """
     path = os.fspath(path)
+    _refuse_images(path)
     try:
         with open(path, encoding="utf-8") as fh:
             data = json.load(fh)
@@ -289,8 +305,9 @@ def convert_message(info: dict, output: str) -> str:
             f"{info['pixel_type']})")
 
 
-def export_message(to: str, frame: str, mirror: str | None, output: str) -> str:
-    return f"shbake: wrote {output} ({to}, frame {frame}{f', mirror {mirror}' if mirror else ''})"
+def export_message(to: str, placement: str, output: str) -> str:
+    """After ``shbake export``: the target and the frame the file is in (:func:`export.placement`)."""
+    return f"shbake: wrote {output} ({to}: {placement})"
 
 
 def rotate_message(sh: SH, output: str) -> str:

@@ -48,7 +48,7 @@ def test_gltf(sh, normals):
 
 
 def test_threejs_getIrradianceAt(sh, normals):
-    coeff = np.array(json.loads(export.export(sh, "threejs"))["sh"]).reshape(9, 3)
+    coeff = np.array(json.loads(export.export(sh, "threejs", frame="y-up"))["object"]["sh"]).reshape(9, 3)
     x, y, z = (normals[:, i:i + 1] for i in range(3))
     # SphericalHarmonics3.getIrradianceAt (three.js), constants as printed there
     e = (coeff[0] * 0.886227 + coeff[1] * 2.0 * 0.511664 * y + coeff[2] * 2.0 * 0.511664 * z
@@ -58,8 +58,16 @@ def test_threejs_getIrradianceAt(sh, normals):
     assert close(e, sh.irradiance_at(normals), rel=3e-6 * 10)
 
 
+def babylon_convention(sh):
+    """Babylon's value per unit albedo, times π: band l of E scaled by Â_l/π (Babylon's
+    CubeMapToSphericalPolynomialTools convolves with the cosine kernel, and its
+    SphericalPolynomial.FromHarmonics applies that kernel's constants a second time)."""
+    f = np.repeat([shbake.a_hat(l) / math.pi for l in range(3)], [1, 3, 5])
+    return shbake.SH(radiance=sh.radiance[:9] * f[:, None])
+
+
 def test_babylon_computeEnvironmentIrradiance(sh, normals):
-    d = json.loads(export.export(sh, "babylon"))
+    d = json.loads(export.export(sh, "babylon", frame="y-up-left"))
     g = {k: np.array(d[k]) for k in ("x", "y", "z", "xx", "yy", "zz", "xy", "yz", "zx")}
     n = normals @ LEFT.T  # the same directions in Babylon's left-handed frame
     nx, ny, nz = (n[:, i:i + 1] for i in range(3))
@@ -73,7 +81,9 @@ def test_babylon_computeEnvironmentIrradiance(sh, normals):
     t1 = g["z"] * nz + c1
     t2 = a2 * ny + t1
     t3 = b3 * nx + t2
-    assert close(math.pi * t3, sh.irradiance_at(normals))  # Babylon's value is E/π
+    # 1e-4: shbake writes Babylon's own printed constants, and 0.886277 (Babylon) stands for
+    # pi * Y_00 = 0.886227, 5.6e-5 apart
+    assert close(math.pi * t3, babylon_convention(sh).irradiance_at(normals), rel=1e-4)
     assert np.allclose(np.array(d["fromArray"]), [d[k] for k in ("x", "y", "z", "xx", "yy", "zz", "yz", "zx", "xy")])
 
 

@@ -139,7 +139,7 @@ def test_every_export_target_evaluates_to_shbake_irradiance(name, rng):
     for frame in frames.FRAMES:
         m = frames.frame_matrix(frame)
         got = t.evaluate(export.export(sh, name, frame=frame), n @ m.T)
-        want = sh.irradiance_at(n)
+        want = shbake.SH(radiance=sh.radiance * t.factors(2)[:, None]).irradiance_at(n)
         # 6 printed digits (three.js's constants) and the 9 of sh.txt / shaders
         assert np.abs(got - want).max() < 3e-5 * np.abs(want).max(), (name, frame)
 

@@ -53,6 +53,7 @@ class AngularMap(Environment):
 
 class AngularLayout(Layout):
     name = "angular"
+    model = "angular"
     min_size = 2
 
     def fits(self, w, h):

@@ -116,6 +116,8 @@ class Layout:
     envmap: str | None = None
     #: Smallest size (lat-long height, face size, diameter).
     min_size: int = 1
+    #: The model that samples the sphere: "latlong", "cube" or "angular".
+    model: str = ""
 
     def fits(self, w: int, h: int) -> bool:
         """Whether a w×h image has this layout's shape (``--layout auto``)."""

@@ -115,6 +115,7 @@ def cross_from_faces(faces: np.ndarray, layout: str) -> np.ndarray:
 
 class CubeLayout(Layout):
     """The shared part of every cube layout: the model's resampling grid and sizes."""
+    model = "cube"
 
     grid = "box"
 

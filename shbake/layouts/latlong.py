@@ -58,6 +58,7 @@ def check_latlong_size(w: int, h: int, where: str) -> None:
 
 class LatLongLayout(Layout):
     name = "latlong"
+    model = "latlong"
     ratio = (2, 1)
     envmap = "latlong"
     min_size = cv.MIN_ROWS

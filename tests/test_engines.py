@@ -1,0 +1,140 @@
+"""Exports in the engines' own code: three.js and Babylon from npm, run in node.
+
+Each test bakes a map, exports it, and compares what the engine computes from the export with
+what the engine computes from the *same source file* through its standard loader
+(``tests/engines/*.mjs`` say which of the engine's functions run).  The bounds come from
+measurements, each with the error's source shown by its fall with resolution:
+
+* three.js, lat-long: its shader's ``equirectUv`` puts rows at (j + ½)/H where Mitsuba's envmap
+  puts them on the poles, j/(H − 1): half a row of first-order offset, 1.8e-2, 9.0e-3, 4.4e-3
+  of max E at H = 32, 64, 128.  World axes instead of three's view: 74% off at every size.
+* three.js, cube faces: 3.2e-5 (its generator's per-pixel weights against exact texels).
+* Babylon, lat-long: its panorama-to-cube conversion takes the nearest pixel
+  (``Math.round(dx·W)``), 3.8e-2, 2.7e-2, 1.5e-2 at H = 64, 128, 256.
+* Babylon, cube faces: 4.4e-5 (polynomial path), 5.3e-5 (harmonics path).
+
+The node packages are pinned in ``tests/engines/package-lock.json`` and installed by
+``.ci/run`` (``npm ci``).  These tests skip only where node itself is absent.
+"""
+
+import json
+import os
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+import shbake
+from shbake import export
+from tests.conftest import ROOT, sun_map
+
+ENGINES = os.path.join(ROOT, "tests", "engines")
+pytestmark = pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed")
+
+
+@pytest.fixture(scope="module")
+def node():
+    if not os.path.isdir(os.path.join(ENGINES, "node_modules", "three")):
+        pytest.fail("the engines' npm packages are missing: run `npm ci --prefix tests/engines`")
+
+    def run(script, *args):
+        r = subprocess.run(["node", script, *map(str, args)], capture_output=True, text=True,
+                           cwd=ENGINES, timeout=300)
+        assert r.returncode == 0, r.stderr[-3000:]
+        return json.loads(r.stdout.strip().splitlines()[-1])
+    return run
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    """A sky as an uncompressed lat-long EXR (Babylon's reader has no ZIP in node) and as six
+    faces, the normals to compare at, and a writer for exports."""
+    d = tmp_path_factory.mktemp("engines")
+    n = np.random.default_rng(3).normal(size=(200, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    (d / "n.json").write_text(json.dumps(n.tolist()))
+    lat = {}
+    for h in (32, 64, 128, 256):
+        lat[h] = d / f"sky{h}.exr"
+        shbake.write_exr(lat[h], sun_map(h), compression="NO")
+    shbake.convert(lat[64], "faces", d / "faces", size=64)
+    faces = [d / "faces" / f"{f}.exr" for f in shbake.conventions.CUBE_FILES]
+    for f in faces:  # uncompressed too
+        shbake.write_exr(f, shbake.read_exr(f).pixels, compression="NO")
+    return {"dir": d, "lat": lat, "faces": faces, "normals": d / "n.json"}
+
+
+def _write(files, sh, to, **kw):
+    p = files["dir"] / f"{to}.json"
+    p.write_text(export.export(sh, to, **kw))
+    return p
+
+
+def _err(got, want):
+    got, want = np.asarray(got), np.asarray(want)
+    return float(np.abs(got - want).max() / np.abs(want).max())
+
+
+def test_threejs_latlong_lines_up_with_exrloader_and_equirect_mapping(node, files):
+    errs = []
+    for h in (32, 64, 128):
+        sh = shbake.bake(str(files["lat"][h]))
+        out = node("three_view.mjs", "equirect", files["lat"][h], _write(files, sh, "threejs"),
+                   files["normals"])
+        errs.append(_err(out["e_probe"], out["e_view"]))
+        assert out["three"] == "187"
+    assert errs[2] < 6e-3 and errs[0] > 1.7 * errs[1] > 2.9 * errs[2], errs  # first order
+    world = node("three_view.mjs", "equirect", files["lat"][64],
+                 _write(files, shbake.bake(str(files["lat"][64])), "threejs", frame="y-up"),
+                 files["normals"])
+    assert _err(world["e_probe"], world["e_view"]) > 0.5  # the issue's finding: not aligned
+
+
+def test_threejs_cube_faces_line_up_with_cubetextureloader(node, files):
+    sh = shbake.bake([str(f) for f in files["faces"]], layout="faces")
+    out = node("three_view.mjs", "cube", *files["faces"], _write(files, sh, "threejs"), files["normals"])
+    assert _err(out["e_probe"], out["e_view"]) < 1e-4
+    # the file ObjectLoader parsed holds exactly the exported coefficients
+    data = json.loads((files["dir"] / "threejs.json").read_text())
+    assert np.allclose(out["probe"], data["object"]["sh"], rtol=0, atol=0)
+
+
+def test_babylon_latlong_default_path_lines_up_with_exrcubetexture(node, files):
+    errs = []
+    for h in (64, 128, 256):
+        sh = shbake.bake(str(files["lat"][h]))
+        out = node("babylon_view.mjs", "equirect", files["lat"][h], _write(files, sh, "babylon"),
+                   files["normals"], 2 * h)
+        errs.append(_err(out["e_ours_poly"], out["e_view_poly"]))
+        assert _err(out["e_ours_sh"], out["e_view_sh"]) < 1.3 * errs[-1] + 1e-3  # the SH path
+        assert out["babylon"].startswith("9.")
+    assert errs[2] < 2e-2 and errs[0] > errs[1] > errs[2], errs  # Babylon's nearest sampling
+
+
+def test_babylon_cube_faces_both_paths(node, files):
+    sh = shbake.bake([str(f) for f in files["faces"]], layout="faces")
+    out = node("babylon_view.mjs", "cube", *files["faces"], _write(files, sh, "babylon"), files["normals"])
+    assert _err(out["e_ours_poly"], out["e_view_poly"]) < 1e-4
+    assert _err(out["e_ours_sh"], out["e_view_sh"]) < 1e-4
+    # the control: the old default frame (y-up-left: z mirrored) is far off in Babylon
+    ctl = node("babylon_view.mjs", "cube", *files["faces"],
+               _write(files, sh, "babylon", frame="y-up-left"), files["normals"])
+    assert _err(ctl["e_ours_poly"], ctl["e_view_poly"]) > 0.1
+
+
+def test_export_notes_say_the_frame(tmp_path):
+    from tests.conftest import run_cli, write_exr
+
+    src = write_exr(tmp_path / "env.exr", {"RGB": sun_map(16)})
+    js = tmp_path / "env.json"
+    shbake.write_json(shbake.bake(src), js)
+    r = run_cli("export", js, "--to", "threejs", "-o", tmp_path / "p.json")
+    assert r.returncode == 0 and "threejs's view of a latlong file (EXRLoader" in r.stderr
+    r = run_cli("export", js, "--to", "threejs", "--frame", "y-up", "--mirror", "x", "-o",
+                tmp_path / "q.json")
+    assert r.returncode == 0 and "world axes, frame y-up, mirrored in x" in r.stderr
+    r = run_cli("export", src, "--to", "threejs", "-o", tmp_path / "r.json")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
+    assert "env.exr: is an image, not coefficients: bake it first (shbake bake" in r.stderr
+    assert "export: export:" not in r.stderr and not (tmp_path / "r.json").exists()
