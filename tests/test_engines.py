@@ -138,3 +138,29 @@ def test_export_notes_say_the_frame(tmp_path):
     assert r.returncode == 2 and r.stderr.count("\n") == 1
     assert "env.exr: is an image, not coefficients: bake it first (shbake bake" in r.stderr
     assert "export: export:" not in r.stderr and not (tmp_path / "r.json").exists()
+
+
+@pytest.mark.skipif(shutil.which("glslangValidator") is None,
+                    reason="glslangValidator is not installed (Debian: glslang-tools; .ci/run installs it)")
+@pytest.mark.parametrize("target", ["glsl", "hlsl"])
+def test_shaders_compile_with_glslang(tmp_path, target):
+    """The GLSL snippet in a GLSL 4.50 fragment shader and the HLSL one through glslang's HLSL
+    front end, both to SPIR-V; a shader with an error fails the same command (the control)."""
+    sh = shbake.bake(sun_map(16))
+    text = export.export(sh, target)
+    if target == "glsl":
+        src = tmp_path / "t.frag"
+        src.write_text("#version 450\n" + text + "layout(location = 0) in vec3 v_normal;\n"
+                       "layout(location = 0) out vec4 o_color;\n"
+                       "void main() { o_color = vec4(shbake_irradiance(normalize(v_normal)), 1.0); }\n")
+        cmd = ["glslangValidator", "-V", "-S", "frag"]
+    else:
+        src = tmp_path / "t.hlsl"
+        src.write_text(text + "float4 main(float3 n : TEXCOORD0) : SV_Target "
+                              "{ return float4(shbake_irradiance(normalize(n)), 1.0); }\n")
+        cmd = ["glslangValidator", "-D", "-V", "-e", "main", "-S", "frag"]
+    r = subprocess.run(cmd + [str(src), "-o", str(tmp_path / "t.spv")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert (tmp_path / "t.spv").stat().st_size > 0
+    src.write_text(src.read_text().replace("n.x", "n.q", 1))  # a swizzle out of range
+    assert subprocess.run(cmd + [str(src), "-o", str(tmp_path / "u.spv")], capture_output=True).returncode != 0
