@@ -236,7 +236,8 @@ def cmd_export(args) -> int:
 
     _check_output(args.output)
     sh = formats.read_json(args.input)
-    export.write(sh, args.to, args.output, frame=args.frame, mirror=args.mirror)
+    export.write(sh, args.to, args.output, frame=args.frame, mirror=args.mirror,
+                 map_path=args.map, specular_size=args.specular_size)
     _say(args, formats.export_message(args.to, export.placement(sh, args.to, args.frame,
                                                                 args.mirror)[1], args.output))
     return 0
@@ -415,6 +416,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="world axes in this frame, instead of lining up with how the engine "
                          "shows the source file (the default; see README)")
     ex.add_argument("--mirror", choices=opt.mirror_axes(), help="mirror one more axis")
+    ex.add_argument("--map", metavar="IMAGE",
+                    help="gltf: the map its specular cube is made from (default: the file the "
+                         "coefficients were baked from)")
+    ex.add_argument("--specular-size", type=_t(opt.count("--specular-size", 2)), metavar="N",
+                    help="gltf: face size of the specular cube's mip 0, a power of two >= 32 "
+                         "(default: about the map's face size, at most 256)")
     ex.set_defaults(func=cmd_export)
 
     for sp in (b, r, c, d, pr, gr, cv_, inf, ex):

@@ -41,6 +41,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import re
 import warnings
 
@@ -92,21 +93,48 @@ def _polys(n: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 # Writers: (9 radiance coefficients in the target frame, provenance note) -> file text
 # ---------------------------------------------------------------------------------------------
-def _gltf(rad, note):
+def _gltf(rad, note, ctx):
+    """A complete glTF 2.0 file: asset, extensionsUsed, a scene that references the light,
+    and the light with irradiance and a prefiltered specular cube (images as data URIs)."""
+    import base64
+
+    from . import specular
+    from ._version import __version__
+
+    env = ctx.load_map()
+    mips = specular.prefilter(env, ctx.specular_size, ctx.matrix, ctx.to_file)
+    images, faces = [], []
+    for mip in mips:
+        faces.append([])
+        for face in mip:
+            data = base64.b64encode(specular.png_bytes(specular.rgbd(face))).decode("ascii")
+            faces[-1].append(len(images))
+            images.append({"uri": f"data:image/png;base64,{data}", "mimeType": "image/png"})
     e = irradiance_coeffs(rad)
     light = {"name": "shbake", "intensity": 1.0, "rotation": [0.0, 0.0, 0.0, 1.0],
              "irradianceCoefficients": [_vec(r) for r in e],
+             "specularImageSize": int(ctx.specular_size), "specularImages": faces,
              "extras": dict(note, normalization=(
                  "irradianceCoefficients are irradiance E_lm = A_l L_lm in the real "
                  "orthonormal SH basis with the Condon-Shortley phase (Y_1,-1 = "
                  "-0.488603 y), order L00, L1-1, L10, L11, L2-2, L2-1, L20, L21, L22: "
-                 "E(n) = sum c_k Y_k(n); diffuse radiance = albedo * E / pi"),
-                 missing="specularImages/specularImageSize (required by the extension) are "
-                         "not produced by shbake")}
-    return json.dumps({"extensions": {"EXT_lights_image_based": {"lights": [light]}}}, indent=1) + "\n"
+                 "E(n) = sum c_k Y_k(n), as Babylon's loader reads them"),
+                 specular=(f"{len(mips)} mips, GGX split sum (Karis 2013); mip i has alpha "
+                           f"{', '.join(f'{a:.4g}' for a in specular.mip_alphas(ctx.specular_size))}"
+                           f" (Babylon's lod = log2(N alpha) (mips-1)/log2 N); RGBD PNG faces "
+                           f"+X -X +Y -Y +Z -Z"),
+                 map=ctx.map_name)}
+    doc = {"asset": {"version": "2.0", "generator": f"shbake {__version__}"},
+           "extensionsUsed": ["EXT_lights_image_based"],
+           "scene": 0,
+           "scenes": [{"name": "shbake", "extensions": {"EXT_lights_image_based": {"light": 0}}}],
+           "extensions": {"EXT_lights_image_based": {"lights": [light]}},
+           "images": images}
+    return json.dumps(doc, indent=1) + "\n"
 
 
 def _gltf_eval(text, n):
+    """E(n) from irradianceCoefficients in shbake's (and Babylon's) basis."""
     c = np.array(json.loads(text)["extensions"]["EXT_lights_image_based"]["lights"][0]
                  ["irradianceCoefficients"])
     return (_polys(n) * A) @ c
@@ -121,7 +149,7 @@ def _uuid(values) -> str:
                          version=5))
 
 
-def _threejs(rad, note):
+def _threejs(rad, note, ctx=None):
     t = rad * CS_SIGN[:, None]
     sh = [float(v) for v in t.ravel()]
     obj = {"uuid": _uuid(sh), "type": "LightProbe", "name": "shbake", "layers": 1,
@@ -174,7 +202,7 @@ def babylon_polynomial(rad) -> dict:
             "yz": -c["cross"] * h[5], "zx": -c["cross"] * h[7], "xy": c["cross"] * h[4]}
 
 
-def _babylon(rad, note):
+def _babylon(rad, note, ctx=None):
     poly = babylon_polynomial(rad)
     return json.dumps({**{k: _vec(v) for k, v in poly.items()},
                        "fromArray": [_vec(poly[k]) for k in _BABYLON_ORDER],
@@ -197,7 +225,7 @@ def _babylon_eval(text, n):
                       + g["yz"] * ny * nz + g["zx"] * nz * nx)
 
 
-def _filament(rad, note):
+def _filament(rad, note, ctx=None):
     f = prescaled(rad) / math.pi
     return "".join(f"({v[0]:.9f}, {v[1]:.9f}, {v[2]:.9f}); // {NAMES[k]}, irradiance, pre-scaled base\n"
                    for k, v in enumerate(f))
@@ -210,7 +238,7 @@ def _filament_eval(text, n):
     return math.pi * (_polys(n) @ f)
 
 
-def _unity(rad, note):
+def _unity(rad, note, ctx=None):
     u = (prescaled(rad) / math.pi).T  # sh[channel, k]
     vectors = {}
     for c, ch in enumerate("rgb"):
@@ -238,7 +266,7 @@ _TERMS = ["", " * n.y", " * n.z", " * n.x", " * (n.x * n.y)", " * (n.y * n.z)",
 
 
 def _shader(vec):
-    def write(rad, note):
+    def write(rad, note, ctx=None):
         body = "\n         + ".join(f"{vec}({v[0]:.9g}, {v[1]:.9g}, {v[2]:.9g}){_TERMS[k]}"
                                      for k, v in enumerate(prescaled(rad)))
         return (f"// shbake: irradiance E(n) = integral of L max(0, n.w) dw (frame {note['frame']});\n"
@@ -287,6 +315,7 @@ class Target:
     evaluate: object
     placements: dict = dataclasses.field(default_factory=dict)
     band_factors: object = None
+    needs_map: bool = False
 
     def factors(self, l_max: int = 2) -> np.ndarray:
         """Per-index factors of the engine's value relative to E (ones by default)."""
@@ -298,10 +327,17 @@ class Target:
 
 #: The export targets, in the order the command line and the README list them.
 TARGETS = {t.name: t for t in (
-    Target("gltf", "y-up", ".gltf", "`EXT_lights_image_based` light, `irradianceCoefficients` "
-           "9×3 = E_lm in shbake's basis (Condon–Shortley); the extension leaves the "
-           "normalization open, so the file states it; `specularImages` are not produced",
-           _gltf, _gltf_eval),
+    Target("gltf", "y-up", ".gltf", "a complete glTF 2.0 file: `asset`, `extensionsUsed`, a "
+           "scene that references an `EXT_lights_image_based` light: `irradianceCoefficients` "
+           "9×3 = E_lm in shbake's (and Babylon's) basis, and `specularImages`: a GGX-prefiltered "
+           "cube mip chain (RGBD PNGs, `--specular-size`, mips down to 16²) from the same map",
+           _gltf, _gltf_eval,
+           placements={"latlong": Placement(_MX, "Babylon's glTF loader (the extension's "
+                                            "reference implementation), as EXRCubeTexture",
+                                            "tests/test_gltf.py"),
+                       "cube": Placement(np.eye(3), "Babylon's glTF loader, as CubeTexture",
+                                         "tests/test_gltf.py")},
+           needs_map=True),
     Target("threejs", "y-up", ".json", "`LightProbe` as `Object3D.toJSON` writes it, for "
            "`ObjectLoader`: `object.sh` = 27 radiance coefficients in three.js's basis (no "
            "Condon–Shortley phase, so odd m are negated); three.js applies Â itself",
@@ -412,7 +448,51 @@ def placement(sh: SH, to: str, frame: str | None = None, mirror: str | None = No
     return m, what
 
 
-def export(sh: SH, to: str, frame: str | None = None, mirror: str | None = None) -> str:
+def _context(sh: SH, matrix, map_path=None, specular_size=None, layout="auto"):
+    """What a writer may need beyond the 9 coefficients: the placement, and the source map
+    (loaded on demand: ``map_path``, else the file the coefficients were baked from), read as
+    the bake read it (layout, flip), with the bake's mirror and rotation composed in."""
+    import types
+
+    from . import specular
+    from .errors import UsageError
+    from .frames import mirror_matrix
+
+    src = dict(sh.source)
+    path = map_path or src.get("faces") or src.get("path")
+    to_file = np.eye(3)
+    if map_path is None:
+        if src.get("rotation") is not None:
+            to_file = np.asarray(src["rotation"], np.float64).T @ to_file  # L(R⁻¹ω)
+        if src.get("mirror"):
+            to_file = mirror_matrix(src["mirror"]) @ to_file
+
+    def load_map():
+        from .baking import load
+
+        if not path:
+            raise UsageError("export --to gltf needs the map for its specular images: these "
+                             "coefficients name no source file; give --map ENV.exr")
+        if map_path is not None:
+            return load(map_path, layout=layout)
+        if isinstance(path, str) and not os.path.exists(path):
+            raise UsageError(f"export --to gltf needs the map for its specular images: the "
+                             f"source {path} is not there; give --map ENV.exr")
+        return load(path, layout=src.get("layout", "auto"), flip=bool(src.get("flip")))
+
+    size = specular.check_size(specular_size) if specular_size is not None else None
+    ctx = types.SimpleNamespace(sh=sh, matrix=matrix, to_file=to_file, load_map=load_map,
+                                map_name=str(path) if path else None)
+    if size is None:
+        px = src.get("width", 0) * src.get("height", 0)
+        natural = int(math.sqrt(px / 6)) if px else 128
+        size = max(2 * specular.LOWEST_MIP, min(256, 1 << max(0, natural.bit_length() - 1)))
+    ctx.specular_size = size
+    return ctx
+
+
+def export(sh: SH, to: str, frame: str | None = None, mirror: str | None = None,
+           map_path=None, specular_size: int | None = None) -> str:
     """The text of target ``to``'s file for these coefficients.
 
     Parameters
@@ -426,6 +506,12 @@ def export(sh: SH, to: str, frame: str | None = None, mirror: str | None = None)
         view of the source file (:func:`placement`).
     mirror : {"x", "y", "z"}, optional
         Mirror one more axis.
+    map_path : str or os.PathLike, optional
+        The map for targets that carry images (glTF's specular cube); default: the file the
+        coefficients were baked from (``source.path``).
+    specular_size : int, optional
+        glTF: face size of the specular cube's mip 0, a power of two >= 32 (default: about the
+        map's own face size, at most 256).
 
     Returns
     -------
@@ -435,16 +521,21 @@ def export(sh: SH, to: str, frame: str | None = None, mirror: str | None = None)
     Raises
     ------
     UsageError
-        An unknown target, frame or mirror axis.
+        An unknown target, frame or mirror axis, a bad specular size, or a glTF export whose
+        map cannot be found.
+    InputError
+        The map cannot be read.
     """
     t = target(to)
     m, what = placement(sh, to, frame, mirror)
+    ctx = _context(sh, m, map_path, specular_size) if t.needs_map else None
     note = {"generator": "shbake", "frame": what, "matrix": [[float(v) for v in r] for r in m],
             "source_frame": sh.frame}
-    return t.writer(nine(sh, m), note)
+    return t.writer(nine(sh, m), note, ctx)
 
 
-def write(sh: SH, to: str, path, frame: str | None = None, mirror: str | None = None) -> None:
+def write(sh: SH, to: str, path, frame: str | None = None, mirror: str | None = None,
+          map_path=None, specular_size: int | None = None) -> None:
     """Write :func:`export`'s text to ``path`` atomically (same parameters, plus the path).
 
     Raises
@@ -456,7 +547,7 @@ def write(sh: SH, to: str, path, frame: str | None = None, mirror: str | None = 
     """
     from .atomic import write_text
 
-    write_text(path, export(sh, to, frame, mirror))
+    write_text(path, export(sh, to, frame, mirror, map_path, specular_size))
 
 
 assert set(DEFAULT_FRAME.values()) <= set(FRAMES), "every target's frame is a named frame"

@@ -16,8 +16,11 @@ from tests.conftest import run_cli, sun_map
 
 
 @pytest.fixture(scope="module")
-def sh():
-    return shbake.bake(sun_map(32), l_max=2)
+def sh(tmp_path_factory):
+    """Baked from a file: glTF's specular cube is made from the source map."""
+    path = tmp_path_factory.mktemp("export") / "sun.exr"
+    shbake.write_exr(path, sun_map(32))
+    return shbake.bake(str(path), l_max=2)
 
 
 @pytest.fixture(scope="module")

@@ -131,8 +131,9 @@ def test_apply_and_transform_are_the_lighting_moved(rng):
 
 
 @pytest.mark.parametrize("name", list(export.TARGETS))
-def test_every_export_target_evaluates_to_shbake_irradiance(name, rng):
-    sh = shbake.bake(sun_map(32), l_max=2)
+def test_every_export_target_evaluates_to_shbake_irradiance(name, rng, tmp_path):
+    shbake.write_exr(tmp_path / "sun.exr", sun_map(32))  # a file: glTF carries its specular cube
+    sh = shbake.bake(str(tmp_path / "sun.exr"), l_max=2)
     n = rng.normal(size=(100, 3))
     n /= np.linalg.norm(n, axis=1, keepdims=True)
     t = export.target(name)

@@ -1,6 +1,6 @@
 // Babylon's own view of an environment file and of a shbake export, in Babylon's own code.
 //
-//   node babylon_view.mjs equirect ENV.exr EXPORT.json NORMALS.json [FACE_SIZE]
+//   node babylon_view.mjs equirect ENV.exr EXPORT.json NORMALS.json [FACE_SIZE [faces]]
 //   node babylon_view.mjs cube PX.exr NX.exr PY.exr NY.exr PZ.exr NZ.exr EXPORT.json NORMALS.json
 //
 // prints JSON {view, ours: the two SphericalPolynomials (x, y, z, xx, yy, zz, xy, yz, zx);
@@ -63,6 +63,8 @@ if (mode === "equirect") {
   const data = await BABYLON.EXRCubeTexture.prototype._getCubeMapTextureDataAsync.call({}, buffer(args[0]), size, false);
   view = BABYLON.CubeMapToSphericalPolynomialTools.ConvertCubeMapToSphericalPolynomial(data);
   [exportPath, normalsPath] = args.slice(1, 3);
+  if (args[4] === "faces")  // Babylon's cube of the file, faces +X..-Z as it uploads them
+    globalThis.facesOut = ["right", "left", "up", "down", "front", "back"].map((f) => Array.from(data[f]));
 } else {
   const faces = [];
   for (const p of args.slice(0, 6)) {
@@ -88,4 +90,5 @@ console.log(JSON.stringify({
   view: asJson(view), ours: asJson(ours), babylon: BABYLON.Engine.Version,
   e_view_poly: normals.map((n) => polyPath(view, n)), e_ours_poly: normals.map((n) => polyPath(ours, n)),
   e_view_sh: normals.map((n) => shPath(view, n)), e_ours_sh: normals.map((n) => shPath(ours, n)),
+  faces: globalThis.facesOut,
 }));

@@ -1,0 +1,204 @@
+"""Prefiltered specular cube maps for image-based lighting (glTF's EXT_lights_image_based).
+
+Each mip of the cube holds the environment convolved with the GGX distribution of one
+roughness, in the split-sum form of Karis [1]: with the view and normal taken along the
+texel's direction r (n = v = r),
+
+    P(r, α) = ∫ L(l) (r·l) D(h) / 4 dl / ∫ (r·l) D(h) / 4 dl,    h = (r + l)/|r + l|, r·l > 0,
+
+``D(h) = α² / (π ((r·h)²(α² − 1) + 1)²)`` the GGX (Trowbridge–Reitz) distribution [2].  It is
+estimated by importance sampling: half vectors h from D(h)(r·h) with Hammersley points [3],
+``l = 2(r·h)h − r``, and ``P ≈ Σ L(l_k)(r·l_k) / Σ (r·l_k)`` [1, "Image-based lighting"].  The
+whole mip (every texel × every sample) is one Dr.Jit kernel, the radiance L is Mitsuba's own
+``envmap`` emitter evaluated there, and the per-texel sums are block sums (deterministic).
+
+Roughness per mip follows the extension's reference implementation, Babylon.js: its loader
+samples mip ``lod = log2(N α) · (mips − 1)/log2(N)``, so mip i holds GGX α_i = N^(i/K − 1), K =
+mips − 1, the last mip α = 1 (roughness 1).  Mip 0 is the map itself at the face size
+(α = 0), resampled with k×k supersampling like ``shbake convert``.  The extension asks the
+lowest mip to be about 16×16, so an N-sized cube has log2(N/16) + 1 mips.
+
+``tests/test_gltf.py`` checks mips against a brute-force quadrature of P at a few directions and
+roughnesses.
+
+References
+----------
+[1] B. Karis. Real Shading in Unreal Engine 4. SIGGRAPH 2013 course: Physically Based Shading
+    in Theory and Practice (split-sum approximation, prefiltered environment map).
+[2] B. Walter, S. Marschner, H. Li, K. Torrance. Microfacet Models for Refraction through Rough
+    Surfaces. EGSR 2007, eq. 33 (GGX D) and 35–36 (sampling it).
+[3] T.-T. Wong, W.-S. Luk, P.-A. Heng. Sampling with Hammersley and Halton Points. J. Graphics
+    Tools 2(2), 1997.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import backend
+from .errors import UsageError
+
+#: The smallest mip the extension wants (about 16×16, for roughness 1).
+LOWEST_MIP = 16
+#: Largest specular cube face.
+MAX_SIZE = 2048
+
+
+def check_size(size: int) -> int:
+    """A specular face size: a power of two in [2·LOWEST_MIP, MAX_SIZE] (Babylon refuses
+    others), or UsageError."""
+    if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 2 * LOWEST_MIP \
+            or size > MAX_SIZE or size & (size - 1):
+        raise UsageError(f"--specular-size must be a power of two in [{2 * LOWEST_MIP}, "
+                         f"{MAX_SIZE}], got {size!r}")
+    return int(size)
+
+
+def mip_alphas(size: int) -> list:
+    """GGX α of each mip of an N = ``size`` cube (module docstring): 0, then N^(i/K − 1)."""
+    k = int(round(math.log2(size / LOWEST_MIP)))
+    return [0.0] + [size ** (i / k - 1.0) for i in range(1, k + 1)]
+
+
+def face_directions(n: int) -> np.ndarray:
+    """(6, n, n, 3) unit directions of the texel centres of an n×n cube (OpenGL face table)."""
+    from . import conventions as cv
+
+    c = cv.cube_texel_centres(n)
+    face, tc, sc = np.meshgrid(np.arange(6), c, c, indexing="ij")  # [face, row (t), column (s)]
+    return cv.cube_to_dir(face, sc, tc)
+
+
+@backend.serialized
+def _ggx_mip(emitter, dirs_world: np.ndarray, to_source: np.ndarray, alpha: float,
+             samples: int) -> np.ndarray:
+    """One prefiltered mip: the texel directions ``dirs_world`` (M, 3) in the frame where the
+    result is stored, ``to_source`` the matrix to the emitter's directions."""
+    mi = backend.mitsuba()
+    import drjit as dr
+
+    m = len(dirs_world)
+    idx = dr.arange(mi.UInt32, m * samples)
+    texel, k = idx // samples, idx % samples
+    rx, ry, rz = (dr.gather(mi.Float, mi.Float(np.ascontiguousarray(dirs_world[:, a], np.float32)),
+                            texel) for a in range(3))
+    r = mi.Vector3f(rx, ry, rz)
+    # Hammersley point (k/S, radical inverse of k) and the GGX half vector around r [2, 35-36]
+    xi1 = (mi.Float(k) + 0.5) / samples
+    bits = mi.UInt32(k)
+    bits = (bits << 16) | (bits >> 16)
+    bits = ((bits & 0x55555555) << 1) | ((bits & 0xAAAAAAAA) >> 1)
+    bits = ((bits & 0x33333333) << 2) | ((bits & 0xCCCCCCCC) >> 2)
+    bits = ((bits & 0x0F0F0F0F) << 4) | ((bits & 0xF0F0F0F0) >> 4)
+    bits = ((bits & 0x00FF00FF) << 8) | ((bits & 0xFF00FF00) >> 8)
+    xi2 = mi.Float(bits) * (1.0 / 4294967296.0)
+    a2 = alpha * alpha
+    cos_t = dr.safe_sqrt((1.0 - xi1) / (1.0 + (a2 - 1.0) * xi1))
+    sin_t = dr.safe_sqrt(1.0 - cos_t * cos_t)
+    s, c = dr.sincos(2.0 * math.pi * xi2)
+    h = mi.Frame3f(r).to_world(mi.Vector3f(sin_t * c, sin_t * s, cos_t))
+    l = 2.0 * dr.dot(r, h) * h - r
+    w = dr.maximum(dr.dot(r, l), 0.0)
+    q = np.asarray(to_source, np.float64)
+    ls = mi.Vector3f(*(q[a, 0] * l.x + q[a, 1] * l.y + q[a, 2] * l.z for a in range(3)))
+    si = dr.zeros(mi.SurfaceInteraction3f, m * samples)
+    si.wi = -ls  # eval() looks along -wi
+    rad = emitter.eval(si)
+    sums = [dr.block_sum(rad[c_] * w, samples, mode="evaluated") for c_ in range(3)]
+    wsum = dr.block_sum(w, samples, mode="evaluated")
+    dr.eval(*sums, wsum)
+    num = np.stack([np.asarray(v, np.float64) for v in sums], -1)
+    den = np.asarray(wsum, np.float64)[:, None]
+    return num / np.maximum(den, 1e-30)
+
+
+def _emitter(latlong_image: np.ndarray):
+    mi = backend.mitsuba()
+    return mi.load_dict({"type": "envmap",
+                         "bitmap": mi.Bitmap(np.ascontiguousarray(latlong_image, np.float32))})
+
+
+def prefilter(env, size: int, matrix: np.ndarray, to_file: np.ndarray | None = None,
+              samples: int = 1024) -> list:
+    """The prefiltered specular cube of an environment, one array per mip.
+
+    Parameters
+    ----------
+    env : shbake.layouts.Environment
+        The source map (any layout; a non-lat-long map is resampled to lat-long first, at
+        about its own pixel count, for Mitsuba's envmap).
+    size : int
+        Face size of mip 0, a power of two (:func:`check_size`).
+    matrix : numpy.ndarray
+        3×3 orthogonal map from shbake's world to the frame the cube is stored in (an
+        engine's view, :func:`shbake.export.placement`).
+    to_file : numpy.ndarray, optional
+        3×3 map from world directions to the file's own (mirrors and rotations applied at
+        bake time); identity by default.
+    samples : int
+        GGX samples per texel of each mip above 0.
+
+    Returns
+    -------
+    list of numpy.ndarray
+        Mip i is (6, size / 2^i, size / 2^i, 3) float32, faces +X, -X, +Y, -Y, +Z, -Z in the
+        OpenGL orientation, down to :data:`LOWEST_MIP`.
+
+    Raises
+    ------
+    UsageError
+        A bad size.
+    """
+    from .layouts import get
+    from .layouts.core import resample
+
+    size = check_size(size)
+    to_file = np.eye(3) if to_file is None else np.asarray(to_file, np.float64)
+    q = to_file @ np.asarray(matrix, np.float64).T  # stored frame -> world -> file
+    lay = get("faces")
+    px = env.image[..., 0].size
+    k = 1 if px <= 6 * size * size else int(min(16, math.ceil(2 * math.sqrt(px / (6 * size * size)))))
+    d, _ = lay.target(size, k, slice(None))  # (6N, N, k², 3) sub-sample directions
+    mip0 = env.radiance(d @ q.T).mean(axis=2).reshape(6, size, size, 3)
+    out = [mip0.astype(np.float32)]
+    image = env.image if env.layout == "latlong" else resample(env, "latlong",
+                                                               max(64, int(math.sqrt(px / 2))))
+    em = _emitter(image)
+    for i, alpha in enumerate(mip_alphas(size)[1:], start=1):
+        n = size >> i
+        dirs = face_directions(n).reshape(-1, 3)
+        per = max(64, min(samples, (1 << 25) // len(dirs)))
+        out.append(_ggx_mip(em, dirs, q, alpha, per).reshape(6, n, n, 3).astype(np.float32))
+    return out
+
+
+def rgbd(image: np.ndarray) -> np.ndarray:
+    """RGBD-encode linear HDR pixels (..., 3) → (..., 4) uint8, as Babylon's ``toRGBD`` does:
+    D = saturate(floor(max(255 / max(rgb), 1)) / 255), rgb' = (rgb·D)^(1/2.2)."""
+    c = np.maximum(np.asarray(image, np.float64), 0.0)
+    m = np.maximum(c.max(axis=-1, keepdims=True), 1e-7)  # maxEps
+    d = np.clip(np.floor(np.maximum(255.0 / m, 1.0)) / 255.0, 0.0, 1.0)
+    rgb = np.clip((c * d) ** (1.0 / 2.2), 0.0, 1.0)
+    out = np.concatenate([rgb, d], axis=-1)
+    return np.round(out * 255.0).astype(np.uint8)
+
+
+def from_rgbd(data: np.ndarray) -> np.ndarray:
+    """Decode RGBD bytes (..., 4) → linear RGB (..., 3), as Babylon's ``fromRGBD``."""
+    x = np.asarray(data, np.float64) / 255.0
+    return x[..., :3] ** 2.2 / np.maximum(x[..., 3:], 1e-12)
+
+
+def png_bytes(rgba: np.ndarray) -> bytes:
+    """An 8-bit RGBA PNG of (H, W, 4) uint8 pixels, written by Mitsuba's Bitmap."""
+    import os
+    import tempfile
+
+    mi = backend.mitsuba()
+    with tempfile.TemporaryDirectory(prefix="shbake-") as tmp:
+        path = os.path.join(tmp, "face.png")
+        mi.Bitmap(np.ascontiguousarray(rgba, np.uint8), mi.Bitmap.PixelFormat.RGBA).write(path)
+        with open(path, "rb") as fh:
+            return fh.read()
