@@ -37,7 +37,7 @@ def close(got, want, rel=1e-5):
 
 
 def test_gltf(sh, normals):
-    d = json.loads(export.export(sh, "gltf"))
+    d = json.loads(export.export(sh, "gltf", frame="y-up"))  # world axes: shbake's own basis and frame
     c = np.array(d["extensions"]["EXT_lights_image_based"]["lights"][0]["irradianceCoefficients"])
     assert c.shape == (9, 3)
     x, y, z = normals.T
