@@ -361,9 +361,22 @@ TARGETS = {t.name: t for t in (
                                  "tests/engines/babylon_view.mjs: its cube-map SH tool")},
            band_factors=lambda l: a_hat(l) / math.pi),
     Target("filament", "y-up", ".txt", "`sh.txt` as `cmgen --sh-shader` writes it: 9 lines "
-           "`(r, g, b); // L00, irradiance, pre-scaled base`, E_k·A_k/π", _filament, _filament_eval),
+           "`(r, g, b); // L00, irradiance, pre-scaled base`, E_k·A_k/π", _filament, _filament_eval,
+           placements={  # read, not run: cmgen is a native tool
+               "latlong": Placement(np.eye(3), "cmgen's cubemap of the file (it mirrors by "
+                                    "default)", "read: cmgen.cpp and ibl/CubemapUtils.cpp "
+                                    "(equirectangularToCubemap, then mirrorCubemap)"),
+               "cube": Placement(_MX, "cmgen's cubemap of the faces (mirrored by default)",
+                                 "read: cmgen.cpp (mirrorCubemap: N -> (-N.x, N.y, N.z))")}),
     Target("unity", "y-up-left", ".json", "`SphericalHarmonicsL2` `sh[channel, k]` as `ShadeSH9` "
-           "sums them (E/π), plus `unity_SHAr…unity_SHC`", _unity, _unity_eval),
+           "sums them (E/π), plus `unity_SHAr…unity_SHC`", _unity, _unity_eval,
+           placements={  # read, not run: Unity's built-in shaders (MIT) and its cube faces
+               "latlong": Placement(np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]),
+                                    "Skybox/Panoramic", "read: Skybox-Panoramic.shader "
+                                    "(ToRadialCoords: u = 0.5 - atan2(z, x)/2pi, v = 1 - acos(y)/pi)"),
+               "cube": Placement(np.eye(3), "Cubemap import (+X ... -Z faces)",
+                                 "read: the D3D/OpenGL face table, numerically in Unity's "
+                                 "left-handed axes, as Babylon (measured)")}),
     Target("glsl", "y-up", ".glsl", "`vec3 shbake_irradiance(vec3 n)` returning E(n) with the "
            "coefficients baked in", _shader("vec3"), _shader_eval),
     Target("hlsl", "y-up", ".hlsl", "`float3 shbake_irradiance(float3 n)` returning E(n)",
