@@ -91,7 +91,7 @@ def test_babylon_computeEnvironmentIrradiance(sh, normals):
 
 
 def test_filament_sh_txt(sh, normals):
-    text = export.export(sh, "filament")
+    text = export.export(sh, "filament", frame="y-up")
     rows = [[float(v) for v in re.match(r"\(([^)]*)\);", ln).group(1).split(",")] for ln in text.splitlines()]
     f = np.array(rows)
     assert "// L00, irradiance, pre-scaled base" in text.splitlines()[0]
@@ -103,7 +103,7 @@ def test_filament_sh_txt(sh, normals):
 
 
 def test_unity_ShadeSH9(sh, normals):
-    d = json.loads(export.export(sh, "unity"))
+    d = json.loads(export.export(sh, "unity", frame="y-up-left"))  # world axes, Unity's frame
     v = {k: np.array(x) for k, x in d["shaderVectors"].items()}
     shl2 = np.array(d["sh"])
     assert shl2.shape == (3, 9)
