@@ -164,3 +164,21 @@ def test_shaders_compile_with_glslang(tmp_path, target):
     assert (tmp_path / "t.spv").stat().st_size > 0
     src.write_text(src.read_text().replace("n.x", "n.q", 1))  # a swizzle out of range
     assert subprocess.run(cmd + [str(src), "-o", str(tmp_path / "u.spv")], capture_output=True).returncode != 0
+
+
+def test_radiance_hdr_files_line_up_in_three_and_babylon(node, files):
+    """The same sky as a Radiance .hdr (shbake's RGBE writer), through RGBELoader and
+    HDRCubeTexture: the same alignment and the same first-order sampling errors as EXR
+    (measured three.js 6.4e-3, 3.6e-3 and Babylon 3.8e-2, 2.0e-2 at H = 64, 128)."""
+    three, babylon = [], []
+    for h in (64, 128):
+        path = files["dir"] / f"sky{h}.hdr"
+        shbake.write_image(path, sun_map(h))
+        sh = shbake.bake(str(path))
+        assert sh.source["format"] == "hdr"
+        t = node("three_view.mjs", "equirect", path, _write(files, sh, "threejs"), files["normals"])
+        b = node("babylon_view.mjs", "equirect", path, _write(files, sh, "babylon"), files["normals"], 2 * h)
+        three.append(_err(t["e_probe"], t["e_view"]))
+        babylon.append(_err(b["e_ours_poly"], b["e_view_poly"]))
+    assert three[0] < 1e-2 and three[1] < three[0], three
+    assert babylon[0] < 5e-2 and babylon[1] < babylon[0], babylon

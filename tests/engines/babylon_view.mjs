@@ -7,7 +7,7 @@
 // e_view_poly, e_ours_poly: the default PBR path's computeEnvironmentIrradiance (the polynomial)
 // at the normals; e_view_sh, e_ours_sh: the SPHERICAL_HARMONICS path (preScaledHarmonics)}.
 //
-// * equirect: EXRCubeTexture's own data path, run on the CPU: Babylon's EXR reader
+// * equirect: EXRCubeTexture's (HDRCubeTexture's for .hdr) own data path, run on the CPU: its reader
 //   (ReadExrDataAsync), PanoramaToCubeMapTools.ConvertPanoramaToCubemap, then
 //   CubeMapToSphericalPolynomialTools.ConvertCubeMapToSphericalPolynomial, as
 //   EnvCubeTexture._loadTexture calls them; only the GPU upload is left out (NullEngine has no GL).
@@ -60,7 +60,8 @@ const args = process.argv.slice(3);
 let view, exportPath, normalsPath;
 if (mode === "equirect") {
   const size = Number(args[3] || 128);
-  const data = await BABYLON.EXRCubeTexture.prototype._getCubeMapTextureDataAsync.call({}, buffer(args[0]), size, false);
+  const Texture = args[0].endsWith(".hdr") ? BABYLON.HDRCubeTexture : BABYLON.EXRCubeTexture;
+  const data = await Texture.prototype._getCubeMapTextureDataAsync.call({}, buffer(args[0]), size, false);
   view = BABYLON.CubeMapToSphericalPolynomialTools.ConvertCubeMapToSphericalPolynomial(data);
   [exportPath, normalsPath] = args.slice(1, 3);
   if (args[4] === "faces")  // Babylon's cube of the file, faces +X..-Z as it uploads them

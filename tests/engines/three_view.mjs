@@ -6,7 +6,7 @@
 // prints JSON: {view: 27 SH coefficients of the file as three.js shows it, probe: the export as
 // ObjectLoader loads it, e_view / e_probe: getIrradianceAt of both at the normals}.
 //
-// * equirect: the pixels come from three's EXRLoader; a direction d shows the texel at
+// * equirect: the pixels come from three's EXRLoader (RGBELoader for .hdr); a direction d shows the texel at
 //   equirectUv(d), the function of three's own shader chunk (translated from the shipped GLSL
 //   text below, which is checked verbatim), sampled as WebGL samples a LinearFilter texture;
 //   the SH are that radiance projected with SphericalHarmonics3.getBasisAt, by quadrature.
@@ -15,12 +15,14 @@
 //   float pixels, scaled by 255 as it divides by 255).
 import * as THREE from "three";
 import { EXRLoader } from "three/addons/loaders/EXRLoader.js";
+import { RGBELoader } from "three/addons/loaders/RGBELoader.js";
 import { LightProbeGenerator } from "three/addons/lights/LightProbeGenerator.js";
 import fs from "fs";
 
-function readExr(path) {
+function readExr(path) {  // EXRLoader, or RGBELoader for Radiance .hdr files
   const buf = fs.readFileSync(path);
-  return new EXRLoader().setDataType(THREE.FloatType).parse(
+  const Loader = path.endsWith(".hdr") ? RGBELoader : EXRLoader;
+  return new Loader().setDataType(THREE.FloatType).parse(
     buf.buffer.slice(buf.byteOffset, buf.byteOffset + buf.byteLength));
 }
 
@@ -45,7 +47,8 @@ const equirectUv = new Function("dir", "atan", "asin", "clamp", "RECIPROCAL_PI2"
 
 function sampleLinear(tex, u, v) {  // WebGL LinearFilter, ClampToEdgeWrapping (DataTexture default)
   const W = tex.width, H = tex.height, ch = tex.data.length / (W * H);
-  const x = u * W - 0.5, y = v * H - 0.5;  // row 0 of the data is v = 0 (flipY false)
+  // WebGL puts row 0 of the data at v = 0, or at v = 1 when the texture says flipY (RGBELoader)
+  const x = u * W - 0.5, y = (tex.flipY ? 1 - v : v) * H - 0.5;
   const x0 = Math.floor(x), y0 = Math.floor(y), fx = x - x0, fy = y - y0;
   const at = (xx, yy) => {
     const cx = Math.min(Math.max(xx, 0), W - 1), cy = Math.min(Math.max(yy, 0), H - 1);
