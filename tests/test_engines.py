@@ -95,6 +95,11 @@ def test_threejs_cube_faces_line_up_with_cubetextureloader(node, files):
     sh = shbake.bake([str(f) for f in files["faces"]], layout="faces")
     out = node("three_view.mjs", "cube", *files["faces"], _write(files, sh, "threejs"), files["normals"])
     assert _err(out["e_probe"], out["e_view"]) < 1e-4
+    # the shader (shGetIrradianceAt, from three's shipped GLSL) agrees with getIrradianceAt
+    assert _err(out["e_probe_shader"], out["e_probe"]) < 1e-12
+    # and with shbake's own E(n): three.js applies the same kernel, to its 6 printed digits
+    n = np.array(json.loads(files["normals"].read_text()))
+    assert _err(out["e_probe_shader"], sh.irradiance_at(n @ export.placement(sh, "threejs")[0])) < 3e-5
     # the file ObjectLoader parsed holds exactly the exported coefficients
     data = json.loads((files["dir"] / "threejs.json").read_text())
     assert np.allclose(out["probe"], data["object"]["sh"], rtol=0, atol=0)

@@ -4,7 +4,8 @@
 //   node three_view.mjs cube PX.exr NX.exr PY.exr NY.exr PZ.exr NZ.exr EXPORT.json NORMALS.json
 //
 // prints JSON: {view: 27 SH coefficients of the file as three.js shows it, probe: the export as
-// ObjectLoader loads it, e_view / e_probe: getIrradianceAt of both at the normals}.
+// ObjectLoader loads it, e_view / e_probe: getIrradianceAt of both at the normals,
+// e_probe_shader: the shader's shGetIrradianceAt of the loaded probe, from its shipped text}.
 //
 // * equirect: the pixels come from three's EXRLoader (RGBELoader for .hdr); a direction d shows the texel at
 //   equirectUv(d), the function of three's own shader chunk (translated from the shipped GLSL
@@ -44,6 +45,20 @@ const atan = Math.atan2, asin = Math.asin, clamp = (v, a, b) => Math.min(Math.ma
 const body = want.slice(1, 3).map((l) => l.replace("float ", "const ")).join("\n");
 const equirectUv = new Function("dir", "atan", "asin", "clamp", "RECIPROCAL_PI2", "RECIPROCAL_PI",
   `${body}\nreturn [u, v];`);
+
+// three's shader irradiance, shGetIrradianceAt of lights_pars_begin, from its shipped text: each
+// "result += shCoefficients[ k ] * EXPR;" term becomes a JS function of (x, y, z).
+const lp = THREE.ShaderChunk.lights_pars_begin;
+const fn = lp.slice(lp.indexOf("vec3 shGetIrradianceAt( in vec3 normal, in vec3 shCoefficients[ 9 ] ) {"),
+  lp.indexOf("vec3 getLightProbeIrradiance("));
+const terms = [...fn.matchAll(/shCoefficients\[ (\d) \] \* ([^;]+);/g)].map((m) => [Number(m[1]), m[2]]);
+if (terms.length !== 9 || terms.map((t) => t[0]).join() !== "0,1,2,3,4,5,6,7,8")
+  throw new Error("three.js's shGetIrradianceAt changed shape");
+const shaderTerms = terms.map(([, e]) => new Function("x", "y", "z", `return ${e};`));
+function shaderIrradiance(sh, n) {  // uniforms: lightProbe[k] = sh.coefficients[k] * color * intensity
+  const [x, y, z] = n, c = sh.coefficients;
+  return [0, 1, 2].map((ch) => shaderTerms.reduce((acc, f, k) => acc + c[k].getComponent(ch) * f(x, y, z), 0));
+}
 
 function sampleLinear(tex, u, v) {  // WebGL LinearFilter, ClampToEdgeWrapping (DataTexture default)
   const W = tex.width, H = tex.height, ch = tex.data.length / (W * H);
@@ -113,4 +128,5 @@ if (!probe.isLightProbe) throw new Error("ObjectLoader did not return a LightPro
 const normals = JSON.parse(fs.readFileSync(normalsPath, "utf8"));
 const irr = (sh) => normals.map((n) => sh.getIrradianceAt(new THREE.Vector3(...n), new THREE.Vector3()).toArray());
 console.log(JSON.stringify({ view: view.toArray(), probe: probe.sh.toArray(), intensity: probe.intensity,
-  e_view: irr(view), e_probe: irr(probe.sh), three: THREE.REVISION }));
+  e_view: irr(view), e_probe: irr(probe.sh), three: THREE.REVISION,
+  e_probe_shader: normals.map((n) => shaderIrradiance(probe.sh, n).map((v) => v * probe.intensity)) }));
