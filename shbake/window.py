@@ -6,7 +6,8 @@ higher bands.
 
 * The minimum is found robustly: E at 16384 Fibonacci-sphere points, then a local refinement from
   the 8 lowest.  Each seed is refined by shrinking caps: 64 points on a cap of radius r around
-  the best point, keep the best, halve r, 30 times (r from 2° to ~1e-9 rad).
+  the best point, keep the best, halve r, 30 times (r from 2° to ~1e-9 rad).  All seeds of all
+  channels refine in one Dr.Jit kernel (:func:`_refine`, a symbolic loop per seed).
 * The negative fraction is the share of those evenly spread points (each stands for 4π/16384
   sr) where E < 0.
 * Truncation: with coefficients to l_high = max(8, 2·l_max + 4) > l_max from the same projection
@@ -36,13 +37,13 @@ References
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
 
 import numpy as np
 
-import dataclasses
-
-from .basis import sh_eval_np
+from . import backend
 from .color import luminance_coeffs
 from .errors import UsageError
 from .irradiance import a_hat_per_index
@@ -195,6 +196,13 @@ def diagnose(high: np.ndarray, l_max: int, weights: np.ndarray | None = None) ->
 N_DENSE = 16384
 
 
+@functools.lru_cache(maxsize=1)
+def _dense() -> np.ndarray:
+    d = fibonacci_sphere(N_DENSE)
+    d.setflags(write=False)
+    return d
+
+
 def fibonacci_sphere(n: int) -> np.ndarray:
     k = np.arange(n) + 0.5
     z = 1 - 2 * k / n
@@ -203,43 +211,98 @@ def fibonacci_sphere(n: int) -> np.ndarray:
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], -1)
 
 
-def _cap(center: np.ndarray, radius: float, n: int = 64) -> np.ndarray:
-    """n points on a cap of angular radius ``radius`` around each centre (M, 3) → (M, n, 3)."""
-    k = np.arange(n) + 0.5
-    ang = radius * np.sqrt(k / n)
-    phi = math.pi * (3 - math.sqrt(5)) * k
-    t = np.where(np.abs(center[:, 2:3]) < 0.9, [[0, 0, 1.0]], [[1.0, 0, 0]])
-    u = np.cross(center, t)
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
-    v = np.cross(center, u)
-    d = (np.cos(ang)[None, :, None] * center[:, None, :]
-         + np.sin(ang)[None, :, None] * (np.cos(phi)[None, :, None] * u[:, None, :]
-                                         + np.sin(phi)[None, :, None] * v[:, None, :]))
-    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+#: Candidates per refinement step, and the first cap's angular radius.
+CAP_POINTS = 64
+CAP_RADIUS = math.radians(2.0)
+
+
+@backend.serialized
+def _refine(e_coeffs: np.ndarray, seeds: np.ndarray, steps: int) -> tuple:
+    """Shrinking-cap refinement of every seed of every channel, in one Dr.Jit kernel.
+
+    One thread per (channel, seed); a symbolic loop runs ``steps`` × CAP_POINTS iterations: each
+    step evaluates E at CAP_POINTS points of a cap (Fibonacci spiral, radius r) around the
+    current centre, moves the centre to the lowest point (the centre itself wins ties), and
+    halves r.  ``seeds``: (C, S, 3) unit vectors.  Returns (values (C, S), directions (C, S, 3)).
+    """
+    t = backend.arrays()
+    import drjit as dr
+
+    from .basis import sh_eval
+
+    c_count, s_count, _ = seeds.shape
+    n, l_max = len(e_coeffs), math.isqrt(len(e_coeffs)) - 1
+    F = t.Float64
+    table = F(np.ascontiguousarray(np.asarray(e_coeffs, np.float64).T).ravel())  # [channel][k]
+    tid = dr.arange(t.UInt32, c_count * s_count)
+    base = (tid // s_count) * n
+
+    def energy(x, y, z):
+        ys = sh_eval(x, y, z, l_max)
+        acc = F(0.0)
+        for k, yk in enumerate(ys):
+            acc = dr.fma(yk, dr.gather(F, table, base + k), acc)
+        return acc
+
+    flat = np.ascontiguousarray(seeds.reshape(-1, 3), np.float64)
+    bx, by, bz = (F(flat[:, a]) for a in range(3))
+    bv = energy(bx, by, bz)
+    golden = math.pi * (3.0 - math.sqrt(5.0))
+    i = t.UInt32(0)
+    state = (i, bx, by, bz, bv, bx, by, bz, bv, F(CAP_RADIUS))
+
+    def cond(i, *rest):
+        return i < steps * CAP_POINTS
+
+    def body(i, bx, by, bz, bv, cx, cy, cz, cv, r):
+        c = i % CAP_POINTS
+        first = c == 0
+        cx, cy, cz, cv = (dr.select(first, b, v) for b, v in ((bx, cx), (by, cy), (bz, cz), (bv, cv)))
+        # the tangent frame of the centre, as _cap built it: t = z unless the centre is near z
+        near = dr.abs(bz) >= 0.9
+        tx, tz = dr.select(near, 1.0, 0.0), dr.select(near, 0.0, 1.0)
+        ux, uy, uz = by * tz, bz * tx - bx * tz, -by * tx  # centre × t
+        un = dr.rsqrt(ux * ux + uy * uy + uz * uz)
+        ux, uy, uz = ux * un, uy * un, uz * un
+        vx, vy, vz = by * uz - bz * uy, bz * ux - bx * uz, bx * uy - by * ux  # centre × u
+        k = F(c) + 0.5
+        ang = r * dr.sqrt(k / CAP_POINTS)
+        sa, ca = dr.sincos(ang)
+        sp, cp = dr.sincos(golden * k)
+        dx = ca * bx + sa * (cp * ux + sp * vx)
+        dy = ca * by + sa * (cp * uy + sp * vy)
+        dz = ca * bz + sa * (cp * uz + sp * vz)
+        dn = dr.rsqrt(dx * dx + dy * dy + dz * dz)
+        dx, dy, dz = dx * dn, dy * dn, dz * dn
+        val = energy(dx, dy, dz)
+        better = val < cv
+        cx, cy, cz, cv = (dr.select(better, d, o) for d, o in ((dx, cx), (dy, cy), (dz, cz), (val, cv)))
+        last = c == CAP_POINTS - 1  # the step ends: move the centre, halve the radius
+        bx, by, bz, bv = (dr.select(last, d, o) for d, o in ((cx, bx), (cy, by), (cz, bz), (cv, bv)))
+        r = dr.select(last, r * 0.5, r)
+        return i + 1, bx, by, bz, bv, cx, cy, cz, cv, r
+
+    out = dr.while_loop(state, cond, body)
+    _, bx, by, bz, bv = out[:5]
+    dr.eval(bx, by, bz, bv)
+    dirs = np.stack([np.asarray(v, np.float64) for v in (bx, by, bz)], -1)
+    return np.asarray(bv, np.float64).reshape(c_count, s_count), dirs.reshape(c_count, s_count, 3)
 
 
 def minimum(e_coeffs: np.ndarray, seeds: int = 8, steps: int = 30):
-    """(min E, direction, negative fraction) per channel of irradiance coefficients (N, C)."""
-    l_max = math.isqrt(len(e_coeffs)) - 1
-    dense = fibonacci_sphere(N_DENSE)
+    """(min E, direction, negative fraction) per channel of irradiance coefficients (N, C).
+
+    E at :data:`N_DENSE` evenly spread normals, then the ``seeds`` lowest of each channel
+    refined together in one Dr.Jit kernel (:func:`_refine`)."""
+    dense = _dense()
     e = eval_sh(e_coeffs, dense)  # (Q, C)
-    mins, dirs = [], []
-    for c in range(e.shape[1]):
-        order = np.argsort(e[:, c])[:seeds]
-        best = dense[order]
-        val = e[order, c]
-        r = math.radians(2.0)
-        for _ in range(steps):
-            cand = np.concatenate([best[:, None, :], _cap(best, r)], axis=1)  # keep the centre
-            vals = (sh_eval_np(cand.reshape(-1, 3), l_max) @ e_coeffs[:, c]).reshape(cand.shape[:2])
-            pick = vals.argmin(axis=1)
-            best = cand[np.arange(len(best)), pick]
-            val = vals[np.arange(len(best)), pick]
-            r *= 0.5
-        k = int(val.argmin())
-        mins.append(float(val[k]))
-        dirs.append([float(v) for v in best[k]])
-    return mins, dirs, [float(np.mean(e[:, c] < 0)) for c in range(e.shape[1])]
+    low = np.argpartition(e, seeds - 1, axis=0)[:seeds]  # the seeds lowest, in any order
+    order = np.take_along_axis(low, np.argsort(np.take_along_axis(e, low, 0), 0, kind="stable"), 0).T
+    vals, dirs = _refine(np.asarray(e_coeffs, np.float64), dense[order], steps)
+    best = vals.argmin(axis=1)
+    mins = [float(vals[c, best[c]]) for c in range(e.shape[1])]
+    where = [[float(v) for v in dirs[c, best[c]]] for c in range(e.shape[1])]
+    return mins, where, [float(np.mean(e[:, c] < 0)) for c in range(e.shape[1])]
 
 
 def window_weights(spec: str, l_max: int) -> np.ndarray:
