@@ -332,10 +332,10 @@ TARGETS = {t.name: t for t in (
            "9×3 = E_lm in shbake's (and Babylon's) basis, and `specularImages`: a GGX-prefiltered "
            "cube mip chain (RGBD PNGs, `--specular-size`, mips down to 16²) from the same map",
            _gltf, _gltf_eval,
-           placements={"latlong": Placement(_MX, "Babylon's glTF loader (the extension's "
-                                            "reference implementation), as EXRCubeTexture",
+           placements={"latlong": Placement(_MX, "Babylon.js's glTF loader (the extension's "
+                                            "reference implementation) as EXRCubeTexture",
                                             "tests/test_gltf.py"),
-                       "cube": Placement(np.eye(3), "Babylon's glTF loader, as CubeTexture",
+                       "cube": Placement(np.eye(3), "Babylon.js's glTF loader as CubeTexture",
                                          "tests/test_gltf.py")},
            needs_map=True),
     Target("threejs", "y-up", ".json", "`LightProbe` as `Object3D.toJSON` writes it, for "
@@ -343,11 +343,11 @@ TARGETS = {t.name: t for t in (
            "Condon–Shortley phase, so odd m are negated); three.js applies Â itself",
            _threejs, _threejs_eval,
            placements={
-               "latlong": Placement(_RY90, "EXRLoader / RGBELoader with "
-                                    "EquirectangularReflectionMapping",
+               "latlong": Placement(_RY90, "three.js (EXRLoader / RGBELoader, "
+                                    "EquirectangularReflectionMapping)",
                                     "tests/engines/three_view.mjs: EXRLoader's pixels at the "
                                     "shader's equirectUv"),
-               "cube": Placement(_MX, "CubeTextureLoader (px nx py ny pz nz)",
+               "cube": Placement(_MX, "three.js (CubeTextureLoader: px nx py ny pz nz)",
                                  "tests/engines/three_view.mjs: LightProbeGenerator."
                                  "fromCubeTexture")}),
     Target("babylon", "y-up-left", ".json", "`SphericalPolynomial` x, y, z, xx, yy, zz, xy, yz, "
@@ -355,26 +355,26 @@ TARGETS = {t.name: t for t in (
            "computes for the same file (band 1 is 2/3 and band 2 1/4 of E/π: Babylon applies "
            "the cosine kernel twice)", _babylon, _babylon_eval,
            placements={
-               "latlong": Placement(_MX, "EXRCubeTexture / HDRCubeTexture",
+               "latlong": Placement(_MX, "Babylon.js (EXRCubeTexture / HDRCubeTexture)",
                                     "tests/engines/babylon_view.mjs: EXRCubeTexture's data path"),
-               "cube": Placement(np.eye(3), "CubeTexture (px py pz nx ny nz)",
+               "cube": Placement(np.eye(3), "Babylon.js (CubeTexture)",
                                  "tests/engines/babylon_view.mjs: its cube-map SH tool")},
            band_factors=lambda l: a_hat(l) / math.pi),
     Target("filament", "y-up", ".txt", "`sh.txt` as `cmgen --sh-shader` writes it: 9 lines "
            "`(r, g, b); // L00, irradiance, pre-scaled base`, E_k·A_k/π", _filament, _filament_eval,
            placements={  # read, not run: cmgen is a native tool
-               "latlong": Placement(np.eye(3), "cmgen's cubemap of the file (it mirrors by "
+               "latlong": Placement(np.eye(3), "Filament (cmgen's cubemap, mirrored by cmgen's "
                                     "default)", "read: cmgen.cpp and ibl/CubemapUtils.cpp "
                                     "(equirectangularToCubemap, then mirrorCubemap)"),
-               "cube": Placement(_MX, "cmgen's cubemap of the faces (mirrored by default)",
+               "cube": Placement(_MX, "Filament (cmgen's cubemap, mirrored by cmgen's default)",
                                  "read: cmgen.cpp (mirrorCubemap: N -> (-N.x, N.y, N.z))")}),
     Target("unity", "y-up-left", ".json", "`SphericalHarmonicsL2` `sh[channel, k]` as `ShadeSH9` "
            "sums them (E/π), plus `unity_SHAr…unity_SHC`", _unity, _unity_eval,
            placements={  # read, not run: Unity's built-in shaders (MIT) and its cube faces
                "latlong": Placement(np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]),
-                                    "Skybox/Panoramic", "read: Skybox-Panoramic.shader "
+                                    "Unity (Skybox/Panoramic)", "read: Skybox-Panoramic.shader "
                                     "(ToRadialCoords: u = 0.5 - atan2(z, x)/2pi, v = 1 - acos(y)/pi)"),
-               "cube": Placement(np.eye(3), "Cubemap import (+X ... -Z faces)",
+               "cube": Placement(np.eye(3), "Unity (cubemap import)",
                                  "read: the D3D/OpenGL face table, numerically in Unity's "
                                  "left-handed axes, as Babylon (measured)")}),
     Target("glsl", "y-up", ".glsl", "`vec3 shbake_irradiance(vec3 n)` returning E(n) with the "
@@ -445,12 +445,13 @@ def placement(sh: SH, to: str, frame: str | None = None, mirror: str | None = No
     """
     t = target(to)
     model = source_model(sh)
+    shown = {"latlong": "lat-long", "cube": "cube-map", "angular": "angular"}.get(model, model)
     if frame is None and model in t.placements:
         p = t.placements[model]
-        m, what = p.matrix, f"{to}'s view of a {model} file ({p.loader})"
+        m, what = p.matrix, f"lined up with {p.loader} showing the {shown} source file"
     else:
         why = "" if frame is not None else (
-            " (no source file)" if model is None else f" (no {to} loader shows a {model} file)")
+            " (no source file)" if model is None else f" (no {to} loader shows a {shown} file)")
         frame = frame or t.frame
         m = frame_matrix(frame)
         what = f"world axes, frame {frame}{why}"

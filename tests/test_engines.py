@@ -135,7 +135,7 @@ def test_export_notes_say_the_frame(tmp_path):
     js = tmp_path / "env.json"
     shbake.write_json(shbake.bake(src), js)
     r = run_cli("export", js, "--to", "threejs", "-o", tmp_path / "p.json")
-    assert r.returncode == 0 and "threejs's view of a latlong file (EXRLoader" in r.stderr
+    assert r.returncode == 0 and "lined up with three.js (EXRLoader" in r.stderr
     r = run_cli("export", js, "--to", "threejs", "--frame", "y-up", "--mirror", "x", "-o",
                 tmp_path / "q.json")
     assert r.returncode == 0 and "world axes, frame y-up, mirrored in x" in r.stderr
@@ -187,3 +187,18 @@ def test_radiance_hdr_files_line_up_in_three_and_babylon(node, files):
         babylon.append(_err(b["e_ours_poly"], b["e_view_poly"]))
     assert three[0] < 1e-2 and three[1] < three[0], three
     assert babylon[0] < 5e-2 and babylon[1] < babylon[0], babylon
+
+
+def test_babylon_clamps_bright_suns_and_bake_clamp_reproduces_it(node, files):
+    """Babylon's SH tool clamps every channel at CubeMapToSphericalPolynomialTools.MAX_HDRI_VALUE
+    (4096) before projecting, so for a map with a brighter sun Babylon's own diffuse lighting is
+    not the file's (measured: 110% off on a real sunrise HDRI, peak 33664).  shbake's export stays
+    physically right; ``bake --clamp 4096`` reproduces Babylon's view."""
+    path = files["dir"] / "hot.exr"
+    shbake.write_exr(path, sun_map(64, sigma=0.08, power=40000.0), compression="NO")
+    errs = {}
+    for clamp in (None, 4096.0):
+        sh = shbake.bake(str(path), clamp=clamp)
+        out = node("babylon_view.mjs", "equirect", path, _write(files, sh, "babylon"), files["normals"], 128)
+        errs[clamp] = _err(out["e_ours_poly"], out["e_view_poly"])
+    assert errs[None] > 0.2 and errs[4096.0] < 5e-2, errs
