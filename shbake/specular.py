@@ -12,10 +12,12 @@ estimated by importance sampling: half vectors h from D(h)(r·h) with Hammersley
 whole mip (every texel × every sample) is one Dr.Jit kernel, the radiance L is Mitsuba's own
 ``envmap`` emitter evaluated there, and the per-texel sums are block sums (deterministic).
 
+Mip 0 is the map itself at the face size: each texel the mean of k×k stratified sub-samples
+of the same ``envmap.eval`` (k from the pixel counts, as ``shbake convert`` chooses it).
+
 Roughness per mip follows the extension's reference implementation, Babylon.js: its loader
 samples mip ``lod = log2(N α) · (mips − 1)/log2(N)``, so mip i holds GGX α_i = N^(i/K − 1), K =
-mips − 1, the last mip α = 1 (roughness 1).  Mip 0 is the map itself at the face size
-(α = 0), resampled with k×k supersampling like ``shbake convert``.  The extension asks the
+mips − 1, the last mip α = 1 (roughness 1); mip 0 is α = 0.  The extension asks the
 lowest mip to be about 16×16, so an N-sized cube has log2(N/16) + 1 mips.
 
 ``tests/test_gltf.py`` checks mips against a brute-force quadrature of P at a few directions and
@@ -44,6 +46,9 @@ from .errors import UsageError
 LOWEST_MIP = 16
 #: Largest specular cube face.
 MAX_SIZE = 2048
+#: Samples per kernel launch of a prefiltered mip (bounds memory), and per mip (bounds time).
+LANES_PER_LAUNCH = 1 << 22
+SAMPLES_PER_MIP = 1 << 23
 
 
 def check_size(size: int) -> int:
@@ -103,7 +108,7 @@ def _ggx_mip(emitter, dirs_world: np.ndarray, to_source: np.ndarray, alpha: floa
     w = dr.maximum(dr.dot(r, l), 0.0)
     q = np.asarray(to_source, np.float64)
     ls = mi.Vector3f(*(q[a, 0] * l.x + q[a, 1] * l.y + q[a, 2] * l.z for a in range(3)))
-    si = dr.zeros(mi.SurfaceInteraction3f, m * samples)
+    si = mi.SurfaceInteraction3f()  # scalar fields broadcast; only wi varies
     si.wi = -ls  # eval() looks along -wi
     rad = emitter.eval(si)
     sums = [dr.block_sum(rad[c_] * w, samples, mode="evaluated") for c_ in range(3)]
@@ -112,6 +117,35 @@ def _ggx_mip(emitter, dirs_world: np.ndarray, to_source: np.ndarray, alpha: floa
     num = np.stack([np.asarray(v, np.float64) for v in sums], -1)
     den = np.asarray(wsum, np.float64)[:, None]
     return num / np.maximum(den, 1e-30)
+
+
+@backend.serialized
+def _box_mip(emitter, n: int, k: int, to_source: np.ndarray) -> np.ndarray:
+    """Mip 0: every texel the mean of k×k stratified sub-samples of the radiance, (6n², 3);
+    face directions by the OpenGL face table (``conventions.cube_face_matrix``)."""
+    mi = backend.mitsuba()
+    import drjit as dr
+
+    from . import conventions as cv
+
+    per = k * k
+    mats = np.stack([to_source @ cv.cube_face_matrix(f) for f in range(6)]).reshape(6, 9)
+    table = mi.Float(np.ascontiguousarray(mats.T, np.float32).ravel())  # [entry][face]
+    idx = dr.arange(mi.UInt32, 6 * n * n * per)
+    sub, texel = idx % per, idx // per
+    face, rc = texel // (n * n), texel % (n * n)
+    row, col = rc // n, rc % n
+    sc = -1.0 + (mi.Float(col) + (mi.Float(sub % k) + 0.5) / k) * (2.0 / n)
+    tc = -1.0 + (mi.Float(row) + (mi.Float(sub // k) + 0.5) / k) * (2.0 / n)
+    m = [dr.gather(mi.Float, table, face + 6 * e) for e in range(9)]
+    d = mi.Vector3f(m[0] * sc + m[1] * tc + m[2], m[3] * sc + m[4] * tc + m[5],
+                    m[6] * sc + m[7] * tc + m[8])
+    si = mi.SurfaceInteraction3f()
+    si.wi = -dr.normalize(d)  # eval() looks along -wi
+    rad = emitter.eval(si)
+    sums = [dr.block_sum(rad[c], per, mode="evaluated") for c in range(3)]
+    dr.eval(*sums)
+    return np.stack([np.asarray(v, np.float64) for v in sums], -1) / per
 
 
 def _emitter(latlong_image: np.ndarray):
@@ -151,26 +185,26 @@ def prefilter(env, size: int, matrix: np.ndarray, to_file: np.ndarray | None = N
     UsageError
         A bad size.
     """
-    from .layouts import get
     from .layouts.core import resample
 
     size = check_size(size)
     to_file = np.eye(3) if to_file is None else np.asarray(to_file, np.float64)
     q = to_file @ np.asarray(matrix, np.float64).T  # stored frame -> world -> file
-    lay = get("faces")
     px = env.image[..., 0].size
-    k = 1 if px <= 6 * size * size else int(min(16, math.ceil(2 * math.sqrt(px / (6 * size * size)))))
-    d, _ = lay.target(size, k, slice(None))  # (6N, N, k², 3) sub-sample directions
-    mip0 = env.radiance(d @ q.T).mean(axis=2).reshape(6, size, size, 3)
-    out = [mip0.astype(np.float32)]
     image = env.image if env.layout == "latlong" else resample(env, "latlong",
                                                                max(64, int(math.sqrt(px / 2))))
     em = _emitter(image)
+    # mip 0: k×k supersampled when the map has more pixels than the face (as convert does)
+    k = 1 if px <= 6 * size * size else int(min(16, math.ceil(2 * math.sqrt(px / (6 * size * size)))))
+    out = [_box_mip(em, size, k, q).reshape(6, size, size, 3).astype(np.float32)]
     for i, alpha in enumerate(mip_alphas(size)[1:], start=1):
         n = size >> i
         dirs = face_directions(n).reshape(-1, 3)
-        per = max(64, min(samples, (1 << 25) // len(dirs)))
-        out.append(_ggx_mip(em, dirs, q, alpha, per).reshape(6, n, n, 3).astype(np.float32))
+        per = max(64, min(samples, SAMPLES_PER_MIP // len(dirs)))
+        step = max(1, LANES_PER_LAUNCH // per)  # texels per launch: bounded memory
+        mip = np.concatenate([_ggx_mip(em, dirs[t:t + step], q, alpha, per)
+                              for t in range(0, len(dirs), step)])
+        out.append(mip.reshape(6, n, n, 3).astype(np.float32))
     return out
 
 
