@@ -255,3 +255,36 @@ def test_convert_to_strip_writes_the_attribute_and_reads_back(tmp_path):
     back = tmp_path / "back.exr"
     assert run_cli("convert", out, "--to", "latlong", "-o", back, "--size", "32").returncode == 0
     assert OpenEXR.File(str(back), header_only=True).header()["envmap"] == OpenEXR.ENVMAP_LATLONG
+
+
+def test_fuzzed_rgbe_files_decode_or_fail_cleanly(mi, tmp_path, hdr_img):
+    """200 corruptions of a run-length RGBE file (bytes flipped in the header and the pixel
+    data, truncations): each either decodes or raises a one-line InputError naming the file,
+    never another exception (the decoder is pure Python: nothing can crash the process)."""
+    import warnings
+
+    src = tmp_path / "src.hdr"
+    mi.Bitmap(hdr_img).write(str(src))
+    good = src.read_bytes()
+    rng = np.random.default_rng(20261216)
+    outcomes = {"ok": 0, "refused": 0}
+    for k in range(200):
+        data = bytearray(good)
+        if k % 4 == 0:
+            data = data[: int(rng.integers(1, len(data)))]
+        else:
+            for _ in range(int(rng.integers(1, 8))):
+                at = int(rng.integers(0, 60)) if k % 4 == 1 else int(rng.integers(0, len(data)))
+                data[at] = int(rng.integers(0, 256))
+        p = tmp_path / f"f{k}.hdr"
+        p.write_bytes(bytes(data))
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                img = shbake.read_image(str(p))
+            assert img.pixels.dtype == np.float32 and np.isfinite(img.pixels).all()
+            outcomes["ok"] += 1
+        except shbake.InputError as e:
+            assert str(p) in str(e) and "\n" not in str(e), e
+            outcomes["refused"] += 1
+    assert outcomes["ok"] > 0 and outcomes["refused"] > 0, outcomes
