@@ -175,8 +175,6 @@ def write_report(report: Report, folder) -> list:
     OutputError
         The folder or a file cannot be written.
     """
-    import json
-
     from .atomic import make_folder, write_text
     from .exr import write_exr
     from .sheet import render_sheet, write_png
@@ -189,7 +187,7 @@ def write_report(report: Report, folder) -> list:
     write_exr(paths["error.exr"], report.error)
     write_png(paths["sheet.png"], render_sheet(report.groundtruth, report.sh, report.mask,
                                                report.metrics["noise_rel_rmse"]))
-    from .formats import jsonable
+    from .formats import strict_dumps
 
-    write_text(paths["metrics.json"], json.dumps(jsonable(report.metrics), indent=1) + "\n")
+    write_text(paths["metrics.json"], strict_dumps(report.metrics, indent=1) + "\n")
     return list(paths.values())

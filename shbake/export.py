@@ -49,6 +49,7 @@ import numpy as np
 
 from .frames import FRAMES, frame_matrix, transform
 from .irradiance import a_hat, irradiance_coeffs
+from .formats import strict_dumps
 from .result import SH
 
 NAMES = ["L00", "L1-1", "L10", "L11", "L2-2", "L2-1", "L20", "L21", "L22"]
@@ -130,7 +131,7 @@ def _gltf(rad, note, ctx):
            "scenes": [{"name": "shbake", "extensions": {"EXT_lights_image_based": {"light": 0}}}],
            "extensions": {"EXT_lights_image_based": {"lights": [light]}},
            "images": images}
-    return json.dumps(doc, indent=1) + "\n"
+    return strict_dumps(doc, indent=1) + "\n"
 
 
 def _gltf_eval(text, n):
@@ -158,7 +159,7 @@ def _threejs(rad, note, ctx=None):
            "userData": {"shbake": dict(note, normalization=(
                "sh: SphericalHarmonics3 radiance coefficients (three.js basis, without the "
                "Condon-Shortley phase); three.js applies the cosine kernel in getIrradianceAt"))}}
-    return json.dumps({"metadata": {"version": 4.7, "type": "Object", "generator": "shbake"},
+    return strict_dumps({"metadata": {"version": 4.7, "type": "Object", "generator": "shbake"},
                        "object": obj}, indent=1) + "\n"
 
 
@@ -204,7 +205,7 @@ def babylon_polynomial(rad) -> dict:
 
 def _babylon(rad, note, ctx=None):
     poly = babylon_polynomial(rad)
-    return json.dumps({**{k: _vec(v) for k, v in poly.items()},
+    return strict_dumps({**{k: _vec(v) for k, v in poly.items()},
                        "fromArray": [_vec(poly[k]) for k in _BABYLON_ORDER],
                        "shbake": dict(note, normalization=(
                            "SphericalPolynomial in Babylon's own convention, the numbers Babylon "
@@ -245,7 +246,7 @@ def _unity(rad, note, ctx=None):
         vectors[f"unity_SHA{ch}"] = [u[c, 3], u[c, 1], u[c, 2], u[c, 0] - u[c, 6]]
         vectors[f"unity_SHB{ch}"] = [u[c, 4], u[c, 5], 3 * u[c, 6], u[c, 7]]
     vectors["unity_SHC"] = [u[0, 8], u[1, 8], u[2, 8], 1.0]
-    return json.dumps({"sh": [_vec(r) for r in u],
+    return strict_dumps({"sh": [_vec(r) for r in u],
                        "shaderVectors": {k: _vec(v) for k, v in vectors.items()},
                        "shbake": dict(note, normalization=(
                            "SphericalHarmonicsL2 sh[channel, k] as ShadeSH9 sums them: "

@@ -22,6 +22,7 @@ Numbers are written with Python's shortest round-trip repr, so equal inputs give
 from __future__ import annotations
 
 import json
+import math
 import os
 
 import numpy as np
@@ -58,17 +59,27 @@ def to_dict(sh: SH) -> dict:
 
 
 def jsonable(obj):
+    """JSON-ready data: numpy scalars as Python numbers, and non-finite floats as null (strict
+    JSON has no NaN or Infinity; the writer of a figure says why it is null)."""
     if isinstance(obj, dict):
         return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [jsonable(v) for v in obj]
     if isinstance(obj, np.generic):
-        return obj.item()
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
     return obj
 
 
+def strict_dumps(obj, **kw) -> str:
+    """``json.dumps`` of :func:`jsonable` data that refuses NaN/Infinity: every JSON file shbake
+    writes is strict JSON."""
+    return json.dumps(jsonable(obj), allow_nan=False, **kw)
+
+
 def dumps(sh: SH) -> str:
-    return json.dumps(to_dict(sh), indent=1) + "\n"
+    return strict_dumps(to_dict(sh), indent=1) + "\n"
 
 
 def write_json(sh: SH, path) -> None:
@@ -246,7 +257,8 @@ def info_text(sh: SH, where: str) -> str:
              "  sphere fraction with E < 0 (R, G, B): " + ", ".join(f"{100 * v:.2f}%" for v in d["negative_fraction"]),
              "  truncation error of E (RMS over the sphere / mean E): " + (
                  f"{100 * d['truncation_rel_rmse']:.3g}% (bands {sh.l_max + 1}..{d.get('l_high')})"
-                 if d.get("truncation_rel_rmse") is not None else "unknown (no higher bands recorded)"),
+                 if d.get("truncation_rel_rmse") is not None else
+                 d.get("truncation_rel_rmse_reason", "unknown (no higher bands recorded)")),
              f"  window: {w.get('type', 'none')}" + (
                  f" ({w['spec']}, weights {', '.join(f'{x:.4g}' for x in w['weights'])}; costs "
                  f"{100 * w['cost_rel_rmse']:.3g}% RMS of E)" if "weights" in w else "")]
@@ -261,7 +273,7 @@ COMPARE_KEYS = ("rel_rmse", "noise_rel_rmse", "excess_rel_rmse", "predicted_trun
 
 def compare_summary(metrics: dict) -> str:
     """The metrics ``shbake compare`` prints on stdout (JSON)."""
-    return json.dumps({k: metrics[k] for k in COMPARE_KEYS}, indent=1) + "\n"
+    return strict_dumps({k: metrics[k] for k in COMPARE_KEYS}, indent=1) + "\n"
 
 
 def compare_written(folder: str) -> str:

@@ -158,8 +158,10 @@ def apply(spec: Spec, coeffs: np.ndarray, high: np.ndarray) -> dict:
         chosen = Spec(WINDOWS["sloan"], lam)
         info["lambda"] = lam
     weights = chosen.window.weights(l_max, chosen.param)
-    info.update(spec=chosen.text, weights=[float(w) for w in weights],
-                cost_rel_rmse=window_cost(high, l_max, weights))
+    cost = window_cost(high, l_max, weights)
+    info.update(spec=chosen.text, weights=[float(w) for w in weights], cost_rel_rmse=cost)
+    if cost is None:
+        info["cost_rel_rmse_reason"] = NO_MEAN
     return info
 
 
@@ -188,12 +190,15 @@ def diagnose(high: np.ndarray, l_max: int, weights: np.ndarray | None = None) ->
     rad = high[: (l_max + 1) ** 2] * per_index(w)[:, None]
     mins, dirs, neg = minimum(rad * a_hat_per_index(l_max)[:, None])
     l_high = math.isqrt(len(high)) - 1
+    trunc = window_cost(high, l_max, np.ones(l_max + 1)) if l_high > l_max else None
+    reason = {} if trunc is not None or l_high <= l_max else {"truncation_rel_rmse_reason": NO_MEAN}
     return {"min_irradiance": mins, "min_direction": dirs, "negative_fraction": neg,
-            "truncation_rel_rmse": window_cost(high, l_max, np.ones(l_max + 1))
-            if l_high > l_max else None,
+            "truncation_rel_rmse": trunc, **reason,
             "l_high": l_high, "measure": "luminance (Rec.709) for the RMS figures; per channel "
                                          "for min and negative fraction"}
 N_DENSE = 16384
+#: Why a relative figure is null (a strict-JSON null, never NaN).
+NO_MEAN = "undefined: the map's mean irradiance (luminance) is not positive"
 
 
 @functools.lru_cache(maxsize=1)
@@ -337,7 +342,8 @@ def per_index(weights: np.ndarray) -> np.ndarray:
 
 
 def window_cost(high: np.ndarray, l_max: int, weights: np.ndarray) -> float:
-    """RMS over the sphere of E_windowed(<= l_max) - E(<= l_high), relative to mean E (luminance)."""
+    """RMS over the sphere of E_windowed(<= l_max) - E(<= l_high), relative to mean E (luminance);
+    None where the mean E is not positive (the figure is undefined: :data:`NO_MEAN`)."""
     lum = luminance_coeffs(high)
     n = len(lum)
     l_high = math.isqrt(n) - 1
@@ -346,7 +352,7 @@ def window_cost(high: np.ndarray, l_max: int, weights: np.ndarray) -> float:
     a = a_hat_per_index(l_high)
     mse = float(np.sum((a * (1 - w) * lum) ** 2)) / (4 * math.pi)
     mean_e = a[0] * lum[0] / (2 * math.sqrt(math.pi))
-    return math.sqrt(mse) / mean_e if mean_e > 0 else float("nan")
+    return math.sqrt(mse) / mean_e if mean_e > 0 else None  # relative to nothing: undefined
 
 
 def auto_lambda(radiance: np.ndarray, tol: float = 1e-3) -> float:

@@ -111,3 +111,32 @@ def test_diagnostics_in_json_and_info(tmp_path, sunny):
     assert "truncation error of E" in r.stdout
     r = run_cli("bake", env, "--window", "sloan:-2")
     assert r.returncode == 2 and "lambda" in r.stderr
+
+
+@pytest.mark.parametrize("value", [0.0, -1.0])
+def test_maps_without_positive_mean_write_strict_json(tmp_path, value):
+    """An all-zero or all-negative map has no mean irradiance to be relative to: the truncation
+    figure is null with its reason, and the file is strict JSON (no NaN), through the CLI too."""
+    import warnings
+
+    from tests.conftest import write_exr
+
+    img = np.full((8, 16, 3), value, np.float32)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sh = shbake.bake(img, window="hann")
+    text = shbake.formats.dumps(sh)
+
+    def refuse(name):
+        raise AssertionError(f"non-strict JSON constant {name}")
+
+    data = json.loads(text, parse_constant=refuse)
+    d = data["diagnostics"]
+    assert d["truncation_rel_rmse"] is None and "not positive" in d["truncation_rel_rmse_reason"]
+    assert d["window"]["cost_rel_rmse"] is None and "not positive" in d["window"]["cost_rel_rmse_reason"]
+    src = write_exr(tmp_path / "z.exr", {"RGB": img})
+    r = run_cli("bake", src, "-o", tmp_path / "z.json", "-q")
+    assert r.returncode == 0, r.stderr
+    json.loads((tmp_path / "z.json").read_text(), parse_constant=refuse)
+    r = run_cli("info", tmp_path / "z.json")
+    assert r.returncode == 0 and "undefined: the map's mean irradiance" in r.stdout
