@@ -152,7 +152,7 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
     out_dir : str or os.PathLike
         The output folder (created if its parent exists); ``<stem>.json`` per map.
     jobs : int
-        Local worker processes (1: this process).
+        Local worker processes (1: this process); capped at the number of inputs and of cores.
     scheduler : str or distributed.Client, optional
         Bake on a Dask cluster instead (needs ``shbake[dask]``).
     options : dict, optional
@@ -190,6 +190,7 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
     done = progress or (lambda outcome: None)
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise UsageError(f"bake_many(): jobs must be an integer >= 1, got {jobs!r}")
+    jobs = min(jobs, len(paths), os.cpu_count() or 1)  # no idle workers: capped at inputs and cores
     if scheduler is not None:
         return _on_dask(paths, outs, options, scheduler, done, settings)
     if jobs == 1:

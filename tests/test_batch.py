@@ -176,3 +176,24 @@ def test_variant_auto_and_names():
     assert backend.variant() in backend.VARIANTS  # auto resolved to a concrete variant
     with pytest.raises(ValueError, match=r"variant must be one of auto, llvm_ad_rgb, cuda_ad_rgb, got 'x'"):
         backend.set_variant("x")
+
+
+def test_jobs_are_capped_at_inputs_and_cores(tmp_path, monkeypatch):
+    """--jobs 1000 for 2 maps starts no idle workers: at most min(inputs, cores)."""
+    import concurrent.futures as cf
+
+    from tests.conftest import sun_map, write_exr
+
+    started = []
+    real = cf.ProcessPoolExecutor
+
+    def spy(*args, **kwargs):
+        started.append(kwargs.get("max_workers"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(cf, "ProcessPoolExecutor", spy)
+    paths = [write_exr(tmp_path / f"m{k}.exr", {"RGB": sun_map(8)}) for k in range(3)]
+    out = bake_many(paths, tmp_path / "out", jobs=1000)
+    assert all(o.ok for o in out)
+    cap = min(3, os.cpu_count() or 1)
+    assert started == ([cap] if cap > 1 else [])  # one core: baked in this process
