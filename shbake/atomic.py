@@ -2,28 +2,86 @@
 
 A failure or an interrupt (KeyboardInterrupt, or SIGTERM turned into one by the command line)
 never leaves a partial file under the target name and never destroys an existing file.
+
+* Only regular files are ever replaced: an output that is a symbolic link is written through to
+  the file it names (the link stays a link); a device node, a FIFO or a socket is refused.
+* A replaced file keeps its permission bits; a new file gets the usual mode (0666 & ~umask).
+* The temporary name stays within the file system's name limit, so any name that the file
+  system takes works as an output.
+* :func:`check_distinct` refuses, before any work, an output that is also an input or two
+  outputs on one path.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import stat
 import tempfile
 
 from .errors import OutputError
 
 
+def _kind(mode: int) -> str:
+    return ("a directory" if stat.S_ISDIR(mode) else "a character device" if stat.S_ISCHR(mode)
+            else "a block device" if stat.S_ISBLK(mode) else "a FIFO" if stat.S_ISFIFO(mode)
+            else "a socket" if stat.S_ISSOCK(mode) else "not a regular file")
+
+
+def target(path) -> str:
+    """The file an output really replaces: a symbolic link's target (written through)."""
+    path = os.fspath(path)
+    return os.path.realpath(path) if os.path.islink(path) else path
+
+
 def check_writable(path) -> str:
     """The folder of ``path`` if a file can be written there; else OutputError, in one line."""
-    path = os.fspath(path)
+    shown = os.fspath(path)
+    path = target(shown)
     folder = os.path.dirname(os.path.abspath(path))
-    if os.path.isdir(path):
-        raise OutputError(f"{path}: cannot write (is a directory)")
+    if os.path.exists(path):
+        mode = os.stat(path).st_mode
+        if not stat.S_ISREG(mode):
+            raise OutputError(f"{shown}: cannot write (is {_kind(mode)}; shbake replaces only "
+                              f"regular files)")
     if not os.path.isdir(folder):
-        raise OutputError(f"{path}: cannot write (folder {folder} does not exist)")
+        raise OutputError(f"{shown}: cannot write (folder {folder} does not exist)")
     if not os.access(folder, os.W_OK | os.X_OK):
-        raise OutputError(f"{path}: cannot write (no write permission in {folder})")
+        raise OutputError(f"{shown}: cannot write (no write permission in {folder})")
     return folder
+
+
+def check_distinct(outputs, inputs=()) -> None:
+    """Refuse, before any work, an output that is also an input or two outputs on one path.
+
+    Parameters
+    ----------
+    outputs : dict
+        Option name (``-o``, ``--irradiance-map``) → path (None entries are skipped).
+    inputs : iterable
+        Input paths.
+
+    Raises
+    ------
+    UsageError
+        The message names the options and the path.
+    """
+    from .errors import UsageError
+
+    def key(p):
+        return os.path.realpath(os.fspath(p))
+
+    ins = {key(p): os.fspath(p) for p in inputs if p is not None}
+    seen = {}
+    for name, path in outputs.items():
+        if path is None:
+            continue
+        k = key(path)
+        if k in ins:
+            raise UsageError(f"{os.fspath(path)}: {name} is also an input; choose another output")
+        if k in seen:
+            raise UsageError(f"{os.fspath(path)}: {seen[k]} and {name} name one file")
+        seen[k] = name
 
 
 def make_folder(folder) -> str:
@@ -44,19 +102,24 @@ def make_folder(folder) -> str:
 @contextlib.contextmanager
 def atomic_path(path, suffix: str = ""):
     """Yield a temporary path next to ``path``; rename it to ``path`` if the block succeeds."""
-    path = os.fspath(path)
-    folder = check_writable(path)
+    shown = os.fspath(path)
+    folder = check_writable(shown)
+    path = target(shown)  # a symbolic link is written through
+    base = os.path.basename(path)[:96]  # the temporary name stays within NAME_MAX
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp" + suffix,
-                                   dir=folder)
+        fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=".tmp" + suffix, dir=folder)
     except OSError as e:
-        raise OutputError(f"{path}: cannot write ({e.strerror})") from None
+        raise OutputError(f"{shown}: cannot write ({e.strerror})") from None
     os.close(fd)
     try:
         yield tmp
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; outputs get the usual mode
+        if os.path.isfile(path):  # a replaced file keeps its permission bits
+            mode = stat.S_IMODE(os.stat(path).st_mode)
+        else:
+            umask = os.umask(0)
+            os.umask(umask)
+            mode = 0o666 & ~umask  # mkstemp makes 0600; outputs get the usual mode
+        os.chmod(tmp, mode)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):

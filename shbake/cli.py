@@ -65,10 +65,13 @@ def _files_per_map(layout: str) -> int:
     return 1 if layout == "auto" else layouts.get(layout).files
 
 
-def _check_output(*paths) -> None:
-    """Fail before any work if an output cannot be written (missing folder, no permission)."""
-    from .atomic import check_writable
+def _check_output(*paths, inputs=(), names=None) -> None:
+    """Fail before any work if an output cannot be written (missing folder, no permission, not
+    a regular file), is also an input, or shares its path with another output."""
+    from .atomic import check_distinct, check_writable
 
+    names = names or ["-o", "--irradiance-map", "--diff-image"][:len(paths)]
+    check_distinct(dict(zip(names, paths)), inputs)
     for path in paths:
         if path is not None:
             check_writable(path)
@@ -127,7 +130,7 @@ def cmd_bake(args) -> int:
         return cmd_bake_many(args)
     source = args.input if files > 1 else args.input[0] if args.input else None
     rot = _rotation(args, required=False)
-    _check_output(args.output, args.irradiance_map)
+    _check_output(args.output, args.irradiance_map, inputs=args.input)
     sh = bake(source, **_bake_options(args))
     if rot is not None:
         sh = sh.rotated(rot)
@@ -143,7 +146,7 @@ def cmd_rotate(args) -> int:
     from . import formats
 
     rot = _rotation(args, required=True)
-    _check_output(args.output)
+    _check_output(args.output, inputs=[args.input])
     sh = formats.read_json(args.input).rotated(rot)
     formats.write_json(sh, args.output)
     _say(args, formats.rotate_message(sh, args.output))
@@ -182,7 +185,7 @@ def cmd_probe(args) -> int:
     from . import formats
     from .probe import bake_probe
 
-    _check_output(args.output)
+    _check_output(args.output, inputs=[args.scene])
     p = bake_probe(args.scene, args.at, spp=args.spp, l_max=args.lmax, height=args.height,
                    batches=args.batches, seed=args.seed)
     if args.output:
@@ -198,7 +201,7 @@ def cmd_grid(args) -> int:
     from . import formats
     from .probe import bake_grid, save_grid
 
-    _check_output(args.output)
+    _check_output(args.output, inputs=[args.scene])
     g = bake_grid(args.scene, args.bbox, res=tuple(int(v) for v in args.res), spp=args.spp,
                   l_max=args.lmax, height=args.height, batches=args.batches, seed=args.seed,
                   quiet=args.quiet, scheduler=args.scheduler)
@@ -215,7 +218,7 @@ def cmd_convert(args) -> int:
         raise UsageError(f"convert takes {files} input{'s' * (files > 1)} for --layout "
                          f"{args.layout}, got {len(args.input)} (six with --layout faces)")
     if layouts.get(args.to).files == 1:  # several files go into a folder, made by the layout
-        _check_output(args.output)
+        _check_output(args.output, inputs=args.input)
     info = layouts.convert(args.input if files > 1 else args.input[0], args.to,
                            args.output, size=args.size, layout=args.layout, layer=args.layer,
                            flip=args.flip)
@@ -234,7 +237,7 @@ def cmd_info(args) -> int:
 def cmd_export(args) -> int:
     from . import export, formats
 
-    _check_output(args.output)
+    _check_output(args.output, inputs=[args.input, args.map])
     sh = formats.read_json(args.input)
     export.write(sh, args.to, args.output, frame=args.frame, mirror=args.mirror,
                  map_path=args.map, specular_size=args.specular_size)

@@ -75,10 +75,11 @@ def diff_files(image, reference, name: str = "rel-rmse", mask=None, diff_image=N
     OutputError
         ``diff_image`` cannot be written.
     """
-    from .atomic import check_writable
+    from .atomic import check_distinct, check_writable
     from .images import read_image
 
     if diff_image is not None:
+        check_distinct({"--diff-image": diff_image}, [image, reference, mask])
         check_writable(diff_image)
     a, b = (read_image(p).pixels for p in (image, reference))
     m = None

@@ -1,0 +1,61 @@
+"""Outputs never destroy what they should not (from the hostile-file-system issue): only regular
+files are replaced (a symlink is written through, a device is refused), a replaced file keeps its
+mode, a name at the file system's limit works, and an output that is an input, or two outputs
+on one path, is refused before any work, with nothing written."""
+
+import os
+import stat
+
+import numpy as np
+import pytest
+
+import shbake
+from shbake.atomic import atomic_path, write_text
+from tests.conftest import run_cli, sun_map, write_exr
+
+
+def test_device_nodes_are_refused_and_symlinks_written_through(tmp_path):
+    with pytest.raises(shbake.OutputError, match=r"/dev/null: cannot write \(is a character device; "
+                                                 r"shbake replaces only regular files\)"):
+        write_text("/dev/null", "x")
+    assert stat.S_ISCHR(os.stat("/dev/null").st_mode)  # still the device
+    real = tmp_path / "real.json"
+    real.write_text("old")
+    link = tmp_path / "link.json"
+    link.symlink_to(real)
+    write_text(link, "new")
+    assert link.is_symlink() and real.read_text() == "new"  # the link stays a link
+    r = run_cli("bake", "-o", "/dev/null", "-q")
+    assert r.returncode == 2 and "is a character device" in r.stderr
+
+
+def test_replaced_files_keep_their_mode_and_long_names_work(tmp_path):
+    p = tmp_path / "e.json"
+    p.write_text("old")
+    os.chmod(p, 0o640)
+    write_text(p, "new")
+    assert stat.S_IMODE(os.stat(p).st_mode) == 0o640 and p.read_text() == "new"
+    long = tmp_path / ("a" * 250 + ".json")  # 255 bytes: the usual NAME_MAX
+    write_text(long, "x")
+    assert long.read_text() == "x" and sorted(os.listdir(tmp_path)) == sorted(["e.json", long.name])
+
+
+def test_outputs_that_are_inputs_or_collide_are_refused_first(tmp_path):
+    src = write_exr(tmp_path / "x.exr", {"RGB": sun_map(8)})
+    before = open(src, "rb").read()
+    r = run_cli("bake", src, "-o", src)
+    assert r.returncode == 2 and "x.exr: -o is also an input; choose another output" in r.stderr
+    assert open(src, "rb").read() == before
+    out = tmp_path / "same.exr"
+    r = run_cli("bake", src, "-o", out, "--irradiance-map", out)
+    assert r.returncode == 2 and "-o and --irradiance-map name one file" in r.stderr
+    assert not out.exists()
+    js = tmp_path / "e.json"
+    shbake.write_json(shbake.bake(src), js)
+    r = run_cli("rotate", js, "-o", js, "--axis", "0,1,0", "--angle", "10")
+    assert r.returncode == 2 and "is also an input" in r.stderr
+    r = run_cli("convert", src, "--to", "hcross", "-o", src)
+    assert r.returncode == 2 and "is also an input" in r.stderr and open(src, "rb").read() == before
+    r = run_cli("diff", src, src, "--diff-image", src)
+    assert r.returncode == 2 and "--diff-image is also an input" in r.stderr
+    assert sorted(os.listdir(tmp_path)) == ["e.json", "x.exr"]
