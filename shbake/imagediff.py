@@ -4,12 +4,17 @@ All metrics are on luminance (Rec.709 Y) of the masked pixels:
 
 * ``rel-rmse``: sqrt(mean((a - b)²)) / mean(b)   (b is the reference); pass if <= tol.
 * ``psnr``: 10 log10(max(b)² / mean((a - b)²)) in dB; pass if >= tol.
-* ``max-rel``: max |a - b| / max(b, 1e-3·mean(b)); pass if <= tol.
+* ``max-rel``: max |a - b| / max(|b|, 1e-3·mean|b|); pass if <= tol.
+
+Identical images always pass (every metric at its best value).  A reference whose mean (for
+rel-rmse) or peak (for psnr) luminance is not positive has no scale to be relative to: the
+metric refuses it with a message, instead of dividing by it.
 """
 
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 
@@ -32,12 +37,23 @@ def metric(a: np.ndarray, b: np.ndarray, name: str = "rel-rmse", mask=None) -> f
         raise InputError("the mask selects no pixel")
     la, lb = luminance(a)[m], luminance(b)[m]
     mse = float(np.mean((la - lb) ** 2))
+    if mse == 0:  # identical images always pass, whatever the reference holds
+        return math.inf if name == "psnr" else 0.0
     if name == "rel-rmse":
-        return math.sqrt(mse) / float(np.mean(lb))
+        mean = float(np.mean(lb))
+        if not mean > 0:
+            raise InputError(f"the reference's mean luminance is {mean:.6g}, not positive: a "
+                             f"relative RMSE is undefined (use --metric psnr or max-rel)")
+        return math.sqrt(mse) / mean
     if name == "psnr":
-        return math.inf if mse == 0 else 10.0 * math.log10(float(lb.max()) ** 2 / mse)
-    floor = 1e-3 * float(np.mean(lb))
-    return float(np.max(np.abs(la - lb) / np.maximum(lb, floor)))
+        peak = float(lb.max())
+        if not peak > 0:
+            raise InputError(f"the reference's peak luminance is {peak:.6g}, not positive: PSNR "
+                             f"is undefined (use --metric max-rel)")
+        return 10.0 * math.log10(peak ** 2 / mse)
+    scale = float(np.mean(np.abs(lb)))
+    floor = 1e-3 * scale if scale > 0 else 1e-12
+    return float(np.max(np.abs(la - lb) / np.maximum(np.abs(lb), floor)))
 
 
 def passes(value: float, name: str, tol: float) -> bool:
@@ -88,7 +104,10 @@ def diff_files(image, reference, name: str = "rel-rmse", mask=None, diff_image=N
         if m.shape != a.shape[:2]:
             raise InputError(f"{mask}: mask is {m.shape[1]}x{m.shape[0]}, images are "
                              f"{a.shape[1]}x{a.shape[0]}")
-    value = metric(a, b, name, m)
+    try:
+        value = metric(a, b, name, m)
+    except InputError as e:
+        raise InputError(f"{os.fspath(reference)}: {e}") from None
     if diff_image is not None:
         from .exr import write_exr
 
