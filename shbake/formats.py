@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import math
+import types
 import os
 
 import numpy as np
@@ -30,7 +31,7 @@ import numpy as np
 from ._version import __version__
 from . import conventions as cv
 from .atomic import write_text
-from .errors import InputError
+from .errors import InputError, UsageError
 from .result import SH
 
 UNITS = {
@@ -61,8 +62,10 @@ def to_dict(sh: SH) -> dict:
 def jsonable(obj):
     """JSON-ready data: numpy scalars as Python numbers, and non-finite floats as null (strict
     JSON has no NaN or Infinity; the writer of a figure says why it is null)."""
-    if isinstance(obj, dict):
+    if isinstance(obj, (dict, types.MappingProxyType)):
         return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
     if isinstance(obj, (list, tuple)):
         return [jsonable(v) for v in obj]
     if isinstance(obj, np.generic):
@@ -114,28 +117,116 @@ def from_dict(data, where: str = "coefficients") -> SH:
         cv.check_l_max(l_max, where)
     except (TypeError, ValueError) as e:
         raise InputError(str(e)) from None
-    try:
-        rad = np.array(data.get("radiance"), dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InputError(f"{where}: 'radiance' must be a list of [r, g, b] numbers") from None
     n = cv.n_coeffs(l_max)
-    if rad.shape != (n, 3):
-        raise InputError(f"{where}: 'radiance' must have shape ({n}, 3) for l_max {l_max}, "
-                         f"got {rad.shape}")
-    if not np.isfinite(rad).all():
-        raise InputError(f"{where}: 'radiance' has non-finite values")
+    rad = _numbers(data.get("radiance"), (n, 3), where, "radiance", f" for l_max {l_max}")
     se = data.get("std_error")
     if se is not None:
+        se = _numbers(se, rad.shape, where, "std_error")
+        if (se < 0).any():
+            raise InputError(f"{where}: 'std_error' has negative values")
+    _check_depth(data, where)
+    src = data.get("source", {})
+    if not isinstance(src, dict):
+        raise InputError(f"{where}: 'source' must be an object, got {_kind(src)}")
+    for key in SOURCE_STRINGS:
+        if src.get(key) is not None and not isinstance(src[key], str):
+            raise InputError(f"{where}: 'source.{key}' must be a string, got {_kind(src[key])}")
+    if src.get("rotation") is not None:
+        from .frames import check_rotation
+
+        r = _numbers(src["rotation"], (3, 3), where, "source.rotation")
         try:
-            se = np.array(se, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise InputError(f"{where}: 'std_error' must be a list of [r, g, b] numbers") from None
-        if se.shape != rad.shape:
-            raise InputError(f"{where}: 'std_error' must have shape {rad.shape}, got {se.shape}")
+            check_rotation(r, f"{where}: 'source.rotation'")
+        except UsageError as e:
+            raise InputError(str(e)) from None
     diag = data.get("diagnostics")
-    if diag is not None and not isinstance(diag, dict):
-        raise InputError(f"{where}: 'diagnostics' must be an object")
-    return SH(radiance=rad, source=data.get("source") or {}, std_error=se, diagnostics=diag)
+    if diag is not None:
+        _check_diagnostics(diag, where)
+    return SH(radiance=rad, source=src, std_error=se, diagnostics=diag)
+
+
+#: The source fields commands read, all strings when present.
+SOURCE_STRINGS = ("path", "layout", "faces", "variant", "name", "scene", "format")
+#: Deepest nesting accepted in a coefficient file (shbake writes depth 4).
+MAX_DEPTH = 32
+
+
+def _kind(v) -> str:
+    return {dict: "an object", list: "a list", str: "a string", bool: "a boolean",
+            type(None): "null"}.get(type(v), "a number")
+
+
+def _numbers(value, shape: tuple, where: str, field: str, note: str = "") -> np.ndarray:
+    """``value`` as finite float64 numbers of ``shape``; InputError naming the field."""
+    what = f"{where}: {field!r} must be " + ("a list of [r, g, b] numbers" if shape[-1:] == (3,)
+                                           and len(shape) == 2 else f"numbers of shape {shape}")
+    if _has_non_number(value):
+        raise InputError(what)
+    try:
+        a = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(what) from None
+    if a.shape != shape:
+        raise InputError(f"{where}: {field!r} must have shape {shape}{note}, got {a.shape}")
+    if not np.isfinite(a).all():
+        raise InputError(f"{where}: {field!r} has non-finite values")
+    return a
+
+
+def _has_non_number(value) -> bool:
+    """A string, object, boolean or null anywhere in ``value`` (numpy would take true as 1)."""
+    stack = [value]
+    while stack:
+        v = stack.pop()
+        if isinstance(v, list):
+            stack.extend(v)
+        elif isinstance(v, bool) or not isinstance(v, (int, float)):
+            return True
+    return False
+
+
+def _check_depth(data, where: str) -> None:
+    """Refuse nesting deeper than MAX_DEPTH (iteratively: no recursion to exhaust)."""
+    stack = [(data, 1)]
+    while stack:
+        obj, depth = stack.pop()
+        if depth > MAX_DEPTH:
+            raise InputError(f"{where}: JSON nested deeper than {MAX_DEPTH} levels")
+        items = obj.values() if isinstance(obj, dict) else obj if isinstance(obj, list) else ()
+        stack.extend((v, depth + 1) for v in items if isinstance(v, (dict, list)))
+
+
+def _check_diagnostics(diag, where: str) -> None:
+    """The diagnostics fields ``info``, ``rotate`` and batch reports read (window.diagnose)."""
+    if not isinstance(diag, dict):
+        raise InputError(f"{where}: 'diagnostics' must be an object, got {_kind(diag)}")
+    for key in ("min_irradiance", "min_direction", "negative_fraction"):
+        if key not in diag:
+            raise InputError(f"{where}: 'diagnostics.{key}' is missing (remove 'diagnostics' "
+                             f"to have them recomputed)")
+    _numbers(diag["min_irradiance"], (3,), where, "diagnostics.min_irradiance")
+    dirs = _numbers(diag["min_direction"], (3, 3), where, "diagnostics.min_direction")
+    if (np.abs(np.linalg.norm(dirs, axis=1) - 1) > 1e-6).any():
+        raise InputError(f"{where}: 'diagnostics.min_direction' must hold unit vectors")
+    neg = _numbers(diag["negative_fraction"], (3,), where, "diagnostics.negative_fraction")
+    if ((neg < 0) | (neg > 1)).any():
+        raise InputError(f"{where}: 'diagnostics.negative_fraction' must be in [0, 1]")
+    t = diag.get("truncation_rel_rmse")
+    if t is not None and (isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t < 0):
+        raise InputError(f"{where}: 'diagnostics.truncation_rel_rmse' must be a number >= 0 or null")
+    lh = diag.get("l_high")
+    if lh is not None and (isinstance(lh, bool) or not isinstance(lh, int) or lh < 0):
+        raise InputError(f"{where}: 'diagnostics.l_high' must be an integer >= 0")
+    w = diag.get("window")
+    if w is not None:
+        if not isinstance(w, dict) or not isinstance(w.get("type", ""), str):
+            raise InputError(f"{where}: 'diagnostics.window' must be an object with a string 'type'")
+        if "weights" in w:
+            _numbers(w["weights"], (len(w["weights"]) if isinstance(w["weights"], list) else -1,),
+                     where, "diagnostics.window.weights")
+            c = w.get("cost_rel_rmse")
+            if c is not None and (isinstance(c, bool) or not isinstance(c, (int, float))):
+                raise InputError(f"{where}: 'diagnostics.window.cost_rel_rmse' must be a number")
 
 
 def _refuse_images(path: str) -> None:
@@ -182,6 +273,9 @@ def read_json(path) -> SH:
         raise InputError(f"{path}: is a directory, not a JSON file") from None
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
         raise InputError(f"{path}: not valid JSON ({e})") from None
+    except RecursionError:
+        raise InputError(f"{path}: JSON nested too deep to read (shbake reads at most "
+                         f"{MAX_DEPTH} levels)") from None
     return from_dict(data, path)
 
 

@@ -20,11 +20,38 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return a
 
 
+def deep_freeze(obj):
+    """An immutable copy of JSON-like data: mappings become read-only mappings (all the way
+    down), lists tuples, arrays read-only copies; a result's ``source`` and ``diagnostics``
+    cannot be changed through any reference to them."""
+    if isinstance(obj, (dict, types.MappingProxyType)):
+        return types.MappingProxyType({k: deep_freeze(v) for k, v in obj.items()})
+    if isinstance(obj, (list, tuple)):
+        return tuple(deep_freeze(v) for v in obj)
+    if isinstance(obj, np.ndarray):
+        a = obj.copy()
+        a.setflags(write=False)
+        return a
+    return obj
+
+
+def thaw(obj):
+    """A plain, mutable copy of :func:`deep_freeze`'s data (dicts and lists)."""
+    if isinstance(obj, (dict, types.MappingProxyType)):
+        return {k: thaw(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [thaw(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    return obj
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class SH:
     """Radiance SH coefficients of one lighting environment, with their conventions.
 
-    Frozen: the arrays are read-only and ``source``/``diagnostics`` are read-only mappings.
+    Deep-frozen: the arrays are read-only, and ``source``/``diagnostics`` are read-only mappings
+    all the way down (nested lists become tuples): nothing changes what a result writes.
 
     Parameters
     ----------
@@ -61,14 +88,14 @@ class SH:
             raise UsageError(f"SH(): radiance must have shape ((l_max+1)**2, 3), got {rad.shape}")
         object.__setattr__(self, "radiance", rad)
         if self.diagnostics is not None:
-            object.__setattr__(self, "diagnostics", types.MappingProxyType(dict(self.diagnostics)))
+            object.__setattr__(self, "diagnostics", deep_freeze(self.diagnostics))
         if self.std_error is not None:
             se = _frozen(self.std_error)
             if se.shape != rad.shape:
                 raise UsageError(f"SH(): std_error must have the shape of radiance {rad.shape}, "
                                  f"got {se.shape}")
             object.__setattr__(self, "std_error", se)
-        object.__setattr__(self, "source", types.MappingProxyType(dict(self.source)))
+        object.__setattr__(self, "source", deep_freeze(self.source))
 
     @property
     def l_max(self) -> int:
@@ -174,7 +201,7 @@ class SH:
         # minimum's direction rotates with the lighting, its value does not change
         diag = None
         if self.diagnostics is not None:
-            diag = dict(self.diagnostics)
+            diag = thaw(self.diagnostics)
             diag["min_direction"] = [list(np.asarray(d) @ m.T) for d in diag["min_direction"]]
         return dataclasses.replace(self, radiance=rotate_coeffs(self.radiance, m), std_error=None,
                                    diagnostics=diag,
