@@ -5,7 +5,9 @@ file baked by shbake and rendered by Mitsuba describe the same lighting:
 
 * RGB or RGBA (alpha ignored), half or float32, any compression OpenEXR supports (ZSTD and
   HTJ2K included, which ``mi.Bitmap`` cannot read), separate R/G/B channels, or luminance-only
-  ``Y`` (taken as grey).
+  ``Y`` (taken as grey), or luminance/chroma ``Y, RY, BY`` converted to RGB as OpenEXR's RGBA
+  interface (and so Mitsuba) does; subsampled chroma and deep files are refused by name.
+  Mixed half/float R, G, B channels are read each in its own type (as Mitsuba does).
 * A ``chromaticities`` attribute other than Rec.709/sRGB is converted to linear Rec.709 as
   Mitsuba does (:mod:`shbake.color`); a half file's converted values are rounded to half
   again, as Mitsuba stores them.  The attribute is validated first (finite, y > 0).
@@ -43,7 +45,25 @@ def _layers(names) -> list:
     return out
 
 
-def _channels_to_rgb(path: str, channels: dict, layer: str | None) -> tuple[np.ndarray, str]:
+def _yc_to_rgb(y, ry, by, chroma) -> np.ndarray:
+    """Luminance/chroma (Y, RY, BY) → RGB as OpenEXR's RGBA interface does (``ImfRgbaYca.cpp``,
+    ``YCAtoRGB``), which is how Mitsuba reads such files: R = (RY + 1) Y, B = (BY + 1) Y,
+    G = (Y − R·w_R − B·w_B) / w_G with the luminance weights w of the file's primaries
+    (``computeYw``: the Y row of RGBtoXYZ, normalized), and grey where RY = BY = 0."""
+    from .color import REC709, rgb_to_xyz
+
+    m = rgb_to_xyz(REC709 if chroma is None else chroma)
+    w = m[1] / m[1].sum()
+    y, ry, by = (np.asarray(c, dtype=np.float32) for c in (y, ry, by))
+    r, b = (ry + 1) * y, (by + 1) * y
+    g = (y - r * np.float32(w[0]) - b * np.float32(w[2])) / np.float32(w[1])
+    grey = (ry == 0) & (by == 0)
+    rgb = np.stack([np.where(grey, y, r), np.where(grey, y, g), np.where(grey, y, b)], axis=-1)
+    return rgb.astype(np.float32)
+
+
+def _channels_to_rgb(path: str, channels: dict, layer: str | None,
+                     chroma=None) -> tuple[np.ndarray, str]:
     """RGB pixels of the plain channels (or of ``layer``), and which channels were used."""
     prefix = f"{layer}." if layer else ""
     for group in ("RGB", "RGBA"):
@@ -53,6 +73,9 @@ def _channels_to_rgb(path: str, channels: dict, layer: str | None) -> tuple[np.n
             return ch.pixels[..., :3], f"{prefix}{group}"
     if all(f"{prefix}{c}" in channels for c in "RGB"):
         return np.stack([channels[f"{prefix}{c}"].pixels for c in "RGB"], axis=-1), f"{prefix}R,G,B"
+    if all(f"{prefix}{c}" in channels for c in ("Y", "RY", "BY")):
+        return _yc_to_rgb(*(channels[f"{prefix}{c}"].pixels for c in ("Y", "RY", "BY")),
+                          chroma), f"{prefix}Y,RY,BY"
     if f"{prefix}Y" in channels:
         y = channels[f"{prefix}Y"].pixels
         return np.repeat(y[..., None], 3, axis=-1), f"{prefix}Y"
@@ -60,8 +83,38 @@ def _channels_to_rgb(path: str, channels: dict, layer: str | None) -> tuple[np.n
                      f"(has {', '.join(sorted(channels))})")
 
 
+#: Version-field flag (OpenEXR file layout, "Version Field"): bit 11, "non-image" (deep data).
+DEEP_FLAG = 0x800
+
+
+def _check_version(path: str) -> None:
+    """Refuse deep files by name from the version field, which the binding
+    cannot open at all (it says only "Unable to open ... for read")."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(8)
+    except OSError:
+        return  # the decoder says what is wrong
+    if len(head) < 8:
+        raise InputError(f"{path}: cannot decode EXR (truncated: {len(head)} bytes)")
+    flags = int.from_bytes(head[4:8], "little")
+    if flags & DEEP_FLAG:
+        raise InputError(f"{path}: deep EXR (deep data): shbake reads flat images (flatten it "
+                         f"first, e.g. oiiotool {path} --flatten -o flat.exr)")
+
+
 def _check_channels(path: str, header: dict, layer: str | None) -> None:
     """Refuse what the header's channel list shows to be unusable, before pixels are read."""
+    kind = str(header.get("type", "")).split(".")[-1]
+    if kind.startswith("deep"):
+        raise InputError(f"{path}: deep EXR ({kind}): shbake reads flat images (flatten it "
+                         f"first, e.g. oiiotool {path} --flatten -o flat.exr)")
+    subsampled = [c.name for c in header.get("channels", [])
+                  if (getattr(c, "xSampling", 1), getattr(c, "ySampling", 1)) != (1, 1)]
+    if subsampled:
+        raise InputError(f"{path}: channels {', '.join(subsampled)} are subsampled (e.g. 4:2:0 "
+                         f"luminance/chroma); shbake reads full-resolution channels only: save "
+                         f"the file as RGB")
     names = [c.name for c in header.get("channels", [])]
     plain = {"R", "G", "B"} <= set(names) or "Y" in names
     layers = _layers(names)
@@ -122,7 +175,12 @@ def read(path, layer: str | None = None, check=None):
         printed = []
         try:
             with _captured_fds() as printed:
-                exr = OpenEXR.File(path, header_only=header_only, num_threads=threads())
+                try:
+                    exr = OpenEXR.File(path, header_only=header_only, num_threads=threads())
+                except Exception as e:  # mixed half/float R,G,B: read them one by one
+                    if "separate_channels" not in str(e):
+                        raise
+                    exr = OpenEXR.File(path, separate_channels=True, num_threads=threads())
                 n_parts = len(exr.parts)
                 if n_parts == 1:
                     return dict(exr.header()), (None if header_only else exr.channels())
@@ -133,6 +191,7 @@ def read(path, layer: str | None = None, check=None):
         raise InputError(f"{path}: multi-part EXR ({n_parts} parts); shbake reads single-part "
                          f"files")
 
+    _check_version(path)
     attrs, _ = decode(header_only=True)
     lo, hi = (np.asarray(v, dtype=np.int64) for v in attrs["dataWindow"])
     w, h = (int(v) for v in (hi - lo + 1))
@@ -144,7 +203,7 @@ def read(path, layer: str | None = None, check=None):
     if chroma is not None:
         chroma = check_chromaticities(chroma, path)
     attrs, channels = decode(header_only=False)
-    pixels, used = _channels_to_rgb(path, channels, layer)
+    pixels, used = _channels_to_rgb(path, channels, layer, chroma)
     src = {"path": path, "format": "exr", "channels": used, "pixel_type": str(pixels.dtype),
            "compression": str(attrs.get("compression", "")).split(".")[-1]}
     if pixels.ndim != 3 or not np.issubdtype(pixels.dtype, np.floating):

@@ -163,7 +163,8 @@ def _column_sums(image: np.ndarray, l_max: int) -> np.ndarray:
     sums = out[1:]
     dr.eval(*sums)
     part = np.stack([np.asarray(s, dtype=np.float64) for s in sums], axis=-1)
-    return part.reshape(h, chunks, n_m, 3).sum(axis=1)
+    with np.errstate(invalid="ignore", over="ignore"):  # overflowed chunks: project_latlong rescales
+        return part.reshape(h, chunks, n_m, 3).sum(axis=1)
 
 
 def project_native(images: np.ndarray, l_max: int) -> np.ndarray:
@@ -223,7 +224,16 @@ def project_latlong(image: np.ndarray, l_max: int) -> np.ndarray:
     if img.shape[-3] < MIN_ROWS:
         raise UsageError(f"project_latlong(): a lat-long map needs at least {MIN_ROWS} rows, "
                          f"got {img.shape[-3]}")
-    out = native_to_world(project_native(img.reshape((-1,) + img.shape[-3:]), l_max), l_max)
+    maps = img.reshape((-1,) + img.shape[-3:])
+    native = project_native(maps, l_max)
+    if not np.isfinite(native).all() and np.isfinite(maps).all():
+        # finite pixels near float32's maximum overflow the float32 running sums: project the
+        # map scaled by an exact power of two (peak → 2^64) and scale the float64 result back
+        # (only texels below peak·2^-190 lose precision; they are far below its rounding)
+        exp = math.frexp(float(np.abs(maps).max()))[1]
+        native = project_native(np.ldexp(maps, 64 - exp).astype(np.float32), l_max)
+        native = np.ldexp(native, exp - 64)
+    out = native_to_world(native, l_max)
     return out[0] if img.ndim == 3 else out
 
 

@@ -1,0 +1,236 @@
+"""Hostile input (issue 15): EXR variants Mitsuba reads that shbake must read the same way (or
+refuse by name), extreme finite pixels, malformed coefficient JSON, a deep-frozen result, and
+property-based fuzzing (Hypothesis, fixed seed, bounded examples: the profile in conftest)."""
+
+import json
+import struct
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+import shbake
+from shbake import images
+from tests.conftest import run_cli, write_exr
+
+# ---------------------------------------------------------------- EXR variants vs mi.Bitmap
+
+
+def _yc(rgb, weights):
+    """Y, RY, BY of RGB as OpenEXR's RGBtoYCA writes them (Y = w·RGB, RY = (R − Y)/Y, ...)."""
+    y = (rgb @ np.asarray(weights)).astype(np.float32)
+    return y, ((rgb[..., 0] - y) / y).astype(np.float32), ((rgb[..., 2] - y) / y).astype(np.float32)
+
+
+@pytest.mark.parametrize("chroma", [None, (0.7347, 0.2653, 0.0, 1.0, 0.0001, -0.077, 0.32168, 0.33767)])
+def test_luminance_chroma_exr_reads_as_mitsuba_reads_it(tmp_path, rng, mi, chroma):
+    """Y/RY/BY files were read as grey (only Y); Mitsuba converts them to colour through
+    OpenEXR's RGBA interface.  Reference: mi.Bitmap of the same file.  Tolerance 1e-6 of the
+    image's peak: both compute in float32, and the AP0 → Rec.709 matrix (entries up to 1.7)
+    cancels, so the error is absolute (measured 1.8e-7 of the peak, 5.7e-7 absolute for AP0)."""
+    rgb = rng.uniform(0.05, 3.0, (16, 32, 3)).astype(np.float32)
+    rgb[3, 4] = [0.7, 0.7, 0.7]  # a grey texel: RY = BY = 0 takes OpenEXR's grey branch
+    # OpenEXR's writer and reader both use computeYw: the Y row of RGBtoXYZ of the file's
+    # primaries (Rec.709: 0.212639, 0.715169, 0.072192, not the rounded BT.709 weights)
+    w = shbake.color.rgb_to_xyz(chroma or shbake.color.REC709)[1]
+    w = w / w.sum()
+    y, ry, by = _yc(rgb, w)
+    header = {} if chroma is None else {"chromaticities": chroma}
+    path = write_exr(tmp_path / "yc.exr", {"Y": y, "RY": ry, "BY": by}, header)
+    ours = images.read_image(path)
+    theirs = np.array(mi.Bitmap(path), dtype=np.float32)[..., :3]
+    assert ours.source["channels"] == "Y,RY,BY"
+    np.testing.assert_allclose(ours.pixels, theirs, rtol=0, atol=1e-6 * np.abs(theirs).max())
+    if chroma is None:  # and it is the colour that was written, not grey
+        np.testing.assert_allclose(ours.pixels, rgb, rtol=1e-5)
+
+
+def _patch(path, old: bytes, new: bytes) -> None:
+    data = open(path, "rb").read()
+    assert data.count(old) == 1, "the header bytes to patch must occur once"
+    open(path, "wb").write(data.replace(old, new))
+
+
+def test_subsampled_chroma_and_deep_files_are_refused_by_name(tmp_path):
+    """The binding cannot write either, so the headers are patched: a channel list entry is
+    name, pixel type (int32), pLinear + 3 reserved bytes, xSampling, ySampling (int32); the version
+    field's bit 11 marks deep data (OpenEXR file layout)."""
+    y = np.ones((8, 16), np.float32)
+    sub = write_exr(tmp_path / "sub.exr", {"Y": y, "RY": 0 * y, "BY": 0 * y},
+                    {"compression": __import__("OpenEXR").NO_COMPRESSION})
+    for name in (b"RY", b"BY"):
+        one = struct.pack("<ii", 1, 1)
+        data = open(sub, "rb").read()
+        i = data.index(name + b"\x00") + len(name) + 1 + 8
+        assert data[i:i + 8] == one
+        open(sub, "wb").write(data[:i] + struct.pack("<ii", 2, 2) + data[i + 8:])
+    r = run_cli("bake", sub, "-o", str(tmp_path / "s.json"))
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert "sub.exr: channels" in r.stderr and "BY, RY" in r.stderr.replace("RY, BY", "BY, RY")
+    assert "subsampled" in r.stderr
+
+    deep = write_exr(tmp_path / "deep.exr", {"RGB": np.ones((8, 16, 3), np.float32)})
+    _patch(deep, b"type\x00string\x00" + struct.pack("<i", 13) + b"scanlineimage",
+           b"type\x00string\x00" + struct.pack("<i", 12) + b"deepscanline")
+    data = bytearray(open(deep, "rb").read())
+    data[4:8] = struct.pack("<I", struct.unpack("<I", data[4:8])[0] | 0x800)
+    open(deep, "wb").write(bytes(data))
+    r = run_cli("bake", deep, "-o", str(tmp_path / "d.json"))
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert "deep.exr: deep EXR" in r.stderr and "flatten" in r.stderr
+    assert not (tmp_path / "d.json").exists()
+
+
+def test_mixed_half_and_float_channels_read_as_mitsuba_reads_them(tmp_path, rng, mi):
+    """R, B float32 and G half: the binding cannot coalesce them (it raised); Mitsuba reads each
+    in its type.  Exact: the same values converted the same way."""
+    rgb = rng.uniform(0, 4, (8, 16, 3)).astype(np.float32)
+    path = write_exr(tmp_path / "mixed.exr", {"R": rgb[..., 0], "G": rgb[..., 1].astype(np.float16),
+                                              "B": rgb[..., 2]})
+    ours = images.read_image(path).pixels
+    np.testing.assert_array_equal(ours, np.array(mi.Bitmap(path), dtype=np.float32)[..., :3])
+    assert not np.array_equal(ours[..., 1], rgb[..., 1])  # G really went through half
+
+
+def test_largest_finite_pixels_do_not_overflow(tmp_path):
+    """A map of ±3e38 (float32 max 3.4e38): the sums are float64, so L00 = 3e38 · √(4π) (the
+    integral of a constant; tolerance 1e-6 relative: the quadrature of a constant is exact to
+    rounding) and every figure written is finite, strict JSON."""
+    img = np.full((16, 32, 3), 3e38, np.float32)
+    path = write_exr(tmp_path / "max.exr", {"RGB": img})
+    out = tmp_path / "max.json"
+    r = run_cli("bake", path, "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    text = out.read_text()
+    data = json.loads(text, parse_constant=lambda c: pytest.fail(f"non-strict JSON {c}"))
+    np.testing.assert_allclose(data["radiance"][0], 3e38 * np.sqrt(4 * np.pi), rtol=1e-6)
+    assert np.isfinite(data["irradiance"]).all()
+
+# ---------------------------------------------------------------- coefficient JSON
+
+
+def _valid(tmp_path):
+    sh = shbake.SH(radiance=np.arange(27, dtype=float).reshape(9, 3) / 27)
+    path = tmp_path / "ok.json"
+    shbake.formats.write_json(sh, path)
+    return json.loads(path.read_text())
+
+
+BAD_JSON = {
+    "source is a list": (lambda d: d.update(source=[1, 2]), "'source' must be an object"),
+    "layout a number": (lambda d: d.update(source={"layout": 3}), "'source.layout' must be a string"),
+    "rotation not 3x3": (lambda d: d.update(source={"rotation": [1, 0, 0]}), "'source.rotation'"),
+    "rotation a mirror": (lambda d: d.update(source={"rotation": [[-1, 0, 0], [0, 1, 0], [0, 0, 1]]}),
+                          "'source.rotation'"),
+    "diagnostics empty": (lambda d: d.update(diagnostics={}), "'diagnostics.min_irradiance' is missing"),
+    "diagnostics a list": (lambda d: d.update(diagnostics=[]), "'diagnostics' must be an object"),
+    "min_direction not unit": (lambda d: d.update(diagnostics={
+        "min_irradiance": [0, 0, 0], "min_direction": [[2, 0, 0]] * 3, "negative_fraction": [0, 0, 0]}),
+        "'diagnostics.min_direction' must hold unit vectors"),
+    "boolean coefficient": (lambda d: d["radiance"][0].__setitem__(0, True), "'radiance' must be"),
+    "negative std_error": (lambda d: d.update(std_error=[[-1, 0, 0]] * 9), "'std_error' has negative"),
+    "nested 40 deep": (lambda d: d.update(source={"x": json.loads("[" * 40 + "]" * 40)}),
+                       "nested deeper than 32"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_JSON))
+def test_malformed_coefficient_json_names_file_and_field(tmp_path, case):
+    """Each used to crash (TypeError, KeyError) or pass into a command; now exit 2, one line."""
+    data = _valid(tmp_path)
+    edit, message = BAD_JSON[case]
+    edit(data)
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(data))
+    r = run_cli("rotate", str(path), "--euler", "0,90,0", "-o", str(tmp_path / "r.json"))
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert f"{path}: " in r.stderr and message in r.stderr, r.stderr
+    assert not (tmp_path / "r.json").exists()
+
+
+def test_json_nested_100000_deep_is_one_line(tmp_path):
+    path = tmp_path / "deep.json"
+    path.write_text("[" * 100000 + "]" * 100000)
+    r = run_cli("info", str(path))
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "nested too deep" in r.stderr, r.stderr
+
+
+def test_result_is_deep_frozen():
+    """source/diagnostics were read-only only at the top: a nested list could be changed and
+    changed what the result wrote."""
+    sh = shbake.SH(radiance=np.ones((4, 3)), source={"rotation": [[1, 0, 0], [0, 1, 0], [0, 0, 1]],
+                                                       "meta": {"k": [1, 2]}})
+    with pytest.raises(TypeError):
+        sh.source["meta"]["k"] = 3
+    with pytest.raises((TypeError, AttributeError)):
+        sh.source["rotation"][0][0] = 5
+    with pytest.raises(ValueError):
+        sh.radiance[0, 0] = 2
+    before = shbake.formats.dumps(sh)
+    assert json.loads(before)["source"]["meta"] == {"k": [1, 2]}
+    assert shbake.formats.dumps(sh.rotated(np.eye(3))) != "" and shbake.formats.dumps(sh) == before
+
+# ---------------------------------------------------------------- property-based fuzzing
+
+JSON_VALUES = st.recursive(
+    st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats(allow_nan=False, allow_infinity=False)
+    | st.text(max_size=8),
+    lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=6), children, max_size=4),
+    max_leaves=20)
+FIELDS = ("format", "l_max", "basis", "order", "frame", "radiance", "std_error", "source",
+          "diagnostics")
+
+
+@settings(max_examples=150)
+@given(field=st.sampled_from(FIELDS), value=JSON_VALUES, sub=st.sampled_from(
+    [None, "layout", "rotation", "path", "min_irradiance", "min_direction", "window", "truncation_rel_rmse"]))
+def test_fuzzed_coefficient_json_reads_or_raises_input_error(field, value, sub):
+    """Any JSON value in any field (or in a source/diagnostics sub-field): a valid SH that can be
+    written and read back, or an InputError; never another exception."""
+    sh = shbake.SH(radiance=np.ones((9, 3)), diagnostics={
+        "min_irradiance": [0.1] * 3, "min_direction": [[0, 1, 0]] * 3, "negative_fraction": [0] * 3})
+    data = json.loads(shbake.formats.dumps(sh))
+    if sub is not None and field in ("source", "diagnostics"):
+        data[field][sub] = value
+    else:
+        data[field] = value
+    try:
+        got = shbake.formats.from_dict(data, "fuzz.json")
+    except shbake.InputError as e:
+        assert str(e).startswith("fuzz.json: ") and "\n" not in str(e)
+        return
+    back = shbake.formats.from_dict(json.loads(shbake.formats.dumps(got)), "again")
+    np.testing.assert_array_equal(back.radiance, got.radiance)
+    shbake.formats.info_text(got, "fuzz.json")
+    got.rotated(np.eye(3))
+
+
+@settings(max_examples=40)
+@given(values=st.lists(st.floats(width=32, allow_nan=False, allow_infinity=False), min_size=1, max_size=24))
+def test_fuzzed_finite_pixels_bake_to_finite_coefficients(values):
+    """Any finite float32 pixels (extremes, subnormals, signed zeros): finite coefficients, or a
+    one-line InputError; never an overflow or a crash."""
+    img = np.resize(np.array(values, np.float32), (8 * 16 * 3,)).reshape(8, 16, 3)
+    sh = shbake.bake(img, l_max=2, clamp_negative=True)
+    assert np.isfinite(sh.radiance).all()
+    json.loads(shbake.formats.dumps(sh), parse_constant=lambda c: pytest.fail(c))
+
+
+@settings(max_examples=60)
+@given(pos=st.integers(0, 400), byte=st.integers(0, 255))
+def test_fuzzed_exr_headers_decode_or_raise_input_error(tmp_path_factory, pos, byte):
+    """One byte of an EXR's header replaced: it decodes, or an InputError names the file."""
+    base = tmp_path_factory.getbasetemp() / "fuzz_base.exr"
+    if not base.exists():
+        write_exr(base, {"RGB": np.linspace(0, 2, 8 * 16 * 3, dtype=np.float32).reshape(8, 16, 3)})
+    data = bytearray(base.read_bytes())
+    pos %= min(len(data), 400)
+    data[pos] = byte
+    path = tmp_path_factory.mktemp("fz") / "f.exr"
+    path.write_bytes(bytes(data))
+    try:
+        img = images.read_image(path)
+    except shbake.InputError as e:
+        assert str(e).startswith(f"{path}: ") and "\n" not in str(e)
+        return
+    assert img.pixels.dtype == np.float32 and img.pixels.ndim == 3
