@@ -131,6 +131,11 @@ def cmd_bake(args) -> int:
     source = args.input if files > 1 else args.input[0] if args.input else None
     rot = _rotation(args, required=False)
     _check_output(args.output, args.irradiance_map, inputs=args.input)
+    if args.irradiance_map:
+        from .settings import check_pixels
+
+        check_pixels(args.size[0] * args.size[1], f"--size {args.size[0]}x{args.size[1]}: an "
+                                                  f"irradiance map")
     sh = bake(source, **_bake_options(args))
     if rot is not None:
         sh = sh.rotated(rot)

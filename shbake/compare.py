@@ -101,6 +101,10 @@ def compare(source=None, scene=None, l_max: int = 2, spp: int = 256, size: int =
         raise UsageError(f"--spp ({spp}) must be a multiple of --passes ({passes}) >= 2")
     if size < 8:
         raise UsageError(f"--size must be at least 8, got {size}")
+    from .settings import check_pixels
+
+    check_pixels(size * size * passes, f"--size {size}, --passes {passes}: {passes} renders of "
+                                       f"{size}x{size}")
     scene = default_scene() if scene is None else scene
     timings = {}
     t0 = time.perf_counter()

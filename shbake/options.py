@@ -113,16 +113,16 @@ def count(name: str, low: int = 1):
 
 
 def image_size(text: str) -> tuple:
-    """``--size WxH`` of an irradiance map: at least 1x3, at most 2^26 pixels."""
+    """``--size WxH`` of an irradiance map: at least 1x3 (its upper limit is the pixel limit in
+    force, :func:`shbake.settings.check_pixels`, checked before the bake)."""
     from .conventions import MIN_ROWS
 
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
         raise UsageError(f"--size must be WIDTHxHEIGHT, e.g. 256x128, got {text!r}") from None
-    if w < 1 or h < MIN_ROWS or w * h > 1 << 26:
-        raise UsageError(f"--size must be at least 1x{MIN_ROWS} and at most 2^26 pixels, got "
-                         f"{text!r}")
+    if w < 1 or h < MIN_ROWS:
+        raise UsageError(f"--size must be at least 1x{MIN_ROWS}, got {text!r}")
     return w, h
 
 

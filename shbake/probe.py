@@ -122,12 +122,22 @@ class Probe:
 
 
 def _load(scene):
-    """(mi.Scene, its name) from a path or an already loaded scene."""
+    """(mi.Scene, its name) from a path or an already loaded scene, which must have an
+    integrator (probes trace the scene's own)."""
     if isinstance(scene, (str, os.PathLike)):
         from .render import load_file
 
-        return load_file(scene), os.fspath(scene)
-    return scene, getattr(scene, "id", lambda: "scene")()
+        sc, name = load_file(scene), os.fspath(scene)
+    else:
+        sc, name = scene, getattr(scene, "id", lambda: "scene")()
+    return _with_integrator(sc, name), name
+
+
+def _with_integrator(sc, name: str):
+    if sc.integrator() is None:
+        raise InputError(f"{name}: the scene has no <integrator> element; probes trace the "
+                         f"scene's own integrator (add e.g. <integrator type=\"path\"/>)")
+    return sc
 
 
 def _chunks(n_maps: int, rays_per_map: int) -> list:
@@ -196,7 +206,7 @@ def _worker_scene(path: str):
             from .render import load_file
 
             _SCENES.clear()
-            _SCENES[key] = load_file(path)
+            _SCENES[key] = _with_integrator(load_file(path), path)
         return _SCENES[key]
 
 
@@ -277,6 +287,12 @@ def _check(spp: int, batches: int, height: int, where: str) -> None:
                          f"{batches}, got {spp}")
     if height < cv.MIN_ROWS:
         raise UsageError(f"{where}: capture height must be >= {cv.MIN_ROWS}, got {height}")
+    from .settings import check_pixels
+
+    # one capture map's rays are traced in one launch (_capture): the memory that grows
+    check_pixels(2 * height * height * (spp // batches),
+                 f"--height {height}, --spp {spp}, --batches {batches}: one capture map of "
+                 f"{2 * height}x{height} texels x {spp // batches} rays", unit="rays")
 
 
 def _probes_from_coefficients(coeffs, positions, back, meta) -> list:
@@ -576,6 +592,13 @@ def bake_grid(scene, bbox, res=(4, 4, 4), spp: int = 64, l_max: int = 2,
         raise UsageError(f"bake_grid(): bbox must be x0,y0,z0,x1,y1,z1 with x0<=x1 etc., got {bbox}")
     if len(res) != 3 or min(res) < 1:
         raise UsageError(f"bake_grid(): res must be 3 positive integers, got {res}")
+    from .settings import check_pixels
+
+    n_probes = res[0] * res[1] * res[2]
+    # the (probes, batches, N, 3) coefficient sets are held until the standard errors
+    check_pixels(n_probes * batches * cv.n_coeffs(l_max),
+                 f"--res {','.join(map(str, res))}: {n_probes:,} probes x {batches} batches x "
+                 f"{cv.n_coeffs(l_max)} coefficients", unit="RGB values")
     if scheduler is None:
         sc, name = _load(scene)
     elif isinstance(scene, (str, os.PathLike)):

@@ -167,6 +167,9 @@ class SH:
         if width < 1 or height < cv.MIN_ROWS:
             raise UsageError(f"SH.irradiance_map(): size must be at least 1x{cv.MIN_ROWS}, "
                              f"got {width}x{height}")
+        from .settings import check_pixels
+
+        check_pixels(width * height, f"SH.irradiance_map(): {width}x{height}")
         return self.irradiance_at(cv.latlong_directions(width, height)).astype(np.float32)
 
     def rotated(self, r) -> "SH":

@@ -95,3 +95,20 @@ def put(settings: Settings) -> None:
 def max_pixels() -> int:
     """The pixel limit in force."""
     return current().max_pixels
+
+
+def check_pixels(count: int, what: str, limit: int | None = None, unit: str = "pixels") -> None:
+    """Refuse an allocation of ``count`` pixels (texels, probe coefficients) over the limit in
+    force, before anything is allocated.  One home for every size option's limit: ``what``
+    names the option and its value (``--size 20000``) and what it would allocate.
+
+    Raises
+    ------
+    UsageError
+        ``count`` over the limit; the message says how to raise it.
+    """
+    limit = max_pixels() if limit is None else int(limit)
+    if count > limit:
+        size = f" (~{count * 12 / 2**30:.3g} GiB as float32 RGB)" if unit == "pixels" else ""
+        raise UsageError(f"{what} = {count:,} {unit}{size} is over the limit of {limit:,} (raise "
+                         f"it with --max-pixels or SHBAKE_MAX_PIXELS)")

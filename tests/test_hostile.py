@@ -234,3 +234,52 @@ def test_fuzzed_exr_headers_decode_or_raise_input_error(tmp_path_factory, pos, b
         assert str(e).startswith(f"{path}: ") and "\n" not in str(e)
         return
     assert img.pixels.dtype == np.float32 and img.pixels.ndim == 3
+
+# ---------------------------------------------------------------- limits before work
+
+LIMITS = {
+    "convert --size": (["convert", "{one}", "--to", "hcross", "--size", "20000", "-o", "{out}/c.exr"],
+                       "--size 20000: a hcross map of 6x20000x20000 = 2,400,000,000 pixels"),
+    "bake --irradiance-map --size": (["bake", "{one}", "-o", "{out}/x.json", "--irradiance-map",
+                                      "{out}/i.exr", "--size", "100000x50000"],
+                                     "--size 100000x50000: an irradiance map = 5,000,000,000 pixels"),
+    "compare --size": (["compare", "-o", "{out}/rep", "--size", "100000"],
+                       "--size 100000, --passes 8: 8 renders of 100000x100000"),
+    "grid --res": (["grid", "{scene}", "--bbox", "0,0,0,1,1,1", "--res", "1000,1000,1000", "-o",
+                    "{out}/g.npz"], "--res 1000,1000,1000: 1,000,000,000 probes"),
+    "probe --height": (["probe", "{scene}", "--at", "0,0,0", "--height", "100000", "-o", "{out}/p.json"],
+                       "--height 100000, --spp 256, --batches 16: one capture map of 200000x100000"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(LIMITS))
+def test_size_options_are_checked_against_the_limit_before_work(tmp_path, case):
+    """Each of these allocated until it failed; now one line, exit 2, nothing written, in well
+    under the time any allocation would take (the run is killed after 60 s by run_cli)."""
+    from shbake.render import scenes_dir
+
+    one = write_exr(tmp_path / "one.exr", {"RGB": np.ones((8, 16, 3), np.float32)})
+    out = tmp_path / "out"
+    out.mkdir()
+    argv, message = LIMITS[case]
+    argv = [a.format(one=one, out=out, scene=f"{scenes_dir()}/cbox.xml") for a in argv]
+    r = run_cli(*argv, timeout=60)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert message in r.stderr and "--max-pixels" in r.stderr, r.stderr
+    assert list(out.iterdir()) == []
+    # the limit is overridable: the same size under a raised limit gets past the check
+    if case == "convert --size":
+        r = run_cli(*argv[:4], "--size", "64", "--max-pixels", str(6 * 64 * 64), "-o",
+                    str(out / "c.exr"))
+        assert r.returncode == 0, r.stderr
+        r = run_cli(*argv[:4], "--size", "64", "--max-pixels", str(6 * 64 * 64 - 1), "-o",
+                    str(out / "c2.exr"))
+        assert r.returncode == 2 and "over the limit of 24,575" in r.stderr
+
+
+def test_probe_of_a_scene_without_an_integrator_is_refused(tmp_path):
+    scene = tmp_path / "noint.xml"
+    scene.write_text('<scene version="3.0.0"><emitter type="constant"/></scene>')
+    r = run_cli("probe", scene, "--at", "0,0,0", "--spp", "32", "--height", "8")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert "noint.xml: the scene has no <integrator> element" in r.stderr

@@ -498,7 +498,13 @@ def convert(paths, to: str, output, size: int | None = None, layout: str = "auto
     from ..color import chroma_to_rec709
     from . import get
 
+    from ..settings import check_pixels
+
     target = get(to)
+    if size is not None:  # before the input is read
+        shape = target.model_shape(int(size))
+        check_pixels(int(np.prod(shape, dtype=object)),
+                     f"--size {size}: a {to} map of {'x'.join(map(str, shape))}")
     env, header = read(paths, layout, layer=layer, flip=flip, keep_header=True)
     src = dict(env.source)
     size = default_size(env, to) if size is None else int(size)
