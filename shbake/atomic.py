@@ -112,7 +112,10 @@ def atomic_path(path, suffix: str = ""):
         raise OutputError(f"{shown}: cannot write ({e.strerror})") from None
     os.close(fd)
     try:
-        yield tmp
+        try:
+            yield tmp
+        except OSError as e:  # ENOSPC, EFBIG, EIO... while writing: the old file is untouched
+            raise OutputError(f"{shown}: cannot write ({e.strerror or e})") from None
         if os.path.isfile(path):  # a replaced file keeps its permission bits
             mode = stat.S_IMODE(os.stat(path).st_mode)
         else:

@@ -31,6 +31,13 @@ class Outcome:
     layout: str = ""
 
 
+def _internal(path: str, e: BaseException) -> str:
+    """The line a batch lists for a failure that is not the input's fault (a bug in shbake, a
+    worker that died, memory)."""
+    text = " ".join(str(e).split()) or "no message"
+    return f"{path}: internal error ({type(e).__name__}: {text}); please report it"
+
+
 def output_paths(paths, out_dir) -> list:
     """``out_dir/<stem>.json`` for each input; two inputs with one stem are refused."""
     from .errors import InputError
@@ -86,6 +93,9 @@ def bake_file(path: str, output: str, options: dict, settings=None) -> Outcome:
     except (InputError, OutputError, UsageError) as e:
         return Outcome(path=path, output=output, ok=False, error=str(e),
                        seconds=time.perf_counter() - t0)
+    except Exception as e:  # noqa: BLE001 - a batch lists any one file's failure and goes on
+        return Outcome(path=path, output=output, ok=False, seconds=time.perf_counter() - t0,
+                       error=_internal(path, e))
     d = dict(sh.diagnostics or {})
     return Outcome(path=path, output=output, ok=True, l_max=sh.l_max,
                    min_irradiance=tuple(d.get("min_irradiance", ())),
@@ -186,10 +196,10 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
     settings = settings or current()
     paths = [os.fspath(p) for p in paths]
     outs = output_paths(paths, out_dir)
-    make_folder(out_dir)
-    done = progress or (lambda outcome: None)
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise UsageError(f"bake_many(): jobs must be an integer >= 1, got {jobs!r}")
+    make_folder(out_dir)  # only once the arguments are known good: nothing left behind
+    done = progress or (lambda outcome: None)
     jobs = min(jobs, len(paths), os.cpu_count() or 1)  # no idle workers: capped at inputs and cores
     if scheduler is not None:
         return _on_dask(paths, outs, options, scheduler, done, settings)
@@ -217,8 +227,13 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
                    for k, (p, o) in enumerate(zip(paths, outs))}
         try:
             for f in cf.as_completed(futures):
-                results[futures[f]] = f.result()
-                done(results[futures[f]])
+                k = futures[f]
+                try:
+                    results[k] = f.result()
+                except Exception as e:  # noqa: BLE001 - a worker killed (memory) or broken
+                    results[k] = Outcome(path=paths[k], output=outs[k], ok=False,
+                                         error=_internal(paths[k], e))
+                done(results[k])
         except BaseException:
             for f in futures:
                 f.cancel()
@@ -251,6 +266,11 @@ def _on_dask(paths, outs, options, scheduler, done, settings) -> list:
         index = {f.key: k for k, f in enumerate(futures)}
         results = [None] * len(paths)
         for f in as_completed(futures):
-            results[index[f.key]] = f.result()
-            done(results[index[f.key]])
+            k = index[f.key]
+            try:
+                results[k] = f.result()
+            except Exception as e:  # noqa: BLE001 - a worker lost, a task that cannot run
+                results[k] = Outcome(path=paths[k], output=outs[k], ok=False,
+                                     error=_internal(paths[k], e))
+            done(results[k])
         return results

@@ -160,7 +160,8 @@ def compare(source=None, scene=None, l_max: int = 2, spp: int = 256, size: int =
 def write_report(report: Report, folder) -> list:
     """Write groundtruth.exr, sh.exr, error.exr, sheet.png and metrics.json into ``folder``.
 
-    Each file is atomic; the folder is created if its parent exists.
+    The five files are committed as a set (all new or all old); the folder is created if its
+    parent exists.
 
     Parameters
     ----------
@@ -179,19 +180,26 @@ def write_report(report: Report, folder) -> list:
     OutputError
         The folder or a file cannot be written.
     """
-    from .atomic import make_folder, write_text
+    import contextlib
+
+    from .atomic import atomic_path, make_folder
     from .exr import write_exr
+    from .formats import strict_dumps
     from .sheet import render_sheet, write_png
 
     folder = make_folder(folder)
     paths = {name: os.path.join(folder, name) for name in
              ("groundtruth.exr", "sh.exr", "error.exr", "sheet.png", "metrics.json")}
-    write_exr(paths["groundtruth.exr"], report.groundtruth)
-    write_exr(paths["sh.exr"], report.sh)
-    write_exr(paths["error.exr"], report.error)
-    write_png(paths["sheet.png"], render_sheet(report.groundtruth, report.sh, report.mask,
-                                               report.metrics["noise_rel_rmse"]))
-    from .formats import strict_dumps
-
-    write_text(paths["metrics.json"], strict_dumps(report.metrics, indent=1) + "\n")
+    # staged as a set: every file is written to a temporary name first and all are renamed
+    # at the end, so a failure (a full disk, an interrupt) leaves the old report whole
+    with contextlib.ExitStack() as stage:
+        tmp = {n: stage.enter_context(atomic_path(p, suffix=os.path.splitext(p)[1]))
+               for n, p in paths.items()}
+        write_exr(tmp["groundtruth.exr"], report.groundtruth)
+        write_exr(tmp["sh.exr"], report.sh)
+        write_exr(tmp["error.exr"], report.error)
+        write_png(tmp["sheet.png"], render_sheet(report.groundtruth, report.sh, report.mask,
+                                                 report.metrics["noise_rel_rmse"]))
+        with open(tmp["metrics.json"], "w", encoding="utf-8") as fh:
+            fh.write(strict_dumps(report.metrics, indent=1) + "\n")
     return list(paths.values())

@@ -23,6 +23,7 @@ array is made C-contiguous before it is written.
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import sys
 import tempfile
@@ -294,7 +295,10 @@ def write_exr(path, image: np.ndarray, compression: str = "ZIP", attributes: dic
     header.update(attributes or {})
     with atomic_path(path, suffix=".exr") as tmp:
         with OpenEXR.File(header, {"RGB": img}) as f:
-            f.write(tmp)
+            try:
+                f.write(tmp)
+            except RuntimeError as e:  # how the binding reports a failed write (a full disk)
+                raise OSError(errno.EIO, " ".join(str(e).split())) from None
 
 
 def write(path, pixels, attributes: dict | None = None, pixel_type: str = "float32") -> None:

@@ -9,6 +9,8 @@ PNG is written by Mitsuba's own Bitmap writer (no extra dependency), atomically.
 
 from __future__ import annotations
 
+import errno
+
 import numpy as np
 
 from .atomic import atomic_path
@@ -75,4 +77,7 @@ def write_png(path, image: np.ndarray) -> None:
     mi = mitsuba()
     data = np.ascontiguousarray(np.round(np.clip(image, 0, 1) * 255).astype(np.uint8))
     with atomic_path(path, suffix=".png") as tmp:
-        mi.Bitmap(data, mi.Bitmap.PixelFormat.RGB).write(tmp)
+        try:
+            mi.Bitmap(data, mi.Bitmap.PixelFormat.RGB).write(tmp)
+        except RuntimeError as e:  # Mitsuba's report of a failed write
+            raise OSError(errno.EIO, " ".join(str(e).split())) from None

@@ -283,3 +283,93 @@ def test_probe_of_a_scene_without_an_integrator_is_refused(tmp_path):
     r = run_cli("probe", scene, "--at", "0,0,0", "--spp", "32", "--height", "8")
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
     assert "noint.xml: the scene has no <integrator> element" in r.stderr
+
+# ---------------------------------------------------------------- write errors, sets, batches
+
+
+def _limited(limit_bytes: int):
+    """preexec_fn: files may grow to ``limit_bytes`` (RLIMIT_FSIZE), and a write past it fails
+    with EFBIG instead of killing the process (SIGXFSZ ignored): a full disk, reproducibly."""
+    import resource
+    import signal
+
+    def apply():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
+    return apply
+
+
+@pytest.mark.parametrize("command", ["bake", "convert"])
+def test_a_failed_write_is_one_line_and_the_old_output_stays(tmp_path, command):
+    """ENOSPC and its kin while writing JSON or EXR: exit 2, the output named, the old file
+    byte for byte, no temporary left (the JSON is ~3 kB, the EXR ~20 kB; the limit is 1 kB)."""
+    import os
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT, sun_map
+
+    src = write_exr(tmp_path / "sky.exr", {"RGB": sun_map(32)})
+    out = tmp_path / ("out.json" if command == "bake" else "out.exr")
+    out.write_bytes(b"old output")
+    argv = ["bake", src, "-o", out] if command == "bake" else \
+        ["convert", src, "--to", "latlong", "--size", "64", "-o", out]
+    r = subprocess.run([sys.executable, os.path.join(ROOT, "cli.py"), *map(str, argv)],
+                       capture_output=True, text=True, timeout=120, preexec_fn=_limited(1024))
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert f"{out}: cannot write" in r.stderr, r.stderr
+    assert out.read_bytes() == b"old output"
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["sky.exr", out.name])
+
+
+def test_compare_report_is_committed_as_a_set(tmp_path, monkeypatch):
+    """The five files were written one by one: a failure on the fourth left a mixed old/new
+    report.  Now the sheet failing (a full disk, simulated) leaves every old file as it was."""
+    import errno
+
+    from shbake import compare as cmp, sheet
+
+    folder = tmp_path / "rep"
+    folder.mkdir()
+    names = ("groundtruth.exr", "sh.exr", "error.exr", "sheet.png", "metrics.json")
+    for n in names:
+        (folder / n).write_bytes(b"old " + n.encode())
+    img = np.ones((8, 8, 3), np.float32)
+    rep = cmp.Report(groundtruth=img, sh=img, error=0 * img, coverage=np.ones((8, 8)),
+                     mask=np.ones((8, 8), bool), metrics={"noise_rel_rmse": 0.01, "rel_rmse": 0.02})
+
+    def full(path, image):  # the fourth file's write fails as a full disk does
+        with open(path, "wb") as fh:
+            fh.write(b"partial")
+        raise OSError(errno.ENOSPC, "No space left on device")
+    monkeypatch.setattr(sheet, "write_png", full)
+    with pytest.raises(shbake.OutputError, match="cannot write .No space left on device"):
+        cmp.write_report(rep, folder)
+    assert {n: (folder / n).read_bytes() for n in names} == {n: b"old " + n.encode() for n in names}
+    assert sorted(p.name for p in folder.iterdir()) == sorted(names)
+    monkeypatch.undo()
+    cmp.write_report(rep, folder)  # and a write that succeeds replaces all five
+    assert all((folder / n).read_bytes() != b"old " + n.encode() for n in names)
+
+
+def test_a_batch_lists_a_failure_of_any_kind_and_goes_on(tmp_path, monkeypatch):
+    """An unexpected exception in one file (here: a bug simulated in the projection) used to
+    abort the batch; it is listed as an internal error and the other files are baked."""
+    from shbake import baking, batch
+
+    good = write_exr(tmp_path / "good.exr", {"RGB": np.ones((8, 16, 3), np.float32)})
+    bad = write_exr(tmp_path / "bad.exr", {"RGB": np.full((8, 16, 3), 2, np.float32)})
+    real = baking.bake
+
+    def flaky(path, **kw):
+        if str(path).endswith("bad.exr"):
+            raise ZeroDivisionError("simulated")
+        return real(path, **kw)
+    monkeypatch.setattr(baking, "bake", flaky)
+    res = batch.bake_many([bad, good], tmp_path / "out")
+    assert [r.ok for r in res] == [False, True]
+    assert res[0].error == f"{bad}: internal error (ZeroDivisionError: simulated); please report it"
+    assert (tmp_path / "out" / "good.json").exists() and not (tmp_path / "out" / "bad.json").exists()
+    with pytest.raises(shbake.UsageError):
+        batch.bake_many([good], tmp_path / "never", jobs=0)
+    assert not (tmp_path / "never").exists()  # refused before the folder was made
