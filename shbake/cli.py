@@ -179,8 +179,11 @@ def cmd_diff(args) -> int:
     from . import formats
     from .imagediff import DEFAULT_TOL, diff_files, passes
 
-    value, _ = diff_files(args.image, args.reference, args.metric, args.mask, args.diff_image)
     tol = DEFAULT_TOL[args.metric] if args.tol is None else args.tol
+    if args.metric != "psnr" and tol < 0:  # before any file is read
+        raise UsageError(f"--tol for --metric {args.metric} must be >= 0 (an error never is "
+                         f"negative), got {tol:g}")
+    value, _ = diff_files(args.image, args.reference, args.metric, args.mask, args.diff_image)
     ok = passes(value, args.metric, tol)
     print(formats.diff_line(args.metric, value, tol, ok))
     return 0 if ok else EXIT_FAIL
@@ -361,7 +364,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("image")
     d.add_argument("reference")
     d.add_argument("--metric", choices=opt.metrics(), default="rel-rmse")
-    d.add_argument("--tol", type=float, help="threshold (default 0.01, 40 dB, 0.05)")
+    d.add_argument("--tol", type=_t(opt.tolerance), help="threshold (default 0.01, 40 dB, 0.05)")
     d.add_argument("--mask", help="EXR whose pixels with luminance > 0.5 are compared")
     d.add_argument("--diff-image", metavar="EXR", help="write IMAGE - REFERENCE here")
     d.set_defaults(func=cmd_diff)

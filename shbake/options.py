@@ -168,13 +168,31 @@ def rotation(axis=None, angle=None, euler_zyz=None, matrix=None, required: bool 
         return None
     from . import frames
 
-    if axis is not None:
-        return frames.axis_angle(axis, angle)
-    if euler_zyz is not None:
-        return frames.euler_zyz_to_matrix(*euler_zyz)
+    try:  # the library names its function; the user typed options
+        if axis is not None:
+            return frames.axis_angle(axis, angle)
+        if euler_zyz is not None:
+            return frames.euler_zyz_to_matrix(*euler_zyz)
+    except UsageError as e:
+        what = "--axis/--angle" if axis is not None else "--euler-zyz"
+        raise UsageError(f"{what}: {str(e).split('(): ', 1)[-1]}") from None
     import numpy as np
 
     return frames.check_rotation(np.array(matrix).reshape(3, 3), "--matrix")
+
+
+def tolerance(text: str) -> float:
+    """``diff --tol``: a finite number (``shbake diff`` refuses a negative one for the error
+    metrics, whose values are never negative)."""
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise UsageError(f"--tol must be a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise UsageError(f"--tol must be finite, got {text!r}")
+    return value
 
 
 def join_negative_values(argv: list) -> list:

@@ -138,6 +138,10 @@ def test_compare_cli_report(tmp_path, sunny):
     r = run_cli("compare", env, "-o", tmp_path / "r2", "--spp", "64", "--size", "48",
                 "--passes", "4", "--tol", "1e-4", "-q")
     assert r.returncode == 1 and "FAIL" in r.stderr
+    # metrics.json is deterministic: the same inputs and seed give the same file, timings apart
+    again = json.loads((tmp_path / "r2" / "metrics.json").read_text())
+    assert {k: v for k, v in again.items() if k != "timings"} == \
+        {k: v for k, v in m.items() if k != "timings"}
 
 
 def test_compare_bad_scene(tmp_path):

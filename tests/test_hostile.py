@@ -373,3 +373,28 @@ def test_a_batch_lists_a_failure_of_any_kind_and_goes_on(tmp_path, monkeypatch):
     with pytest.raises(shbake.UsageError):
         batch.bake_many([good], tmp_path / "never", jobs=0)
     assert not (tmp_path / "never").exists()  # refused before the folder was made
+
+
+MESSAGES = {
+    # each named an API function (axis_angle()) or took a meaningless threshold
+    "zero axis": (["rotate", "{json}", "--axis", "0,0,0", "--angle", "30", "-o", "{out}"],
+                  "--axis/--angle: axis must be a non-zero 3-vector, got [0.0, 0.0, 0.0]"),
+    "infinite angle": (["rotate", "{json}", "--axis", "1,0,0", "--angle", "1e400", "-o", "{out}"],
+                       "--axis/--angle: angle must be finite, got inf"),
+    "negative tol": (["diff", "{exr}", "{exr}", "--tol", "-1"],
+                     "--tol for --metric rel-rmse must be >= 0 (an error never is negative), got -1"),
+    "nan tol": (["diff", "{exr}", "{exr}", "--metric", "psnr", "--tol", "nan"],
+                "--tol must be finite, got 'nan'"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(MESSAGES))
+def test_messages_name_the_option(tmp_path, case):
+    exr = write_exr(tmp_path / "one.exr", {"RGB": np.ones((8, 16, 3), np.float32)})
+    js = tmp_path / "one.json"
+    shbake.formats.write_json(shbake.SH(radiance=np.ones((9, 3))), js)
+    argv, message = MESSAGES[case]
+    r = run_cli(*[a.format(json=js, exr=exr, out=tmp_path / "r.json") for a in argv])
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert message in r.stderr and "()" not in r.stderr, r.stderr
+    assert not (tmp_path / "r.json").exists()
