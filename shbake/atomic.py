@@ -99,34 +99,53 @@ def make_folder(folder) -> str:
     return folder
 
 
-@contextlib.contextmanager
-def atomic_path(path, suffix: str = ""):
-    """Yield a temporary path next to ``path``; rename it to ``path`` if the block succeeds."""
+def stage(path, suffix: str = "") -> str:
+    """A new temporary file next to ``path`` (the first half of an atomic write): ``commit``
+    renames it over ``path``, ``discard`` removes it."""
     shown = os.fspath(path)
     folder = check_writable(shown)
-    path = target(shown)  # a symbolic link is written through
-    base = os.path.basename(path)[:96]  # the temporary name stays within NAME_MAX
+    base = os.path.basename(target(shown))[:96]  # the temporary name stays within NAME_MAX
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=".tmp" + suffix, dir=folder)
     except OSError as e:
         raise OutputError(f"{shown}: cannot write ({e.strerror})") from None
     os.close(fd)
+    return tmp
+
+
+def commit(tmp: str, path) -> None:
+    """Rename a staged file over ``path`` (a symbolic link is written through); a replaced
+    file keeps its permission bits, a new one gets the usual mode (mkstemp makes 0600)."""
+    path = target(path)
+    if os.path.isfile(path):
+        mode = stat.S_IMODE(os.stat(path).st_mode)
+    else:
+        umask = os.umask(0)
+        os.umask(umask)
+        mode = 0o666 & ~umask
+    os.chmod(tmp, mode)
+    os.replace(tmp, path)
+
+
+def discard(tmp: str) -> None:
+    """Remove a staged file (nothing if it is gone)."""
+    with contextlib.suppress(OSError):
+        os.unlink(tmp)
+
+
+@contextlib.contextmanager
+def atomic_path(path, suffix: str = ""):
+    """Yield a temporary path next to ``path``; rename it to ``path`` if the block succeeds."""
+    shown = os.fspath(path)
+    tmp = stage(shown, suffix)
     try:
         try:
             yield tmp
         except OSError as e:  # ENOSPC, EFBIG, EIO... while writing: the old file is untouched
             raise OutputError(f"{shown}: cannot write ({e.strerror or e})") from None
-        if os.path.isfile(path):  # a replaced file keeps its permission bits
-            mode = stat.S_IMODE(os.stat(path).st_mode)
-        else:
-            umask = os.umask(0)
-            os.umask(umask)
-            mode = 0o666 & ~umask  # mkstemp makes 0600; outputs get the usual mode
-        os.chmod(tmp, mode)
-        os.replace(tmp, path)
+        commit(tmp, shown)
     except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
+        discard(tmp)
         raise
 
 

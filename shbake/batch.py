@@ -6,8 +6,12 @@
   maps of any size share them), or on the workers of a Dask cluster (``scheduler``: an address
   such as ``tcp://host:8786``, or a ``distributed.Client``; needs the ``shbake[dask]`` extra on
   the client and the workers).
-* A file that fails is reported and the rest still bake: every outcome, failed or not, comes
-  back in input order.  Outputs are identical whatever runs them (same code, no atomics).
+* A file that fails, in any way, is reported and the rest still bake: every outcome, failed or
+  not, comes back in input order.  Outputs are identical whatever runs them (same code, no
+  atomics).
+* The batch's JSON files are one set (:mod:`shbake.atomic`'s stage/commit): workers write staged
+  files, and the baked ones are renamed into place together once all are done; an interrupt
+  leaves the old files.
 """
 
 from __future__ import annotations
@@ -52,7 +56,8 @@ def output_paths(paths, out_dir) -> list:
     return outs
 
 
-def bake_file(path: str, output: str, options: dict, settings=None) -> Outcome:
+def bake_file(path: str, output: str, options: dict, settings=None,
+              staged: str | None = None) -> Outcome:
     """Bake one map and write its JSON; bad input becomes a failed Outcome, not an exception.
 
     Parameters
@@ -66,6 +71,9 @@ def bake_file(path: str, output: str, options: dict, settings=None) -> Outcome:
     settings : shbake.Settings, optional
         Put in force first (a worker's variant, threads and pixel limit come from here, never
         from the worker's environment).
+    staged : str, optional
+        Write the JSON here instead (a file :func:`shbake.atomic.stage` made for ``output``;
+        :func:`bake_many` commits them together).
 
     Returns
     -------
@@ -89,9 +97,11 @@ def bake_file(path: str, output: str, options: dict, settings=None) -> Outcome:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # per-file warnings are recorded in the JSON
             sh = bake(path, **options)
-        formats.write_json(sh, output)
+        # into the file the parent staged for it (it commits the batch's files as a set)
+        formats.write_json(sh, staged or output)
     except (InputError, OutputError, UsageError) as e:
-        return Outcome(path=path, output=output, ok=False, error=str(e),
+        text = str(e).replace(staged, output) if staged else str(e)  # name the output, not its stage
+        return Outcome(path=path, output=output, ok=False, error=text,
                        seconds=time.perf_counter() - t0)
     except Exception as e:  # noqa: BLE001 - a batch lists any one file's failure and goes on
         return Outcome(path=path, output=output, ok=False, seconds=time.perf_counter() - t0,
@@ -186,9 +196,7 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
     OutputError
         The output folder cannot be created.
     """
-    from dataclasses import replace
-
-    from .atomic import make_folder
+    from .atomic import commit, discard, make_folder, stage
     from .errors import UsageError
     from .settings import current
 
@@ -201,12 +209,31 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
     make_folder(out_dir)  # only once the arguments are known good: nothing left behind
     done = progress or (lambda outcome: None)
     jobs = min(jobs, len(paths), os.cpu_count() or 1)  # no idle workers: capped at inputs and cores
+    # the batch is one set: every JSON goes to a staged file, and the baked ones are renamed
+    # into place together at the end; an interrupt or a crash leaves the old files, all of them
+    staged = []
+    try:
+        for o in outs:
+            staged.append(stage(o, ".json"))
+        results = _bake_all(paths, outs, staged, options, jobs, scheduler, done, settings)
+        for r, tmp in zip(results, staged):
+            if r.ok:
+                commit(tmp, r.output)
+    finally:
+        for tmp in staged:
+            discard(tmp)  # the failed ones' (and, on an interrupt, all)
+    return results
+
+
+def _bake_all(paths, outs, staged, options, jobs, scheduler, done, settings) -> list:
+    """The outcomes of every file, baked into its staged file (in input order)."""
+    from dataclasses import replace
     if scheduler is not None:
-        return _on_dask(paths, outs, options, scheduler, done, settings)
+        return _on_dask(paths, outs, staged, options, scheduler, done, settings)
     if jobs == 1:
         results = []
-        for p, o in zip(paths, outs):
-            results.append(bake_file(p, o, options, settings))
+        for p, o, t in zip(paths, outs, staged):
+            results.append(bake_file(p, o, options, settings, t))
             done(results[-1])
         return results
     import concurrent.futures as cf
@@ -223,8 +250,8 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
     worker = replace(settings, threads=threads)
     with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
                                 initargs=(worker,)) as pool:
-        futures = {pool.submit(bake_file, p, o, options, worker): k
-                   for k, (p, o) in enumerate(zip(paths, outs))}
+        futures = {pool.submit(bake_file, p, o, options, worker, t): k
+                   for k, (p, o, t) in enumerate(zip(paths, outs, staged))}
         try:
             for f in cf.as_completed(futures):
                 k = futures[f]
@@ -259,10 +286,10 @@ def dask_client(scheduler):
             client.close()
 
 
-def _on_dask(paths, outs, options, scheduler, done, settings) -> list:
+def _on_dask(paths, outs, staged, options, scheduler, done, settings) -> list:
     with dask_client(scheduler) as (client, as_completed):
         futures = client.map(bake_file, paths, outs, [options] * len(paths),
-                             [settings] * len(paths), pure=False)
+                             [settings] * len(paths), staged, pure=False)
         index = {f.key: k for k, f in enumerate(futures)}
         results = [None] * len(paths)
         for f in as_completed(futures):

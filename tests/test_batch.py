@@ -71,29 +71,33 @@ def test_start_method_forks_only_a_process_without_drjit_or_threads():
     assert r.stdout.split() == ["fork", "spawn", "spawn"], r.stderr
 
 
-def test_interrupted_batch_leaves_whole_files_only(tmp_path):
-    """SIGINT/SIGTERM to a --jobs 2 batch: exit 130, no temporary files, and every JSON that is
-    there is complete (maps that were baking finish; the rest are not started)."""
+def test_interrupted_batch_leaves_the_old_set(tmp_path):
+    """SIGINT/SIGTERM to a --jobs 2 batch after some maps were baked: exit 130, and the batch,
+    committed as a set, leaves the folder as it was: the old JSON byte for byte, nothing new,
+    no staged (temporary) file."""
     d = tmp_path / "maps"
     d.mkdir()
     img = sun_map(128)
     paths = [write_exr(d / f"m{k:03d}.exr", {"RGB": np.roll(img, k, axis=1)}) for k in range(300)]
     for sig in (signal.SIGINT, signal.SIGTERM):
         out = tmp_path / f"out{sig}"
+        out.mkdir()
+        (out / "m000.json").write_text("old")
         p = subprocess.Popen([sys.executable, os.path.join(ROOT, "cli.py"), "bake", *paths, "-o",
                               str(out), "--jobs", "2", "-q"], stderr=subprocess.PIPE, text=True)
         deadline = time.time() + 60
-        while time.time() < deadline and not (out.exists() and len(os.listdir(out)) >= 3):
+
+        def baked():  # staged files that hold a bake
+            return [n for n in os.listdir(out) if n.endswith(".tmp.json")
+                    and os.path.getsize(out / n) > 0]
+        while time.time() < deadline and len(baked()) < 3:
             time.sleep(0.02)
+        assert len(baked()) >= 3
         p.send_signal(sig)
         _, err = p.communicate(timeout=120)
         assert p.returncode == 130, (sig, p.returncode, err)
         assert err.strip() == "shbake: interrupted", err
-        names = os.listdir(out)
-        assert all(n.endswith(".json") for n in names), names  # no temporary files
-        assert 3 <= len(names) < 300
-        for n in names:
-            assert shbake.read_json(out / n).l_max == 2
+        assert os.listdir(out) == ["m000.json"] and (out / "m000.json").read_text() == "old"
 
 
 def test_batch_usage_errors(maps, tmp_path):

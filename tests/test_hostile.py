@@ -398,3 +398,40 @@ def test_messages_name_the_option(tmp_path, case):
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
     assert message in r.stderr and "()" not in r.stderr, r.stderr
     assert not (tmp_path / "r.json").exists()
+
+
+def test_a_batch_is_committed_as_a_set(tmp_path, monkeypatch):
+    """An interrupt in the middle of a batch (after the first map was baked) leaves every old
+    JSON as it was and no staged file; a batch that completes replaces the baked ones and
+    leaves a failed map's old JSON alone."""
+    from shbake import baking, batch
+
+    maps = [write_exr(tmp_path / f"m{k}.exr", {"RGB": np.full((8, 16, 3), k + 1, np.float32)})
+            for k in range(3)]
+    out = tmp_path / "out"
+    out.mkdir()
+    for k in range(3):
+        (out / f"m{k}.json").write_text("old")
+    real, calls = baking.bake, []
+
+    def interrupted(path, **kw):
+        calls.append(path)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(path, **kw)
+    monkeypatch.setattr(baking, "bake", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        batch.bake_many(maps, out)
+    assert sorted(p.name for p in out.iterdir()) == ["m0.json", "m1.json", "m2.json"]
+    assert all((out / f"m{k}.json").read_text() == "old" for k in range(3))
+
+    def one_bad(path, **kw):
+        if str(path).endswith("m1.exr"):
+            raise shbake.InputError(f"{path}: bad")
+        return real(path, **kw)
+    monkeypatch.setattr(baking, "bake", one_bad)
+    res = batch.bake_many(maps, out)
+    assert [r.ok for r in res] == [True, False, True]
+    assert sorted(p.name for p in out.iterdir()) == ["m0.json", "m1.json", "m2.json"]
+    assert (out / "m1.json").read_text() == "old"
+    assert json.loads((out / "m2.json").read_text())["radiance"][0][0] == pytest.approx(3 * np.sqrt(4 * np.pi))
