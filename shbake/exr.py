@@ -13,6 +13,9 @@ file baked by shbake and rendered by Mitsuba describe the same lighting:
   again, as Mitsuba stores them.  The attribute is validated first (finite, y > 0).
 * The header is read first and shown to the caller's ``check`` (layout size rules, the pixel
   limit: :func:`shbake.images.read_image`) before any pixel is allocated.
+* Nothing is redirected: the damage OpenEXR's C library would print about on stderr (a
+  truncated file, a corrupt offset table or chunk leader) is found first from the file layout
+  (:func:`_check_chunks`), and the binding's exceptions become one-line InputErrors.
 * The file is decoded once; the same float32 array feeds the projection and, where a render
   needs it, Mitsuba (:func:`to_bitmap`).
 
@@ -22,16 +25,12 @@ array is made C-contiguous before it is written.
 
 from __future__ import annotations
 
-import contextlib
 import errno
 import os
-import sys
-import tempfile
 
 import numpy as np
 
 from .atomic import atomic_path
-from .backend import LOCK
 from .color import check_chromaticities, chroma_to_rec709, is_rec709
 from .errors import InputError, UsageError
 
@@ -104,6 +103,71 @@ def _check_version(path: str) -> None:
                          f"first, e.g. oiiotool {path} --flatten -o flat.exr)")
 
 
+#: Scan lines per chunk of each scanline compression (OpenEXR file layout, "Scan Line Blocks"),
+#: by the header's compression code: NO, RLE, ZIPS, ZIP, PIZ, PXR24, B44, B44A, DWAA, DWAB.
+LINES_PER_CHUNK = {0: 1, 1: 1, 2: 1, 3: 16, 4: 32, 5: 16, 6: 32, 7: 32, 8: 32, 9: 256}
+#: Headers longer than this are not pre-scanned (the decoder still checks them).
+SCAN_HEADER_BYTES = 1 << 20
+
+
+def _check_chunks(path: str) -> None:
+    """Find the damage that OpenEXR would print about (a truncated file, a corrupt offset table
+    or chunk leader) from the file layout, before the binding reads the pixels: the C library
+    prints such errors on stderr, and a library must not redirect the process's descriptors to
+    hide them.  Single-part scanline files with a known compression are scanned (offset, y and
+    size of every chunk: 8 bytes read per chunk); anything else is left to the decoder."""
+    import struct
+
+    with open(path, "rb") as fh:
+        head = fh.read(SCAN_HEADER_BYTES)
+        size = os.fstat(fh.fileno()).st_size
+        flags = int.from_bytes(head[4:8], "little")
+        if flags & 0x1A00:  # tiled (0x200), deep (0x800), multi-part (0x1000)
+            return
+        attrs, i = {}, 8
+        while True:
+            if i >= len(head):
+                return  # a very long header: the decoder checks it
+            if head[i] == 0:
+                i += 1
+                break
+            try:
+                name_end = head.index(b"\0", i)
+                type_end = head.index(b"\0", name_end + 1)
+            except ValueError:
+                return
+            (n,) = struct.unpack_from("<i", head, type_end + 1) if type_end + 5 <= len(head) else (-1,)
+            if n < 0 or type_end + 5 + n > len(head):
+                return  # the decoder names a bad header
+            attrs[head[i:name_end]] = head[type_end + 5:type_end + 5 + n]
+            i = type_end + 5 + n
+        comp, window = attrs.get(b"compression"), attrs.get(b"dataWindow")
+        if comp is None or window is None or len(comp) != 1 or len(window) != 16:
+            return
+        lines = LINES_PER_CHUNK.get(comp[0])
+        if lines is None:
+            return
+        _, y0, _, y1 = struct.unpack("<4i", window)
+        if y1 < y0:
+            return
+        n_chunks = -(-(y1 - y0 + 1) // lines)
+        table_end = i + 8 * n_chunks
+        bad = f"{path}: cannot decode EXR (truncated or corrupt"
+        if table_end > size:
+            raise InputError(f"{bad}: its offset table needs {table_end} bytes, the file has {size})")
+        fh.seek(i)
+        offsets = struct.unpack(f"<{n_chunks}Q", fh.read(8 * n_chunks))
+        for k, off in enumerate(offsets):
+            if off < table_end or off + 8 > size:
+                raise InputError(f"{bad}: chunk {k} of {n_chunks} is at offset {off}, outside "
+                                 f"the file's {size} bytes)")
+            fh.seek(off)
+            y, packed = struct.unpack("<ii", fh.read(8))
+            if y != y0 + k * lines or packed < 0 or off + 8 + packed > size:
+                raise InputError(f"{bad}: chunk {k} of {n_chunks} has a bad leader (line {y}, "
+                                 f"{packed} bytes at offset {off} of {size}))")
+
+
 def _check_channels(path: str, header: dict, layer: str | None) -> None:
     """Refuse what the header's channel list shows to be unusable, before pixels are read."""
     kind = str(header.get("type", "")).split(".")[-1]
@@ -127,36 +191,8 @@ def _check_channels(path: str, header: dict, layer: str | None) -> None:
         raise InputError(f"{path}: no layer {layer!r} (layers: {', '.join(layers) or 'none'})")
 
 
-@contextlib.contextmanager
-def _captured_fds():
-    """Capture what C code prints on fds 1 and 2 (the binding reports corrupt files there).
-
-    Yields a list that receives the captured text once the block ends.  Process-global, so it
-    runs under the backend lock.
-    """
-    out = []
-    with LOCK, tempfile.TemporaryFile(mode="w+b") as tmp:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        saved = [os.dup(1), os.dup(2)]
-        try:
-            os.dup2(tmp.fileno(), 1)
-            os.dup2(tmp.fileno(), 2)
-            yield out
-        finally:
-            os.dup2(saved[0], 1)
-            os.dup2(saved[1], 2)
-            for fd in saved:
-                os.close(fd)
-            tmp.seek(0)
-            out.append(tmp.read().decode("utf-8", "replace"))
-
-
-def _reason(printed: str, exc: Exception) -> str:
-    """The most telling line: OpenEXR's own error code if it printed one, else the exception."""
-    for line in printed.splitlines():
-        if "EXR_ERR_" in line:
-            return " ".join(line.split(": ", 1)[-1].split())
+def _reason(exc: Exception) -> str:
+    """The binding's message, on one line."""
     return " ".join(str(exc).split()) or type(exc).__name__
 
 
@@ -173,20 +209,18 @@ def read(path, layer: str | None = None, check=None):
     path = os.fspath(path)
 
     def decode(header_only: bool):
-        printed = []
         try:
-            with _captured_fds() as printed:
-                try:
-                    exr = OpenEXR.File(path, header_only=header_only, num_threads=threads())
-                except Exception as e:  # mixed half/float R,G,B: read them one by one
-                    if "separate_channels" not in str(e):
-                        raise
-                    exr = OpenEXR.File(path, separate_channels=True, num_threads=threads())
-                n_parts = len(exr.parts)
-                if n_parts == 1:
-                    return dict(exr.header()), (None if header_only else exr.channels())
+            try:
+                exr = OpenEXR.File(path, header_only=header_only, num_threads=threads())
+            except Exception as e:  # mixed half/float R,G,B: read them one by one
+                if "separate_channels" not in str(e):
+                    raise
+                exr = OpenEXR.File(path, separate_channels=True, num_threads=threads())
+            n_parts = len(exr.parts)
+            if n_parts == 1:
+                return dict(exr.header()), (None if header_only else exr.channels())
         except Exception as e:  # the binding raises RuntimeError/ValueError with OpenEXR's text
-            raise InputError(f"{path}: cannot decode EXR ({_reason(''.join(printed), e)})") from None
+            raise InputError(f"{path}: cannot decode EXR ({_reason(e)})") from None
         if n_parts == 0:
             raise InputError(f"{path}: cannot decode EXR (no readable part: truncated or corrupt)")
         raise InputError(f"{path}: multi-part EXR ({n_parts} parts); shbake reads single-part "
@@ -203,6 +237,7 @@ def read(path, layer: str | None = None, check=None):
     chroma = attrs.get("chromaticities")
     if chroma is not None:
         chroma = check_chromaticities(chroma, path)
+    _check_chunks(path)  # what the decoder would print about, found first
     attrs, channels = decode(header_only=False)
     pixels, used = _channels_to_rgb(path, channels, layer, chroma)
     src = {"path": path, "format": "exr", "channels": used, "pixel_type": str(pixels.dtype),

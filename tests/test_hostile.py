@@ -435,3 +435,46 @@ def test_a_batch_is_committed_as_a_set(tmp_path, monkeypatch):
     assert sorted(p.name for p in out.iterdir()) == ["m0.json", "m1.json", "m2.json"]
     assert (out / "m1.json").read_text() == "old"
     assert json.loads((out / "m2.json").read_text())["radiance"][0][0] == pytest.approx(3 * np.sqrt(4 * np.pi))
+
+
+def test_decoding_damaged_exrs_prints_nothing_and_redirects_nothing(tmp_path, rng, capfd,
+                                                                     monkeypatch):
+    """The decoder used to swap the process's fds 1/2 for a temporary file while OpenEXR ran
+    (another thread of a host program lost its output).  Now nothing is redirected (os.dup2 is
+    made to fail) and the damage OpenEXR's C library prints about (truncation, a bad offset
+    table or chunk leader) is found from the file layout first, so 120 damaged files (bytes
+    flipped anywhere, truncations at any length, ZIP and uncompressed) print nothing on fd 1
+    or 2: each decodes or raises one InputError line."""
+    import os
+
+    import OpenEXR
+
+    import types
+
+    def no_dup2(*a):
+        raise AssertionError("os.dup2 called: a library must not redirect file descriptors")
+    # the decoder's own view of os (patching os itself would break pytest's fd capture)
+    for mod in (shbake.exr, images):
+        monkeypatch.setattr(mod, "os", types.SimpleNamespace(**{**vars(os), "dup2": no_dup2}))
+    img = rng.uniform(0, 2, (64, 32, 3)).astype(np.float32)
+    bases = [open(write_exr(tmp_path / f"b{c}.exr", {"RGB": img}, {"compression": c}), "rb").read()
+             for c in (OpenEXR.ZIP_COMPRESSION, OpenEXR.NO_COMPRESSION)]
+    outcomes = {"decoded": 0, "refused": 0}
+    for k in range(120):
+        data = bytearray(bases[k % 2])
+        if k % 3 == 0:
+            data = data[: int(rng.integers(8, len(data)))]
+        else:
+            for pos in rng.integers(300, len(data), size=4):  # past most of the header
+                data[pos] = int(rng.integers(0, 256))
+        path = tmp_path / f"d{k}.exr"
+        path.write_bytes(bytes(data))
+        try:
+            images.read_image(path)
+            outcomes["decoded"] += 1
+        except shbake.InputError as e:
+            assert str(e).startswith(f"{path}: ") and "\n" not in str(e)
+            outcomes["refused"] += 1
+    out, err = capfd.readouterr()
+    assert out == "" and err == "", (out[:300], err[:300])
+    assert outcomes["refused"] >= 40 and outcomes["decoded"] >= 10, outcomes  # both paths ran
