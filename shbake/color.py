@@ -21,6 +21,9 @@ from .errors import InputError
 
 #: Rec.709 / sRGB primaries and D65 white: (xr, yr, xg, yg, xb, yb, xw, yw).
 REC709 = (0.64, 0.33, 0.30, 0.60, 0.15, 0.06, 0.3127, 0.3290)
+#: Largest |x| or |y| accepted in a chromaticities attribute: real primaries lie in [0, 0.9],
+#: the widest virtual ones (ACES AP0: y_blue = -0.077) just outside.
+CHROMA_RANGE = 2.0
 #: Rec.709 luminance weights.
 LUMA = np.array([0.2126, 0.7152, 0.0722])
 
@@ -46,6 +49,10 @@ def check_chromaticities(chroma, where: str) -> tuple:
     if len(vals) != 8 or not all(math.isfinite(v) for v in vals):
         raise InputError(f"{where}: attribute 'chromaticities' must be 8 finite numbers, got "
                          f"{vals}")
+    if max(abs(v) for v in vals) > CHROMA_RANGE:
+        raise InputError(f"{where}: attribute 'chromaticities' has coordinates outside "
+                         f"[-{CHROMA_RANGE:g}, {CHROMA_RANGE:g}] ({', '.join(f'{v:g}' for v in vals)}): "
+                         f"not CIE xy chromaticities")
     if min(abs(v) for v in vals[1::2]) < 1e-9:
         raise InputError(f"{where}: attribute 'chromaticities' has a y of 0 "
                          f"({', '.join(f'{v:g}' for v in vals[1::2])}): not a colour space")

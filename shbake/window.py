@@ -70,6 +70,13 @@ def _ls(l_max):
     return np.arange(l_max + 1, dtype=np.float64)
 
 
+def _sloan(l_max: int, lam: float) -> np.ndarray:
+    """w_l = 1 / (1 + λ l² (l+1)²); a λ near float64's maximum gives w_l = 0 for l > 0, quietly
+    (the product overflowing to inf is the right limit, not a warning for the user)."""
+    with np.errstate(over="ignore"):
+        return 1.0 / (1.0 + lam * _ls(l_max) ** 2 * (_ls(l_max) + 1) ** 2)
+
+
 #: The windows, in the order the help text lists them (module docstring).
 WINDOWS = {w.name: w for w in (
     Window("none", "no window (default)", lambda l_max, p: np.ones(l_max + 1)),
@@ -78,7 +85,7 @@ WINDOWS = {w.name: w for w in (
     Window("lanczos", "w_l = sinc(pi l / (L+1)), the sigma factor",
            lambda l_max, p: np.sinc(_ls(l_max) / (l_max + 1))),  # numpy: sin(πx)/(πx)
     Window("sloan", "Sloan's Laplacian penalty, w_l = 1 / (1 + lambda l^2 (l+1)^2)",
-           lambda l_max, p: 1.0 / (1.0 + p * _ls(l_max) ** 2 * (_ls(l_max) + 1) ** 2),
+           lambda l_max, p: _sloan(l_max, p),
            param="lambda"),
     Window("auto", "the weakest Sloan window (smallest lambda) with E >= 0 everywhere"),
 )}

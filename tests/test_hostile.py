@@ -478,3 +478,18 @@ def test_decoding_damaged_exrs_prints_nothing_and_redirects_nothing(tmp_path, rn
     out, err = capfd.readouterr()
     assert out == "" and err == "", (out[:300], err[:300])
     assert outcomes["refused"] >= 40 and outcomes["decoded"] >= 10, outcomes  # both paths ran
+
+
+def test_absurd_chromaticities_and_lambdas_are_handled_in_the_users_terms(tmp_path):
+    """A white point at x = 1e30 baked a map into garbage with negative pixels; sloan:1e308
+    printed numpy's 'overflow encountered in multiply' as a shbake warning."""
+    bad = write_exr(tmp_path / "cw.exr", {"RGB": np.ones((8, 16, 3), np.float32)},
+                    {"chromaticities": (0.64, 0.33, 0.3, 0.6, 0.15, 0.06, 1e30, 0.3)})
+    r = run_cli("bake", bad, "-o", tmp_path / "c.json")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert "cw.exr: attribute 'chromaticities' has coordinates outside [-2, 2]" in r.stderr
+    ok = write_exr(tmp_path / "one.exr", {"RGB": np.ones((8, 16, 3), np.float32)})
+    r = run_cli("bake", ok, "-o", tmp_path / "w.json", "--window", "sloan:1e308")
+    assert r.returncode == 0 and "warning" not in r.stderr, r.stderr
+    w = json.loads((tmp_path / "w.json").read_text())["diagnostics"]["window"]["weights"]
+    assert w == [1.0, 0.0, 0.0]  # the limit λ → ∞: only the constant band is left
