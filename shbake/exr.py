@@ -83,8 +83,9 @@ def _channels_to_rgb(path: str, channels: dict, layer: str | None,
                      f"(has {', '.join(sorted(channels))})")
 
 
-#: Version-field flag (OpenEXR file layout, "Version Field"): bit 11, "non-image" (deep data).
-DEEP_FLAG = 0x800
+#: Version-field flags (OpenEXR file layout, "Version Field"): bit 9 tiled, bit 11 "non-image"
+#: (deep data), bit 12 multi-part.
+TILED_FLAG, DEEP_FLAG, MULTIPART_FLAG = 0x200, 0x800, 0x1000
 
 
 def _check_version(path: str) -> None:
@@ -122,7 +123,7 @@ def _check_chunks(path: str) -> None:
         head = fh.read(SCAN_HEADER_BYTES)
         size = os.fstat(fh.fileno()).st_size
         flags = int.from_bytes(head[4:8], "little")
-        if flags & 0x1A00:  # tiled (0x200), deep (0x800), multi-part (0x1000)
+        if flags & (TILED_FLAG | DEEP_FLAG | MULTIPART_FLAG):
             return
         attrs, i = {}, 8
         while True:
@@ -136,7 +137,9 @@ def _check_chunks(path: str) -> None:
                 type_end = head.index(b"\0", name_end + 1)
             except ValueError:
                 return
-            (n,) = struct.unpack_from("<i", head, type_end + 1) if type_end + 5 <= len(head) else (-1,)
+            if type_end + 5 > len(head):
+                return
+            n = int.from_bytes(head[type_end + 1:type_end + 5], "little", signed=True)
             if n < 0 or type_end + 5 + n > len(head):
                 return  # the decoder names a bad header
             attrs[head[i:name_end]] = head[type_end + 5:type_end + 5 + n]
@@ -170,10 +173,6 @@ def _check_chunks(path: str) -> None:
 
 def _check_channels(path: str, header: dict, layer: str | None) -> None:
     """Refuse what the header's channel list shows to be unusable, before pixels are read."""
-    kind = str(header.get("type", "")).split(".")[-1]
-    if kind.startswith("deep"):
-        raise InputError(f"{path}: deep EXR ({kind}): shbake reads flat images (flatten it "
-                         f"first, e.g. oiiotool {path} --flatten -o flat.exr)")
     subsampled = [c.name for c in header.get("channels", [])
                   if (getattr(c, "xSampling", 1), getattr(c, "ySampling", 1)) != (1, 1)]
     if subsampled:

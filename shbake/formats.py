@@ -222,8 +222,9 @@ def _check_diagnostics(diag, where: str) -> None:
         if not isinstance(w, dict) or not isinstance(w.get("type", ""), str):
             raise InputError(f"{where}: 'diagnostics.window' must be an object with a string 'type'")
         if "weights" in w:
-            _numbers(w["weights"], (len(w["weights"]) if isinstance(w["weights"], list) else -1,),
-                     where, "diagnostics.window.weights")
+            weights = w["weights"]
+            _numbers(weights, (len(weights) if isinstance(weights, list) else -1,), where,
+                     "diagnostics.window.weights")
             c = w.get("cost_rel_rmse")
             if c is not None and (isinstance(c, bool) or not isinstance(c, (int, float))):
                 raise InputError(f"{where}: 'diagnostics.window.cost_rel_rmse' must be a number")
