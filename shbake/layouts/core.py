@@ -98,10 +98,58 @@ class Environment:
         """
         raise NotImplementedError
 
+    def texels(self) -> tuple:  # pragma: no cover - protocol
+        """Every texel's centre direction and solid angle (the shapes of ``image[..., 0]``).
+
+        Returns
+        -------
+        tuple
+            (directions (..., 3) float64 unit vectors, solid angles (...) float64 summing to 4π;
+            0 for pixels outside an angular map's circle).
+
+        Raises
+        ------
+        None
+            Pure arithmetic.
+        """
+        raise NotImplementedError
+
+    def texels_near(self, direction, radius: float) -> tuple:
+        """The texels whose centre is within ``radius`` (radians) of a unit ``direction``.
+
+        Parameters
+        ----------
+        direction : array_like
+            A unit vector (3,).
+        radius : float
+            Angular radius in radians.
+
+        Returns
+        -------
+        tuple
+            (flat indices into ``image[..., 0]``, their directions (T, 3), their angular
+            distances (T,), their solid angles (T,)), nearest first.
+
+        Raises
+        ------
+        None
+            Pure arithmetic.
+        """
+        dirs, omega = self.texels()
+        return _near(dirs.reshape(-1, 3), omega.ravel(), np.arange(omega.size), direction, radius)
+
     def flipped(self) -> "Environment":
         """The environment with its faces read bottom row first (cube models only)."""
         raise UsageError(f"--flip applies to cube layouts; for a {self.layout} map a vertical "
                          f"flip is --mirror y")
+
+
+def _near(dirs, omega, index, direction, radius):
+    """The entries of (dirs, omega, index) within ``radius`` of ``direction``, nearest first."""
+    ang = np.arccos(np.clip(dirs @ np.asarray(direction, np.float64), -1.0, 1.0))
+    sel = np.flatnonzero((ang <= radius) & (omega > 0))
+    order = sel[np.argsort(ang[sel], kind="stable")]
+    return index[order], dirs[order], ang[order], omega[order]
 
 
 class Layout:

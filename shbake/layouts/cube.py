@@ -70,6 +70,17 @@ class CubeMap(Environment):
                                 self.face_coordinates(tc[sel]))
         return out
 
+    def texels(self):
+        from ..texels import texel_edges
+
+        n, e = self.size, texel_edges(self.size, self.grid)
+        c = 0.5 * (e[1:] + e[:-1]) if self.grid == "box" else (
+            np.linspace(-1.0, 1.0, n) if n > 1 else np.zeros(1))
+        sc, tc = np.meshgrid(c, c)  # [row, column]
+        dirs = np.stack([cv.cube_to_dir(f, sc, tc) for f in range(6)])
+        omega = np.broadcast_to(cv.cube_texel_solid_angles(n, e), (6, n, n))
+        return dirs, omega
+
     def project(self, l_max: int) -> np.ndarray:
         from ..texels import project_cube
 

@@ -45,6 +45,51 @@ class LatLong(Environment):
 
         return project_latlong(self.image, l_max)
 
+    def row_solid_angles(self, rows=None) -> np.ndarray:
+        """Solid angle of one texel of each row: its footprint (:mod:`shbake.conventions`), row j
+        covering θ = π (j ± ½) / (H - 1) clipped to [0, π], times 2π / W.
+
+        Parameters
+        ----------
+        rows : array_like, optional
+            Row indices (default: every row).
+
+        Returns
+        -------
+        numpy.ndarray
+            float64 solid angles (sr), one per row asked for; W times their sum over all rows
+            is 4π.
+
+        Raises
+        ------
+        None
+            Pure arithmetic.
+        """
+        h, w = self.height, self.width
+        j = np.arange(h, dtype=np.float64) if rows is None else np.asarray(rows, np.float64)
+        lo = np.clip(math.pi * (j - 0.5) / (h - 1), 0.0, math.pi)
+        hi = np.clip(math.pi * (j + 0.5) / (h - 1), 0.0, math.pi)
+        return 2.0 * math.pi / w * (np.cos(lo) - np.cos(hi))
+
+    def texels(self):
+        dirs = cv.latlong_directions(self.width, self.height)
+        return dirs, np.broadcast_to(self.row_solid_angles()[:, None], dirs.shape[:2])
+
+    def texels_near(self, direction, radius):
+        from .core import _near
+
+        h, w = self.height, self.width
+        theta0 = math.acos(max(-1.0, min(1.0, float(direction[1]))))
+        j0 = max(0, int(math.floor((theta0 - radius) / math.pi * (h - 1))) - 1)
+        j1 = min(h - 1, int(math.ceil((theta0 + radius) / math.pi * (h - 1))) + 1)
+        rows = np.arange(j0, j1 + 1)
+        i, j = np.meshgrid(np.arange(w, dtype=np.float64), rows.astype(np.float64))
+        u, v = cv.texel_uv(i, j, w, h)
+        dirs = np.stack(cv.uv_to_dir(u, v), axis=-1).reshape(-1, 3)
+        omega = np.repeat(self.row_solid_angles(rows), w)
+        index = (rows[:, None] * w + np.arange(w)[None, :]).ravel()
+        return _near(dirs, omega, index, direction, radius)
+
 
 def check_latlong_size(w: int, h: int, where: str) -> None:
     """A lat-long map is 2:1 with at least MIN_ROWS rows (see conventions)."""
