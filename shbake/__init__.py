@@ -33,13 +33,14 @@ _HOMES = {
     "Probe": "probe", "ProbeGrid": "probe", "bake_grid": "probe", "bake_probe": "probe",
     "load_grid": "probe", "measure_irradiance": "probe", "save_grid": "probe",
     "project_latlong": "project", "project_angular": "texels", "project_cube": "texels",
-    "SH": "result",
+    "SH": "result", "Light": "lights",
     "axis_angle": "frames", "band_matrices": "frames", "euler_zyz_to_matrix": "frames",
     "matrix_to_euler_zyz": "frames", "rotate_coeffs": "frames", "rotation_matrices": "frames",
     "Rotation": "frames",
 }
 #: Submodules reachable as attributes of the package face.
-_MODULES = ("formats", "layouts", "frames", "export", "window", "conventions", "images", "settings")
+_MODULES = ("formats", "layouts", "frames", "export", "window", "conventions", "images", "settings",
+            "lights")
 
 __all__ = ["__version__", *_HOMES, *_MODULES]
 

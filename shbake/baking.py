@@ -139,7 +139,7 @@ def condition(env, nan: str = "refuse", clamp: float | None = None,
 def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None = None,
          nan: str = "refuse", clamp: float | None = None, clamp_negative: bool = False,
          max_pixels: int | None = None, diagnostics: bool = True, layout: str = "auto",
-         flip: bool = False, mirror: str | None = None) -> SH:
+         flip: bool = False, mirror: str | None = None, lights=0) -> SH:
     """Project lighting onto real SH up to ``l_max`` exactly.
 
     Every layout's model integrates its own radiance function exactly (lat-long:
@@ -176,6 +176,10 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
         Cube faces are stored bottom row first.
     mirror : {"x", "y", "z"}, optional
         The file's directions are mirrored in this axis (applied exactly to the coefficients).
+    lights : int or "auto"
+        Take up to this many compact bright lights (the sun first) out of the map as directional
+        lights, each only where it lowers the predicted error of E (:mod:`shbake.lights`);
+        "auto": up to 8.  The SH then hold the rest of the map, and ``SH.lights`` the lights.
 
     Returns
     -------
@@ -192,32 +196,45 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
     BackendError
         The Dr.Jit backend cannot run here.
     """
+    from . import lights as lt
     from . import window as win
     from .backend import variant
 
     l_max = cv.check_l_max(l_max, "bake()")
     spec = win.parse(window, l_max)  # validated before any work
+    want = lt.parse_count(lights)
     if mirror is not None and mirror not in MIRROR_AXES:
         raise UsageError(f"bake(): mirror must be one of {', '.join(MIRROR_AXES)}, got {mirror!r}")
     env = condition(load(source, layer, max_pixels, layout, flip), nan, clamp, clamp_negative)
-    need_high = diagnostics or spec.name != "none"
+    need_high = diagnostics or spec.name != "none" or want != 0
     high = env.project(win.diagnostic_order(l_max) if need_high else l_max)
     _check_finite(env, high)
     src = dict(env.source)
+    found = lt.extract(env, high, l_max, want) if want != 0 else None
+    taken = np.zeros_like(high) if found is None else found.light_coeffs
+    kept = [] if found is None else found.lights
     if mirror:
-        high = high * mirror_signs(mirror, math.isqrt(len(high)) - 1)[:, None]
+        signs = mirror_signs(mirror, math.isqrt(len(high)) - 1)[:, None]
+        high, taken = high * signs, taken * signs
+        flip = np.diag([-1.0 if a == mirror else 1.0 for a in MIRROR_AXES])
+        kept = [light.transformed(flip) for light in kept]
         src["mirror"] = mirror
-    coeffs = high[: cv.n_coeffs(l_max)]
+    rest = high - taken  # the map less its lights: exact, the projection is linear
+    coeffs = rest[: cv.n_coeffs(l_max)]
     diag, info = None, None
     if spec.name != "none":
-        info = win.apply(spec, coeffs, high)
+        info = win.apply(spec, coeffs, rest)
         coeffs = coeffs * win.per_index(np.array(info["weights"]))[:, None]
     if diagnostics:
-        diag = win.diagnose(high, l_max, None if info is None else np.array(info["weights"]))
+        diag = win.diagnose(high, l_max, None if info is None else np.array(info["weights"]),
+                            taken=taken, lights=kept)
         if info is not None:
-            raw_e = high[: cv.n_coeffs(l_max)] * a_hat_per_index(l_max)[:, None]
-            info["unwindowed_min_irradiance"] = win.minimum(raw_e)[0]  # the minimum alone
+            raw_e = rest[: cv.n_coeffs(l_max)] * a_hat_per_index(l_max)[:, None]
+            info["unwindowed_min_irradiance"] = win.minimum(raw_e, lights=kept)[0]
+    if found is not None and diag is not None:
+        diag["lights"] = {"requested": want, "kept": len(kept), "tried": found.tried,
+                          "rule": lt.RULE}
     kind = "exact-bilinear" if env.layout == "latlong" else "exact-texel"
     src.update(projection=kind, variant=variant())
-    return SH(radiance=coeffs, source=src,
+    return SH(radiance=coeffs, source=src, lights=tuple(kept),
               diagnostics=None if diag is None else dict(diag, window=info or {"type": "none"}))

@@ -66,11 +66,15 @@ class SH:
         For Monte-Carlo estimates (probes): the standard error of every coefficient.
     diagnostics : dict, optional
         What :func:`shbake.bake` recorded (:mod:`shbake.window`).
+    lights : tuple of shbake.lights.Light
+        Directional lights taken out of the map (``bake(lights=...)``, :mod:`shbake.lights`):
+        the SH then hold the rest, and irradiance is the SH term plus Σ E⊥ max(0, n·s).
 
     Raises
     ------
     UsageError
-        A radiance array that is not ((l_max+1)², 3), or a std_error of another shape.
+        A radiance array that is not ((l_max+1)², 3), a std_error of another shape, or lights
+        that are not :class:`shbake.lights.Light`.
     """
 
     radiance: np.ndarray
@@ -80,8 +84,15 @@ class SH:
     source: types.MappingProxyType = dataclasses.field(default_factory=dict)
     std_error: np.ndarray | None = None
     diagnostics: types.MappingProxyType | None = None  # see shbake.window; recorded by bake()
+    lights: tuple = ()
 
     def __post_init__(self):
+        from .lights import Light
+
+        lights = tuple(self.lights)
+        if not all(isinstance(x, Light) for x in lights):
+            raise UsageError("SH(): lights must be shbake.lights.Light values")
+        object.__setattr__(self, "lights", lights)
         rad = _frozen(self.radiance)
         n = rad.shape[0] if rad.ndim == 2 else 0
         if rad.ndim != 2 or rad.shape[1] != 3 or math.isqrt(n) ** 2 != n or n == 0:
@@ -107,7 +118,7 @@ class SH:
         return _frozen(irradiance_coeffs(self.radiance))
 
     def eval(self, dirs) -> np.ndarray:
-        """Reconstructed radiance Σ L_lm Y_lm(d).
+        """Reconstructed radiance Σ L_lm Y_lm(d) (the SH part: the lights are deltas).
 
         Parameters
         ----------
@@ -127,7 +138,7 @@ class SH:
         return eval_sh(self.radiance, as_directions(dirs, "SH.eval()"))
 
     def irradiance_at(self, normals) -> np.ndarray:
-        """Irradiance E(n) = Σ Â_l L_lm Y_lm(n).
+        """Irradiance E(n) = Σ Â_l L_lm Y_lm(n) + Σ_lights E⊥ max(0, n·s).
 
         Parameters
         ----------
@@ -144,7 +155,13 @@ class SH:
         InputError
             Zero or non-finite normals, or a last axis that is not 3.
         """
-        return eval_sh(irradiance_coeffs(self.radiance), as_directions(normals, "SH.irradiance_at()"))
+        n = as_directions(normals, "SH.irradiance_at()")
+        e = eval_sh(irradiance_coeffs(self.radiance), n)
+        if self.lights:
+            from .lights import irradiance_of
+
+            e = e + irradiance_of(self.lights, n)
+        return e
 
     def irradiance_map(self, width: int, height: int) -> np.ndarray:
         """E(n) at every texel direction of a width×height lat-long map.
@@ -176,7 +193,8 @@ class SH:
         """The lighting rotated by R: f'(ω) = f(R⁻¹ω), as Mitsuba's envmap with ``to_world = R``.
 
         ``source["rotation"]`` records the total rotation; standard errors are dropped (rotating them
-        needs the coefficients' covariance); the minimum's direction rotates with the lighting.
+        needs the coefficients' covariance); the minimum's direction and the lights rotate with
+        the lighting.
 
         Parameters
         ----------
@@ -206,8 +224,11 @@ class SH:
         if self.diagnostics is not None:
             diag = thaw(self.diagnostics)
             diag["min_direction"] = [list(np.asarray(d) @ m.T) for d in diag["min_direction"]]
+            if "without_lights" in diag:
+                plain = diag["without_lights"]
+                plain["min_direction"] = [list(np.asarray(d) @ m.T) for d in plain["min_direction"]]
         return dataclasses.replace(self, radiance=rotate_coeffs(self.radiance, m), std_error=None,
-                                   diagnostics=diag,
+                                   diagnostics=diag, lights=tuple(x.transformed(m) for x in self.lights),
                                    source=dict(self.source, rotation=total.tolist()))
 
     def truncated(self, l_max: int) -> "SH":
@@ -236,5 +257,6 @@ class SH:
         return dataclasses.replace(self, radiance=self.radiance[:n], std_error=se, diagnostics=None)
 
     def __repr__(self) -> str:
+        lights = f", lights={len(self.lights)}" if self.lights else ""
         return (f"SH(l_max={self.l_max}, frame={self.frame!r}, "
-                f"L00={np.array2string(self.radiance[0], precision=5)})")
+                f"L00={np.array2string(self.radiance[0], precision=5)}{lights})")

@@ -190,19 +190,38 @@ def diagnostic_order(l_max: int) -> int:
     return min(L_MAX_LIMIT, max(8, 2 * l_max + 4))
 
 
-def diagnose(high: np.ndarray, l_max: int, weights: np.ndarray | None = None) -> dict:
+def diagnose(high: np.ndarray, l_max: int, weights: np.ndarray | None = None,
+             taken: np.ndarray | None = None, lights=()) -> dict:
     """The diagnostics dict of coefficients ``high`` (to l_high) used up to l_max with window
-    ``weights`` (None: no window)."""
+    ``weights`` (None: no window).  With ``taken`` (the exact coefficients of radiance taken out
+    as ``lights``, :mod:`shbake.lights`) the figures are those of SH of the rest plus the
+    lights, and ``without_lights`` holds the plain figures beside them."""
     w = np.ones(l_max + 1) if weights is None else weights
-    rad = high[: (l_max + 1) ** 2] * per_index(w)[:, None]
-    mins, dirs, neg = minimum(rad * a_hat_per_index(l_max)[:, None])
+    a = a_hat_per_index(l_max)[:, None]
+    rest = high if taken is None else high - taken
+    rad = rest[: (l_max + 1) ** 2] * per_index(w)[:, None]
+    mins, dirs, neg = minimum(rad * a, lights=lights)
     l_high = math.isqrt(len(high)) - 1
-    trunc = window_cost(high, l_max, np.ones(l_max + 1)) if l_high > l_max else None
+    trunc = None
+    if l_high > l_max:  # the model: the rest to l_max plus each light's delta (shbake.lights)
+        keep = np.zeros((len(high), 1))
+        keep[: (l_max + 1) ** 2] = 1.0
+        model = keep * rest + sum((light.coeffs(l_high) for light in lights), np.zeros_like(high))
+        trunc = model_error(high, model)
     reason = {} if trunc is not None or l_high <= l_max else {"truncation_rel_rmse_reason": NO_MEAN}
-    return {"min_irradiance": mins, "min_direction": dirs, "negative_fraction": neg,
-            "truncation_rel_rmse": trunc, **reason,
-            "l_high": l_high, "measure": "luminance (Rec.709) for the RMS figures; per channel "
-                                         "for min and negative fraction"}
+    out = {"min_irradiance": mins, "min_direction": dirs, "negative_fraction": neg,
+           "truncation_rel_rmse": trunc, **reason,
+           "l_high": l_high, "measure": "luminance (Rec.709) for the RMS figures; per channel "
+                                        "for min and negative fraction"}
+    if taken is not None:
+        p_min, p_dir, p_neg = minimum(high[: (l_max + 1) ** 2] * per_index(w)[:, None] * a)
+        out["without_lights"] = {"min_irradiance": p_min, "min_direction": p_dir,
+                                 "negative_fraction": p_neg,
+                                 "truncation_rel_rmse": window_cost(high, l_max, np.ones(l_max + 1))
+                                 if l_high > l_max else None}
+    return out
+
+
 N_DENSE = 16384
 #: Why a relative figure is null (a strict-JSON null, never NaN).
 NO_MEAN = "undefined: the map's mean irradiance (luminance) is not positive"
@@ -229,13 +248,14 @@ CAP_RADIUS = math.radians(2.0)
 
 
 @backend.serialized
-def _refine(e_coeffs: np.ndarray, seeds: np.ndarray, steps: int) -> tuple:
+def _refine(e_coeffs: np.ndarray, seeds: np.ndarray, steps: int, lights=()) -> tuple:
     """Shrinking-cap refinement of every seed of every channel, in one Dr.Jit kernel.
 
     One thread per (channel, seed); a symbolic loop runs ``steps`` × CAP_POINTS iterations: each
     step evaluates E at CAP_POINTS points of a cap (Fibonacci spiral, radius r) around the
     current centre, moves the centre to the lowest point (the centre itself wins ties), and
-    halves r.  ``seeds``: (C, S, 3) unit vectors.  Returns (values (C, S), directions (C, S, 3)).
+    halves r.  ``seeds``: (C, S, 3) unit vectors; ``lights`` add E⊥ max(0, n·s) per channel.
+    Returns (values (C, S), directions (C, S, 3)).
     """
     t = backend.arrays()
     import drjit as dr
@@ -248,12 +268,19 @@ def _refine(e_coeffs: np.ndarray, seeds: np.ndarray, steps: int) -> tuple:
     table = F(np.ascontiguousarray(np.asarray(e_coeffs, np.float64).T).ravel())  # [channel][k]
     tid = dr.arange(t.UInt32, c_count * s_count)
     base = (tid // s_count) * n
+    powers = F(np.ascontiguousarray([[light.irradiance[c] for c in range(c_count)]
+                                     for light in lights], np.float64).ravel())  # [light][channel]
+    channel = tid // s_count
 
     def energy(x, y, z):
         ys = sh_eval(x, y, z, l_max)
         acc = F(0.0)
         for k, yk in enumerate(ys):
             acc = dr.fma(yk, dr.gather(F, table, base + k), acc)
+        for k, light in enumerate(lights):
+            sx, sy, sz = (float(v) for v in light.direction)
+            cos = dr.maximum(dr.fma(x, sx, dr.fma(y, sy, z * sz)), 0.0)
+            acc = dr.fma(cos, dr.gather(F, powers, channel + k * c_count), acc)
         return acc
 
     flat = np.ascontiguousarray(seeds.reshape(-1, 3), np.float64)
@@ -301,16 +328,19 @@ def _refine(e_coeffs: np.ndarray, seeds: np.ndarray, steps: int) -> tuple:
     return np.asarray(bv, np.float64).reshape(c_count, s_count), dirs.reshape(c_count, s_count, 3)
 
 
-def minimum(e_coeffs: np.ndarray, seeds: int = 8, steps: int = 30):
-    """(min E, direction, negative fraction) per channel of irradiance coefficients (N, C).
+def minimum(e_coeffs: np.ndarray, seeds: int = 8, steps: int = 30, lights=()):
+    """(min E, direction, negative fraction) per channel of irradiance coefficients (N, C), plus
+    directional ``lights`` (each E⊥ max(0, n·s), :mod:`shbake.lights`).
 
     E at :data:`N_DENSE` evenly spread normals, then the ``seeds`` lowest of each channel
     refined together in one Dr.Jit kernel (:func:`_refine`)."""
     dense = _dense()
     e = eval_sh(e_coeffs, dense)  # (Q, C)
+    for light in lights:  # each E⊥ max(0, n·s) (shbake.lights.Light)
+        e = e + light.irradiance_at(dense)[:, : e.shape[1]]
     low = np.argpartition(e, seeds - 1, axis=0)[:seeds]  # the seeds lowest, in any order
     order = np.take_along_axis(low, np.argsort(np.take_along_axis(e, low, 0), 0, kind="stable"), 0).T
-    vals, dirs = _refine(np.asarray(e_coeffs, np.float64), dense[order], steps)
+    vals, dirs = _refine(np.asarray(e_coeffs, np.float64), dense[order], steps, lights)
     best = vals.argmin(axis=1)
     mins = [float(vals[c, best[c]]) for c in range(e.shape[1])]
     where = [[float(v) for v in dirs[c, best[c]]] for c in range(e.shape[1])]
@@ -351,13 +381,20 @@ def per_index(weights: np.ndarray) -> np.ndarray:
 def window_cost(high: np.ndarray, l_max: int, weights: np.ndarray) -> float:
     """RMS over the sphere of E_windowed(<= l_max) - E(<= l_high), relative to mean E (luminance);
     None where the mean E is not positive (the figure is undefined: :data:`NO_MEAN`)."""
-    lum = luminance_coeffs(high)
-    n = len(lum)
-    l_high = math.isqrt(n) - 1
+    n = len(high)
     w = np.zeros(n)
     w[: (l_max + 1) ** 2] = per_index(weights)
+    return model_error(high, w[:, None] * high)
+
+
+def model_error(high: np.ndarray, model: np.ndarray) -> float | None:
+    """RMS over the sphere of E_model - E, relative to mean E, in luminance, from radiance SH of
+    the map (``high``, to l_high) and of a model of it (same shape): Parseval,
+    sqrt(Σ Â_l² |L_lm - M_lm|² / 4π) / (Â_0 L_00 / 2√π).  None where mean E is not positive."""
+    lum = luminance_coeffs(high)
+    l_high = math.isqrt(len(lum)) - 1
     a = a_hat_per_index(l_high)
-    mse = float(np.sum((a * (1 - w) * lum) ** 2)) / (4 * math.pi)
+    mse = float(np.sum((a * (lum - luminance_coeffs(model))) ** 2)) / (4 * math.pi)
     mean_e = a[0] * lum[0] / (2 * math.sqrt(math.pi))
     return math.sqrt(mse) / mean_e if mean_e > 0 else None  # relative to nothing: undefined
 
