@@ -84,7 +84,7 @@ def _bake_options(args) -> dict:
     return {"l_max": args.lmax, "window": args.window, "layer": args.layer, "nan": args.nan,
             "clamp": args.clamp, "clamp_negative": args.clamp_negative,
             "max_pixels": args.max_pixels, "layout": args.layout, "flip": args.flip,
-            "mirror": args.mirror}
+            "mirror": args.mirror, "lights": args.lights}
 
 
 def cmd_bake_many(args) -> int:
@@ -163,11 +163,11 @@ def cmd_compare(args) -> int:
     from .compare import compare, write_report
 
     rep = compare(args.input, scene=args.scene, l_max=args.lmax, spp=args.spp, size=args.size,
-                  passes=args.passes, seed=args.seed, quiet=args.quiet)
+                  passes=args.passes, seed=args.seed, quiet=args.quiet, lights=args.lights)
     write_report(rep, args.output)
     if not args.quiet:
         sys.stdout.write(formats.compare_summary(rep.metrics))
-    _say(args, formats.compare_written(args.output))
+    _say(args, formats.compare_written(args.output, rep.files()))
     fail = None if args.tol is None else formats.compare_failure(rep.metrics, args.tol)
     if fail:
         print(fail, file=sys.stderr)
@@ -286,6 +286,16 @@ def _add_probe_args(p) -> None:
     p.add_argument("--seed", type=int, default=0)
 
 
+def _add_lights_args(p) -> None:
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--lights", type=_t(opt.lights), default=0, metavar="N",
+                   help=f"take up to N compact bright lights out of the map as directional lights "
+                        f"plus SH of the rest ({opt.lights_help()}; default 0), each only where "
+                        f"it lowers the predicted error of E")
+    g.add_argument("--sun", dest="lights", action="store_const", const=1,
+                   help="the same as --lights 1: the sun as a directional light")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every command (its choices come from the library)."""
     p = _Parser(prog="shbake", description="Spherical-harmonic irradiance baking on Mitsuba 3.")
@@ -325,6 +335,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--mirror", choices=opt.mirror_axes(),
                    help="the file's directions are mirrored in this axis (cmgen's default cube "
                         "output: x; a left-handed D3D cube: z)")
+    _add_lights_args(b)
     b.set_defaults(func=cmd_bake)
     _add_rotation_args(b)
 
@@ -356,6 +367,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=int, default=0, help="seed of the first pass (default 0)")
     c.add_argument("--tol", type=_t(opt.positive("--tol")),
                    help="fail (exit 1) if the SH error beyond noise exceeds this")
+    _add_lights_args(c)
     c.set_defaults(func=cmd_compare)
 
     d = sub.add_parser("diff", help="image regression check: exit 0 pass, 1 fail",

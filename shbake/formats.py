@@ -11,6 +11,8 @@ Schema (every key is written; readers need the first eight)::
       "radiance":   [[r, g, b], ...],      # (l_max+1)² triples, L_lm = ∫ L Y_lm dω
       "irradiance": [[r, g, b], ...],      # E_lm = Â_l L_lm;  E(n) = Σ E_lm Y_lm(n)
       "std_error":  [[r, g, b], ...],      # probes only: standard error of each radiance coeff.
+      "lights": [{"direction": [x, y, z], "irradiance": [r, g, b], "solid_angle": sr,
+                  "texels": n, "radius_deg": deg}, ...],   # bake --sun/--lights only
       "source": {...},                     # input file or array, its size, conversions
       "units": {...},                      # what the two quantities are
       "shbake_version": "x.y.z"
@@ -38,6 +40,11 @@ UNITS = {
     "radiance": "the map's pixel values (radiance); coefficients L_lm = integral of L Y_lm",
     "irradiance": "E(n) = integral of L(w) max(0, n.w) dw; diffuse outgoing radiance = albedo * E / pi",
 }
+#: Added to ``units`` when the file has lights.
+LIGHT_UNITS = ("directional lights taken out of the map: direction (unit, the coefficients' "
+               "frame) towards the light; irradiance = E_perp, the irradiance at normal "
+               "incidence (integral of the removed radiance over its solid angle, RGB); "
+               "E(n) = SH term + sum of E_perp max(0, n.direction)")
 
 
 def to_dict(sh: SH) -> dict:
@@ -52,9 +59,10 @@ def to_dict(sh: SH) -> dict:
         "irradiance": [[float(v) for v in row] for row in sh.irradiance],
         **({"std_error": [[float(v) for v in row] for row in sh.std_error]}
            if sh.std_error is not None else {}),
+        **({"lights": [light.to_dict() for light in sh.lights]} if sh.lights else {}),
         **({"diagnostics": jsonable(dict(sh.diagnostics))} if sh.diagnostics is not None else {}),
         "source": jsonable(dict(sh.source)),
-        "units": UNITS,
+        "units": dict(UNITS, **({"lights": LIGHT_UNITS} if sh.lights else {})),
         "shbake_version": __version__,
     }
 
@@ -142,7 +150,42 @@ def from_dict(data, where: str = "coefficients") -> SH:
     diag = data.get("diagnostics")
     if diag is not None:
         _check_diagnostics(diag, where)
-    return SH(radiance=rad, source=src, std_error=se, diagnostics=diag)
+    lights = _lights(data.get("lights", []), where)
+    return SH(radiance=rad, source=src, std_error=se, diagnostics=diag, lights=lights)
+
+
+def _lights(value, where: str) -> tuple:
+    """The ``lights`` list: each an object with a unit direction and a finite irradiance >= 0."""
+    from .lights import MAX_LIGHTS, Light
+
+    if not isinstance(value, list) or len(value) > MAX_LIGHTS:
+        raise InputError(f"{where}: 'lights' must be a list of at most {MAX_LIGHTS} objects, got "
+                         f"{_kind(value) if not isinstance(value, list) else f'{len(value)} items'}")
+    out = []
+    for k, item in enumerate(value):
+        field = f"lights[{k}]"
+        if not isinstance(item, dict):
+            raise InputError(f"{where}: {field!r} must be an object, got {_kind(item)}")
+        d = _numbers(item.get("direction"), (3,), where, f"{field}.direction")
+        if abs(np.linalg.norm(d) - 1) > 1e-6:
+            raise InputError(f"{where}: '{field}.direction' must be a unit vector, got length "
+                             f"{np.linalg.norm(d):.6g}")
+        e = _numbers(item.get("irradiance"), (3,), where, f"{field}.irradiance")
+        if (e < 0).any():
+            raise InputError(f"{where}: '{field}.irradiance' must be >= 0")
+        extra = {}
+        for key, kind in (("solid_angle", float), ("texels", int), ("radius_deg", float)):
+            v = item.get(key, 0)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 \
+                    or (kind is int and not isinstance(v, int)):
+                raise InputError(f"{where}: '{field}.{key}' must be a number >= 0"
+                                 + (" (an integer)" if kind is int else ""))
+            extra[key] = v
+        norm = float(np.linalg.norm(d))
+        out.append(Light(direction=d if abs(norm - 1) < 1e-12 else d / norm, irradiance=e,
+                         solid_angle=float(extra["solid_angle"]), texels=int(extra["texels"]),
+                         radius=math.radians(extra["radius_deg"])))
+    return tuple(out)
 
 
 #: The source fields commands read, all strings when present.
@@ -306,8 +349,11 @@ def bake_message(sh: SH, output: str | None) -> str:
     by = " from the envmap attribute" if src.get("layout_by") == "envmap attribute" else ""
     chose = f", layout {src['layout']} (auto{by})" if src.get("layout_chosen") == "auto" else ""
     if output:
+        n = len(sh.lights)
+        lights = f", {n} directional light{'s' if n != 1 else ''}" if sh.lights or (
+            sh.diagnostics and "lights" in sh.diagnostics) else ""
         return (f"shbake: wrote {output} (l_max {sh.l_max}, {cv.n_coeffs(sh.l_max)} RGB "
-                f"coefficients{chose})")
+                f"coefficients{lights}{chose})")
     return f"shbake: {chose[2:]}" if chose else ""
 
 
@@ -350,16 +396,40 @@ def info_text(sh: SH, where: str) -> str:
              "  min E (R, G, B): " + ", ".join(f"{v:.6g}" for v in d["min_irradiance"])
              + f" at direction {tuple(round(x, 4) for x in d['min_direction'][1])} (G)",
              "  sphere fraction with E < 0 (R, G, B): " + ", ".join(f"{100 * v:.2f}%" for v in d["negative_fraction"]),
-             "  truncation error of E (RMS over the sphere / mean E): " + (
+             ("  predicted error of E, SH + lights" if sh.lights else "  truncation error of E")
+             + " (RMS over the sphere / mean E): " + (
                  f"{100 * d['truncation_rel_rmse']:.3g}% (bands {sh.l_max + 1}..{d.get('l_high')})"
                  if d.get("truncation_rel_rmse") is not None else
                  d.get("truncation_rel_rmse_reason", "unknown (no higher bands recorded)")),
              f"  window: {w.get('type', 'none')}" + (
                  f" ({w['spec']}, weights {', '.join(f'{x:.4g}' for x in w['weights'])}; costs "
                  f"{100 * w['cost_rel_rmse']:.3g}% RMS of E)" if "weights" in w else "")]
+    lines += lights_lines(sh, d)
     if sh.std_error is not None:
         lines.append(f"  std_error: max {sh.std_error.max():.3g} (|L00| {abs(sh.radiance[0]).max():.4g})")
     return "\n".join(lines) + "\n"
+
+
+def lights_lines(sh: SH, diag: dict | None) -> list:
+    """``shbake info``'s lines about the directional lights and the figures without them."""
+    out = []
+    asked = (diag or {}).get("lights") or {}
+    if sh.lights or asked:
+        out.append(f"  lights: {len(sh.lights)} directional"
+                   + (f" (asked for {asked.get('requested')}; {asked.get('rule')})" if asked else "")
+                   + "; E(n) = SH + sum E_perp max(0, n.s)")
+    for k, light in enumerate(sh.lights):
+        d = light.to_dict()
+        out.append(f"    light {k}: direction ({', '.join(f'{v:.4f}' for v in d['direction'])}), "
+                   f"E_perp (R, G, B) {', '.join(f'{v:.6g}' for v in d['irradiance'])}, "
+                   f"{d['solid_angle']:.4g} sr, {d['texels']} texels, cap {d['radius_deg']:.3g} deg")
+    plain = (diag or {}).get("without_lights")
+    if plain:
+        t = plain.get("truncation_rel_rmse")
+        out.append("    without the lights: min E (R, G, B) "
+                   + ", ".join(f"{v:.6g}" for v in plain["min_irradiance"])
+                   + (f"; truncation error of E {100 * t:.3g}%" if t is not None else ""))
+    return out
 
 
 COMPARE_KEYS = ("rel_rmse", "noise_rel_rmse", "excess_rel_rmse", "predicted_truncation_rel_rmse",
@@ -368,20 +438,25 @@ COMPARE_KEYS = ("rel_rmse", "noise_rel_rmse", "excess_rel_rmse", "predicted_trun
 
 def compare_summary(metrics: dict) -> str:
     """The metrics ``shbake compare`` prints on stdout (JSON)."""
-    return strict_dumps({k: metrics[k] for k in COMPARE_KEYS}, indent=1) + "\n"
+    out = {k: metrics[k] for k in COMPARE_KEYS}
+    if "lights" in metrics:
+        out["lights"] = {k: v for k, v in metrics["lights"].items() if k != "lights"}
+    return strict_dumps(out, indent=1) + "\n"
 
 
-def compare_written(folder: str) -> str:
-    return (f"shbake: wrote {folder}/ (groundtruth.exr, sh.exr, error.exr, sheet.png, "
-            f"metrics.json)")
+def compare_written(folder: str, files=("groundtruth.exr", "sh.exr", "error.exr", "sheet.png",
+                                        "metrics.json")) -> str:
+    return f"shbake: wrote {folder}/ ({', '.join(files)})"
 
 
 def compare_failure(metrics: dict, tol: float) -> str | None:
-    """The FAIL line when the SH error beyond noise exceeds ``tol`` (None: it passes)."""
-    if metrics["excess_rel_rmse"] <= tol:
+    """The FAIL line when the error beyond noise exceeds ``tol`` (None: it passes): of SH +
+    lights where the comparison has lights, else of SH."""
+    m, what = (metrics["lights"], "SH + lights") if "lights" in metrics else (metrics, "SH")
+    if m["excess_rel_rmse"] <= tol:
         return None
-    return (f"shbake compare: FAIL: SH error beyond noise {metrics['excess_rel_rmse']:.4g} > --tol "
-            f"{tol:g} (rel_rmse {metrics['rel_rmse']:.4g}, noise {metrics['noise_rel_rmse']:.4g})")
+    return (f"shbake compare: FAIL: {what} error beyond noise {m['excess_rel_rmse']:.4g} > --tol "
+            f"{tol:g} (rel_rmse {m['rel_rmse']:.4g}, noise {metrics['noise_rel_rmse']:.4g})")
 
 
 def diff_line(name: str, value: float, tol: float, ok: bool) -> str:

@@ -139,6 +139,19 @@ def floats(n: int, name: str):
     return parse
 
 
+def lights(text: str):
+    """``--lights``: a count 0..8 or ``auto`` (:func:`shbake.lights.parse_count`)."""
+    from .lights import parse_count
+
+    return parse_count(text, "--lights")
+
+
+def lights_help() -> str:
+    from .lights import CHOICES
+
+    return CHOICES
+
+
 def window(text: str) -> str:
     """``--window``: a registered window (validated by :func:`shbake.window.parse`)."""
     from .window import parse
