@@ -23,6 +23,11 @@ Metrics on luminance (Rec.709 Y), over the masked pixels, relative to the mean g
   normals, sqrt(Σ_{l_max<l<=l_high} Â_l² Σ_m |L_lm|² / 4π) / mean E (orthonormality; the
   pixels see only the camera's hemisphere of normals, so the two figures differ).
 
+With ``lights`` (``--sun``, ``--lights N``) the same map is also baked with its compact lights
+taken out (:mod:`shbake.lights`), and ``metrics["lights"]`` holds the same figures for SH +
+directional lights (``rel_rmse``, ``excess_rel_rmse``, ``max_rel_err``, the predicted error over
+the sphere from the bake's diagnostics, and each light), beside the plain SH figures above.
+
 References
 ----------
 [1] R. Ramamoorthi, P. Hanrahan. An Efficient Representation for Irradiance Environment Maps.
@@ -45,11 +50,15 @@ from .render import default_scene, load_scene, render_aov, render_passes
 from .window import high_order, window_cost
 
 NORMAL_COHERENCE = 0.9985  # |mean normal| >= this: normals spread < ~3° within the pixel
+FACING = math.cos(math.radians(10.0))  # a light is marked on the pixel facing it within 10°
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Report:
-    """Images (H, W, 3) float32, coverage (H, W) (mean alpha), the mask (H, W) bool, metrics."""
+    """Images (H, W, 3) float32, coverage (H, W) (mean alpha), the mask (H, W) bool, metrics;
+    with lights also ``sh_lights`` (SH + directional lights), and ``light_pixels``: for each
+    light, the (row, column) of the masked pixel whose normal faces it most, or None when no
+    pixel faces it within ``FACING``."""
 
     groundtruth: np.ndarray
     sh: np.ndarray
@@ -57,10 +66,17 @@ class Report:
     coverage: np.ndarray
     mask: np.ndarray
     metrics: dict
+    sh_lights: np.ndarray | None = None
+    light_pixels: tuple = ()
+
+    def files(self) -> tuple:
+        """The report's file names (sh_lights.exr only with lights)."""
+        return ("groundtruth.exr", "sh.exr") + (("sh_lights.exr",) if self.sh_lights is not None
+                                                else ()) + ("error.exr", "sheet.png", "metrics.json")
 
 
 def compare(source=None, scene=None, l_max: int = 2, spp: int = 256, size: int = 128,
-            passes: int = 8, seed: int = 0, quiet: bool = True) -> Report:
+            passes: int = 8, seed: int = 0, quiet: bool = True, lights=0) -> Report:
     """Render ``scene`` lit by ``source`` with Mitsuba and compare it with the SH shading.
 
     Parameters
@@ -82,6 +98,8 @@ def compare(source=None, scene=None, l_max: int = 2, spp: int = 256, size: int =
         Seed of the first pass.
     quiet : bool
         No progress bar.
+    lights : int or "auto"
+        Also compare SH + up to this many directional lights (:mod:`shbake.lights`).
 
     Returns
     -------
@@ -96,7 +114,9 @@ def compare(source=None, scene=None, l_max: int = 2, spp: int = 256, size: int =
         Bad spp/passes/size.
     """
     from .errors import UsageError
+    from .lights import parse_count
 
+    want = parse_count(lights, "compare(): lights")
     if passes < 2 or spp < passes or spp % passes:
         raise UsageError(f"--spp ({spp}) must be a multiple of --passes ({passes}) >= 2")
     if size < 8:
@@ -115,6 +135,7 @@ def compare(source=None, scene=None, l_max: int = 2, spp: int = 256, size: int =
                          f"is a {env.source['layout']} map (shbake convert {where} --to latlong)")
     high = bake(env, l_max=high_order(l_max))
     sh = high.truncated(l_max)  # a lower l_max is an exact prefix of a higher one
+    with_lights = bake(env, l_max=l_max, lights=want) if want != 0 else None
     timings["projection_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -131,6 +152,10 @@ def compare(source=None, scene=None, l_max: int = 2, spp: int = 256, size: int =
     sh_img = np.zeros_like(gt)
     sh_img[mask] = shade * sh.irradiance_at(n)
     hi_pix = shade * high.irradiance_at(n)
+    lit_img = None
+    if with_lights is not None:
+        lit_img = np.zeros_like(gt)
+        lit_img[mask] = shade * with_lights.irradiance_at(n)
     timings["shading_s"] = time.perf_counter() - t0
 
     g, s, h = luminance(gt[mask]), luminance(sh_img[mask]), luminance(hi_pix)
@@ -151,16 +176,39 @@ def compare(source=None, scene=None, l_max: int = 2, spp: int = 256, size: int =
                                                  f">= {NORMAL_COHERENCE}",
         "timings": timings,
     }
-    err = np.where(mask[..., None], sh_img - gt, 0.0)
+    marks = ()
+    if with_lights is not None:
+        lit = luminance(lit_img[mask])
+        lit_rmse = float(np.sqrt(np.mean((lit - g) ** 2)) / mean_gt)
+        diag = dict(with_lights.diagnostics)
+        rows, cols = np.nonzero(mask)
+        marks = tuple(None if not n.size or (n @ light.direction).max() < FACING else
+                      (int(rows[np.argmax(n @ light.direction)]), int(cols[np.argmax(n @ light.direction)]))
+                      for light in with_lights.lights)
+        metrics["lights"] = {
+            "requested": want, "count": len(with_lights.lights),
+            "rel_rmse": lit_rmse,
+            "max_rel_err": float(np.max(np.abs(lit - g) / np.maximum(g, 1e-12 * mean_gt))),
+            "excess_rel_rmse": math.sqrt(max(0.0, lit_rmse ** 2 - noise ** 2)),
+            "predicted_rel_rmse_sphere": diag["truncation_rel_rmse"],
+            "predicted_rel_rmse_sphere_without": diag["without_lights"]["truncation_rel_rmse"],
+            "min_irradiance": diag["min_irradiance"],
+            "lights": [light.to_dict() for light in with_lights.lights],
+        }
+    best = sh_img if lit_img is None else lit_img
+    err = np.where(mask[..., None], best - gt, 0.0)
     return Report(groundtruth=gt.astype(np.float32), sh=sh_img.astype(np.float32),
                   error=err.astype(np.float32), coverage=beauty[..., 3].mean(axis=0),
-                  mask=mask, metrics=metrics)
+                  mask=mask, metrics=metrics,
+                  sh_lights=None if lit_img is None else lit_img.astype(np.float32),
+                  light_pixels=marks)
 
 
 def write_report(report: Report, folder) -> list:
-    """Write groundtruth.exr, sh.exr, error.exr, sheet.png and metrics.json into ``folder``.
+    """Write groundtruth.exr, sh.exr (sh_lights.exr), error.exr, sheet.png and metrics.json.
 
-    The five files are committed as a set (all new or all old); the folder is created if its
+    ``error.exr`` is the signed error of the best model (SH + lights where there are lights).
+    The files are committed as a set (all new or all old); the folder is created if its
     parent exists.
 
     Parameters
@@ -188,8 +236,7 @@ def write_report(report: Report, folder) -> list:
     from .sheet import render_sheet, write_png
 
     folder = make_folder(folder)
-    paths = {name: os.path.join(folder, name) for name in
-             ("groundtruth.exr", "sh.exr", "error.exr", "sheet.png", "metrics.json")}
+    paths = {name: os.path.join(folder, name) for name in report.files()}
     # staged as a set: every file is written to a temporary name first and all are renamed
     # at the end, so a failure (a full disk, an interrupt) leaves the old report whole
     with contextlib.ExitStack() as stage:
@@ -197,9 +244,10 @@ def write_report(report: Report, folder) -> list:
                for n, p in paths.items()}
         write_exr(tmp["groundtruth.exr"], report.groundtruth)
         write_exr(tmp["sh.exr"], report.sh)
+        if report.sh_lights is not None:
+            write_exr(tmp["sh_lights.exr"], report.sh_lights)
         write_exr(tmp["error.exr"], report.error)
-        write_png(tmp["sheet.png"], render_sheet(report.groundtruth, report.sh, report.mask,
-                                                 report.metrics["noise_rel_rmse"]))
+        write_png(tmp["sheet.png"], render_sheet(report))
         with open(tmp["metrics.json"], "w", encoding="utf-8") as fh:
             fh.write(strict_dumps(report.metrics, indent=1) + "\n")
     return list(paths.values())

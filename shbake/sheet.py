@@ -1,29 +1,34 @@
-"""``sheet.png``: ground truth | SH | signed error, for a person to look at.
+"""``sheet.png``: ground truth | SH | SH + lights | signed error, for a person to look at.
 
-The two renders share one exposure (the 99th percentile of the ground truth's luminance maps to
-0.9) and the sRGB transfer curve.  The error panel shows (sh - gt) / mean(gt) on a diverging map
-(blue negative, white zero, red positive) over ±R, with R = max(3 × noise, 99th percentile of
-|error|).  A scale bar with printed limits stands at its right; pixels outside the mask are grey.
-PNG is written by Mitsuba's own Bitmap writer (no extra dependency), atomically.
+* Panels are titled, and small renders are upscaled (nearest neighbour, an integer factor) to at
+  least ``MIN_PANEL`` pixels, so a 96 px render is still readable.
+* The renders share one exposure (the 99th percentile of the ground truth's luminance maps to
+  0.9) and the sRGB transfer curve.
+* The error panel shows (model - gt) / mean(gt) of the best model (SH + lights where there are
+  lights) on a diverging map (blue negative, white zero, red positive) over ±R, with
+  R = max(3 × noise, 99th percentile of |error|); a scale bar with printed limits stands at its
+  right, and pixels outside the mask are grey.
+* Below the panels: the metrics (relative RMSE of each model, the noise, what is predicted
+  without rendering) and each light; each light's direction is marked (a numbered ring) on the
+  pixel whose normal faces it most, where one faces it within 10°.
+
+Text is drawn with Pillow's bundled scalable font; the PNG is written by Pillow, atomically.
 """
 
 from __future__ import annotations
 
-import errno
+import math
 
 import numpy as np
 
 from .atomic import atomic_path
 from .color import luminance
 
-# A 3×5 pixel font for the scale bar's labels.
-_FONT = {
-    "0": "111101101101111", "1": "010110010010111", "2": "111001111100111", "3": "111001111001111",
-    "4": "101101111001001", "5": "111100111001111", "6": "111100111101111", "7": "111001001001001",
-    "8": "111101111101111", "9": "111101111001111", ".": "000000000000010", "-": "000000111000000",
-    "+": "000010111010000", "%": "101001010100101", " ": "000000000000000",
-}
 GREY = np.array([0.35, 0.35, 0.35])
+#: Panels are upscaled (nearest) to at least this many pixels wide.
+MIN_PANEL = 256
+TITLE_H, GAP, BAR_W, LABEL_W, LINE_H = 24, 6, 14, 70, 18
+MARK = (0.0, 0.85, 0.95)
 
 
 def _srgb(x: np.ndarray) -> np.ndarray:
@@ -38,46 +43,91 @@ def _diverging(t: np.ndarray) -> np.ndarray:
     return np.where(t < 0, white + (-t) * (blue - white), white + t * (red - white))
 
 
-def _text(canvas: np.ndarray, x: int, y: int, s: str, scale: int = 2) -> None:
-    for k, ch in enumerate(s):
-        glyph = np.array([int(b) for b in _FONT.get(ch, _FONT[" "])], bool).reshape(5, 3)
-        big = np.kron(glyph, np.ones((scale, scale), bool))
-        x0 = x + k * 4 * scale
-        h, w = big.shape
-        region = canvas[y:y + h, x0:x0 + w]
-        region[big[: region.shape[0], : region.shape[1]]] = 0.0
+def _pct(x) -> str:
+    return "n/a" if x is None else f"{100 * x:.3g}%"
 
 
-def render_sheet(gt: np.ndarray, sh: np.ndarray, mask: np.ndarray, noise: float) -> np.ndarray:
-    """The sheet as an (H, W, 3) float array in [0, 1] (sRGB-encoded)."""
+def metric_lines(m: dict) -> list:
+    """The lines printed under the panels (also what a test reads back)."""
+    lines = [f"l_max {m['l_max']}, {m['spp']} spp x {m['passes']} passes, {m['size']} px, "
+             f"{m['pixels']} pixels compared; noise of the ground truth {_pct(m['noise_rel_rmse'])}",
+             f"SH: rel. RMSE {_pct(m['rel_rmse'])} (beyond noise {_pct(m['excess_rel_rmse'])}), "
+             f"predicted {_pct(m['predicted_truncation_rel_rmse'])} on these pixels, "
+             f"{_pct(m['predicted_truncation_rel_rmse_sphere'])} over the sphere"]
+    lit = m.get("lights")
+    if lit:
+        lines.append(f"SH + {lit['count']} light{'s' if lit['count'] != 1 else ''}: rel. RMSE "
+                     f"{_pct(lit['rel_rmse'])} (beyond noise {_pct(lit['excess_rel_rmse'])}), "
+                     f"predicted {_pct(lit['predicted_rel_rmse_sphere'])} over the sphere; "
+                     f"min E {min(lit['min_irradiance']):.4g}")
+        for k, light in enumerate(lit["lights"]):
+            d = light["direction"]
+            lines.append(f"  light {k + 1}: direction ({d[0]:.3f}, {d[1]:.3f}, {d[2]:.3f}), "
+                         f"E_perp {', '.join(f'{v:.4g}' for v in light['irradiance'])}, "
+                         f"{light['solid_angle']:.3g} sr")
+    return lines
+
+
+def render_sheet(report) -> np.ndarray:
+    """The sheet of a :class:`shbake.compare.Report` as an (H, W, 3) uint8 sRGB image."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    gt, mask, m = report.groundtruth, report.mask, report.metrics
     lum = luminance(gt)
     ref = np.percentile(lum[mask], 99) if mask.any() else 1.0
     expo = 0.9 / max(ref, 1e-12)
-    left, mid = _srgb(gt * expo), _srgb(sh * expo)
+    best = report.sh if report.sh_lights is None else report.sh_lights
+    panels = [("ground truth (Mitsuba)", _srgb(gt * expo)), (f"SH, l_max {m['l_max']}", _srgb(report.sh * expo))]
+    if report.sh_lights is not None:
+        panels.append((f"SH + lights ({m['lights']['count']})", _srgb(report.sh_lights * expo)))
     mean = lum[mask].mean() if mask.any() else 1.0
-    rel = (luminance(sh) - lum) / max(mean, 1e-12)
-    r = max(3.0 * noise, np.percentile(np.abs(rel[mask]), 99) if mask.any() else 0.0, 1e-6)
-    err = np.where(mask[..., None], _diverging(rel / r), GREY)
-    h, w = lum.shape
-    bar_w, label_w, gap = 14, 60, 4
-    canvas = np.ones((h, 3 * w + 2 * gap + gap + bar_w + label_w, 3))
-    canvas[:, :w], canvas[:, w + gap:2 * w + gap], canvas[:, 2 * w + 2 * gap:3 * w + 2 * gap] = left, mid, err
-    x = 3 * w + 3 * gap
-    ramp = np.linspace(1.0, -1.0, h)[:, None].repeat(bar_w, 1)
-    canvas[:, x:x + bar_w] = _diverging(ramp)
-    for y, label in ((0, f"+{100 * r:.1f}%"), (h // 2 - 5, "0"), (h - 10, f"-{100 * r:.1f}%")):
-        _text(canvas, x + bar_w + 3, max(0, min(h - 10, y)), label)
-    return canvas
+    rel = (luminance(best) - lum) / max(mean, 1e-12)
+    r = max(3.0 * m["noise_rel_rmse"], np.percentile(np.abs(rel[mask]), 99) if mask.any() else 0.0, 1e-6)
+    what = "SH + lights" if report.sh_lights is not None else "SH"
+    panels.append((f"signed error, {what}", np.where(mask[..., None], _diverging(rel / r), GREY)))
+
+    h0, w0 = lum.shape
+    k = max(1, math.ceil(MIN_PANEL / w0))
+    h, w = h0 * k, w0 * k
+    lines = metric_lines(m)
+    width = len(panels) * (w + GAP) + BAR_W + LABEL_W
+    height = TITLE_H + h + GAP + LINE_H * len(lines) + GAP
+    canvas = np.ones((height, width, 3))
+    for p, (_, img) in enumerate(panels):
+        x = p * (w + GAP)
+        canvas[TITLE_H:TITLE_H + h, x:x + w] = np.kron(img, np.ones((k, k, 1)))
+    bar_x = len(panels) * (w + GAP)
+    ramp = np.linspace(1.0, -1.0, h)[:, None].repeat(BAR_W, 1)
+    canvas[TITLE_H:TITLE_H + h, bar_x:bar_x + BAR_W] = _diverging(ramp)
+
+    im = Image.fromarray(np.round(np.clip(canvas, 0, 1) * 255).astype(np.uint8))
+    draw = ImageDraw.Draw(im)
+    font, small = ImageFont.load_default(size=15), ImageFont.load_default(size=12)
+    for p, (title, _) in enumerate(panels):
+        draw.text((p * (w + GAP) + 3, 4), title, fill=(0, 0, 0), font=font)
+    for y, label in ((TITLE_H, f"+{100 * r:.2g}%"), (TITLE_H + h // 2 - 6, "0"),
+                     (TITLE_H + h - 14, f"-{100 * r:.2g}%")):
+        draw.text((bar_x + BAR_W + 3, y), label, fill=(0, 0, 0), font=small)
+    for i, line in enumerate(lines):
+        draw.text((3, TITLE_H + h + GAP + i * LINE_H), line, fill=(0, 0, 0), font=small)
+    colour = tuple(int(255 * c) for c in MARK)
+    marked = [p for p, (title, _) in enumerate(panels) if not title.startswith("signed")]
+    for n, at in enumerate(report.light_pixels):
+        if at is None:
+            continue
+        cy, cx = TITLE_H + at[0] * k + k // 2, at[1] * k + k // 2
+        rad = max(5, 2 * k)
+        for p in marked:
+            x = p * (w + GAP) + cx
+            draw.ellipse((x - rad, cy - rad, x + rad, cy + rad), outline=colour, width=2)
+            draw.text((x + rad + 1, cy - rad - 12), str(n + 1), fill=colour, font=small)
+    return np.asarray(im)
 
 
 def write_png(path, image: np.ndarray) -> None:
-    """Write an (H, W, 3) [0, 1] image as 8-bit PNG, atomically."""
-    from .backend import mitsuba
+    """Write an (H, W, 3) uint8 image as PNG, atomically."""
+    from PIL import Image
 
-    mi = mitsuba()
-    data = np.ascontiguousarray(np.round(np.clip(image, 0, 1) * 255).astype(np.uint8))
+    data = np.ascontiguousarray(image, dtype=np.uint8)
     with atomic_path(path, suffix=".png") as tmp:
-        try:
-            mi.Bitmap(data, mi.Bitmap.PixelFormat.RGB).write(tmp)
-        except RuntimeError as e:  # Mitsuba's report of a failed write
-            raise OSError(errno.EIO, " ".join(str(e).split())) from None
+        Image.fromarray(data).save(tmp, format="PNG")

@@ -336,7 +336,11 @@ def test_compare_report_is_committed_as_a_set(tmp_path, monkeypatch):
         (folder / n).write_bytes(b"old " + n.encode())
     img = np.ones((8, 8, 3), np.float32)
     rep = cmp.Report(groundtruth=img, sh=img, error=0 * img, coverage=np.ones((8, 8)),
-                     mask=np.ones((8, 8), bool), metrics={"noise_rel_rmse": 0.01, "rel_rmse": 0.02})
+                     mask=np.ones((8, 8), bool),
+                     metrics={"noise_rel_rmse": 0.01, "rel_rmse": 0.02, "excess_rel_rmse": 0.017,
+                              "predicted_truncation_rel_rmse": 0.015, "l_max": 2, "spp": 16,
+                              "predicted_truncation_rel_rmse_sphere": 0.02, "passes": 2,
+                              "size": 8, "pixels": 64})
 
     def full(path, image):  # the fourth file's write fails as a full disk does
         with open(path, "wb") as fh:
