@@ -68,6 +68,13 @@ def metric_lines(m: dict) -> list:
     return lines
 
 
+def panel_titles(m: dict, lights: bool) -> list:
+    """The panels' titles, left to right (also what a test reads back)."""
+    return (["ground truth (Mitsuba)", f"SH, l_max {m['l_max']}"]
+            + ([f"SH + lights ({m['lights']['count']})"] if lights else [])
+            + [f"signed error, {'SH + lights' if lights else 'SH'}"])
+
+
 def render_sheet(report) -> np.ndarray:
     """The sheet of a :class:`shbake.compare.Report` as an (H, W, 3) uint8 sRGB image."""
     from PIL import Image, ImageDraw, ImageFont
@@ -77,14 +84,13 @@ def render_sheet(report) -> np.ndarray:
     ref = np.percentile(lum[mask], 99) if mask.any() else 1.0
     expo = 0.9 / max(ref, 1e-12)
     best = report.sh if report.sh_lights is None else report.sh_lights
-    panels = [("ground truth (Mitsuba)", _srgb(gt * expo)), (f"SH, l_max {m['l_max']}", _srgb(report.sh * expo))]
-    if report.sh_lights is not None:
-        panels.append((f"SH + lights ({m['lights']['count']})", _srgb(report.sh_lights * expo)))
     mean = lum[mask].mean() if mask.any() else 1.0
     rel = (luminance(best) - lum) / max(mean, 1e-12)
     r = max(3.0 * m["noise_rel_rmse"], np.percentile(np.abs(rel[mask]), 99) if mask.any() else 0.0, 1e-6)
-    what = "SH + lights" if report.sh_lights is not None else "SH"
-    panels.append((f"signed error, {what}", np.where(mask[..., None], _diverging(rel / r), GREY)))
+    images = [_srgb(gt * expo), _srgb(report.sh * expo)] + (
+        [] if report.sh_lights is None else [_srgb(report.sh_lights * expo)]) + [
+        np.where(mask[..., None], _diverging(rel / r), GREY)]
+    panels = list(zip(panel_titles(m, report.sh_lights is not None), images))
 
     h0, w0 = lum.shape
     k = max(1, math.ceil(MIN_PANEL / w0))

@@ -173,3 +173,59 @@ def test_diff_cli(tmp_path, rng):
     small = write_exr(tmp_path / "s.exr", {"RGB": a[:10]})
     r = run_cli("diff", small, pa)
     assert r.returncode == 2 and "differ in size" in r.stderr
+
+
+def test_compare_sun_on_the_default_sky():
+    """Issue 17, point 3 by render: on the default sky at l_max 2, SH + the sun's directional
+    light is ≤ 0.4× the plain SH's error beyond the render's measured noise (measured at 128²,
+    256 spp: 7.7 % against 0.8 %; here 64², 128 spp, noise ≈ 6 %, so the excess of SH + light
+    is mostly noise and the bound holds with room), and its E ≥ 0."""
+    r = compare(None, l_max=2, spp=128, size=64, passes=4, seed=0, lights=1)
+    m, lit = r.metrics, r.metrics["lights"]
+    print(f"SH excess {m['excess_rel_rmse']:.4f}, SH + light excess {lit['excess_rel_rmse']:.4f}, "
+          f"noise {m['noise_rel_rmse']:.4f}")
+    assert lit["count"] == 1 and min(lit["min_irradiance"]) >= 0
+    assert lit["excess_rel_rmse"] <= 0.4 * m["excess_rel_rmse"]
+    assert lit["rel_rmse"] < m["rel_rmse"]
+    assert r.files() == ("groundtruth.exr", "sh.exr", "sh_lights.exr", "error.exr", "sheet.png",
+                         "metrics.json")
+
+
+def test_sheet_titles_panels_and_marks(tmp_path):
+    """Issue 17, point 6: a 48 px render gives panels of ≥ 256 px (nearest, 6×), one per title,
+    each title drawn (dark pixels in its title band), the metrics printed under the panels, and
+    the light's ring marked on the panels facing it."""
+    from PIL import Image
+
+    from shbake.sheet import MIN_PANEL, TITLE_H, GAP, metric_lines, panel_titles
+
+    # a sun of σ = 3° in front of the camera (which looks along -z from +z)
+    env = write_exr(tmp_path / "sun.exr", {"RGB": sun_map(64, sun=(0.25, 0.4, 0.88), sigma=0.05,
+                                                         power=400.0)})
+    out = tmp_path / "report"
+    r = run_cli("compare", env, "-o", out, "--sun", "--spp", "64", "--size", "48", "--passes", "4")
+    assert r.returncode == 0, r.stderr
+    assert sorted(os.listdir(out)) == ["error.exr", "groundtruth.exr", "metrics.json", "sh.exr",
+                                       "sh_lights.exr", "sheet.png"]
+    m = json.loads((out / "metrics.json").read_text())
+    titles = panel_titles(m, True)
+    assert titles[0].startswith("ground truth") and titles[2].startswith("SH + lights (1)")
+    sheet = np.asarray(Image.open(out / "sheet.png").convert("RGB"))
+    w = 48 * math.ceil(MIN_PANEL / 48)
+    assert w >= MIN_PANEL and sheet.shape[1] >= len(titles) * (w + GAP)
+    lines = metric_lines(m)
+    assert sheet.shape[0] >= TITLE_H + w + 18 * len(lines)
+    assert any("SH + 1 light" in line for line in lines) and any("light 1:" in line for line in lines)
+    for p in range(len(titles)):
+        band = sheet[:TITLE_H, p * (w + GAP):p * (w + GAP) + w]
+        assert (band.min(axis=-1) < 100).sum() > 20, f"panel {p} has no title drawn"
+    # the panels are the renders upscaled by whole pixels: 6×6 blocks of equal values (the
+    # error panel, which carries no ring marks)
+    x = 3 * (w + GAP)
+    err = sheet[TITLE_H:TITLE_H + w, x:x + w].astype(int)
+    assert np.array_equal(err[::6, ::6].repeat(6, 0).repeat(6, 1), err)
+    # the sun faces the sphere's visible side: a ring in the mark colour on the three renders
+    mark = np.all(np.abs(sheet.astype(int) - (0, 217, 242)) < 8, axis=-1)[TITLE_H:TITLE_H + w]
+    for p in range(3):
+        assert mark[:, p * (w + GAP):p * (w + GAP) + w].sum() > 20, p
+    assert mark[:, x:x + w].sum() == 0
