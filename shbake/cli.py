@@ -250,7 +250,8 @@ def cmd_export(args) -> int:
     export.write(sh, args.to, args.output, frame=args.frame, mirror=args.mirror,
                  map_path=args.map, specular_size=args.specular_size)
     _say(args, formats.export_message(args.to, export.placement(sh, args.to, args.frame,
-                                                                args.mirror)[1], args.output))
+                                                                args.mirror)[1], args.output,
+                                              len(sh.lights)))
     return 0
 
 

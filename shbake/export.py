@@ -25,6 +25,11 @@ unity      y-up-left ``SphericalHarmonicsL2`` sh[channel, k] = F_k / π (what Sh
 glsl/hlsl  y-up      ``vec3 shbake_irradiance(vec3 n)`` / ``float3 ...``: E(n) with F_k baked in
 =========  ========  ==========================================================================
 
+Directional lights (``bake --sun`` / ``--lights``, :mod:`shbake.lights`) go into each file as the
+target's own directional light, in the same frame as the SH, with E⊥ (the irradiance it gives a
+surface facing it) split into a colour ``E⊥ / I`` (largest channel 1) and an intensity I; each
+:class:`Target` states how (``lights``, a column of :func:`table`).
+
 Frames (``--frame``, :data:`shbake.frames.FRAMES`): ``y-up`` is shbake's own (identity);
 ``y-up-left`` mirrors z (left-handed, +y up: Unity, Babylon); ``z-up`` maps (x, y, z) → (x, -z, y)
 (right-handed, +z up).  ``--mirror x|y|z`` mirrors one more axis.  A frame change is applied to
@@ -32,7 +37,8 @@ the coefficients exactly, per band (:func:`shbake.frames.transform`).
 
 Every target is one :class:`Target` in :data:`TARGETS`: its name, default frame, file extension,
 writer, and *reference evaluator* (``evaluate(text, normals)``: the target's own irradiance
-formula, written from its source or documentation, applied to the file's text), which the
+formula, written from its source or documentation, applied to the file's text, lights
+included, as E: the engine's value times π where the engine shows albedo·E/π), which the
 command line, the README table and the tests iterate.
 """
 
@@ -91,10 +97,57 @@ def _polys(n: np.ndarray) -> np.ndarray:
     return np.stack([np.ones_like(x), y, z, x, x * y, y * z, 3 * z * z - 1, x * z, x * x - y * y], -1)
 
 
+def _split(e) -> tuple:
+    """E⊥ (3,) → (colour with its largest channel 1, intensity I): colour · I = E⊥."""
+    i = float(np.max(e))
+    return (np.asarray(e, np.float64) / i if i > 0 else np.zeros(3)), i
+
+
+def _lights_eval(rows, n) -> np.ndarray:
+    """Σ (colour · I) max(0, n·s) over rows of (s towards the light, colour, I)."""
+    out = np.zeros((len(n), 3))
+    for s, colour, i in rows:
+        out += np.maximum(n @ np.asarray(s, np.float64), 0.0)[:, None] * (np.asarray(colour) * i)
+    return out
+
+
+def _quat_z_to(u) -> list:
+    """The unit quaternion [x, y, z, w] that turns +Z onto the unit vector ``u``."""
+    z = np.array([0.0, 0.0, 1.0])
+    u = np.asarray(u, np.float64)
+    c = float(z @ u)
+    if c < -1 + 1e-12:  # opposite: half a turn about x
+        return [1.0, 0.0, 0.0, 0.0]
+    axis = np.cross(z, u)
+    q = np.array([*axis, 1.0 + c])
+    return [float(v) for v in q / np.linalg.norm(q)]
+
+
+# Babylon's glTF loader hangs the file under a root with rotation (0, 1, 0, 0) and scaling
+# (1, 1, -1) (GLTFLoader._createRootNode, left-handed scenes): world = diag(-1, 1, 1) · file.  Its
+# EXT_lights_image_based reads irradianceCoefficients straight into world axes, so a light
+# beside them is written at diag(-1, 1, 1) · s in the file (measured in tests/test_engines.py).
+_BABYLON_GLTF_ROOT = np.diag([-1.0, 1.0, 1.0])
+
+
+def _srgb_percent(c: float) -> str:
+    """A linear value in [0, 1] as the sRGB percentage three.js's Color.setStyle decodes."""
+    c = min(max(float(c), 0.0), 1.0)
+    v = 12.92 * c if c <= 0.0031308 else 1.055 * c ** (1 / 2.4) - 0.055
+    return f"{100 * v:.10f}%"
+
+
+def _srgb_percent_decode(text: str) -> float:
+    """three.js's decoding of one percentage (SRGBToLinear of p / 100)."""
+    v = float(text.rstrip("%")) / 100
+    return v / 12.92 if v < 0.04045 else ((v + 0.055) / 1.055) ** 2.4
+
+
 # ---------------------------------------------------------------------------------------------
-# Writers: (9 radiance coefficients in the target frame, provenance note) -> file text
+# Writers: (9 radiance coefficients in the target frame, provenance note, context, lights as
+# (s towards the light in the target frame, E⊥)) -> file text
 # ---------------------------------------------------------------------------------------------
-def _gltf(rad, note, ctx):
+def _gltf(rad, note, ctx, lights=()):
     """A complete glTF 2.0 file: asset, extensionsUsed, a scene that references the light,
     and the light with irradiance and a prefiltered specular cube (images as data URIs)."""
     import base64
@@ -131,14 +184,51 @@ def _gltf(rad, note, ctx):
            "scenes": [{"name": "shbake", "extensions": {"EXT_lights_image_based": {"light": 0}}}],
            "extensions": {"EXT_lights_image_based": {"lights": [light]}},
            "images": images}
+    if lights:
+        punctual = []
+        for k, (s, e) in enumerate(lights):
+            colour, i = _split(e)
+            punctual.append({"name": f"shbake light {k}", "type": "directional",
+                             "color": _vec(colour), "intensity": i,
+                             "extras": {"units": "intensity in lux: color * intensity = E_perp, "
+                                                 "the irradiance on a surface facing the light",
+                                        "towards_light_world": _vec(s)}})
+        doc["extensionsUsed"].append("KHR_lights_punctual")
+        doc["extensions"]["KHR_lights_punctual"] = {"lights": punctual}
+        doc["nodes"] = [{"name": f"shbake light {k}",
+                         "rotation": _quat_z_to(_BABYLON_GLTF_ROOT @ s),
+                         "extensions": {"KHR_lights_punctual": {"light": k}}}
+                        for k, (s, _) in enumerate(lights)]
+        doc["scenes"][0]["nodes"] = list(range(len(lights)))
     return strict_dumps(doc, indent=1) + "\n"
+
+
+def _quat_matrix(q) -> np.ndarray:
+    """The rotation matrix of a unit quaternion [x, y, z, w] (glTF's order)."""
+    x, y, z, w = (float(v) for v in q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def _gltf_lights(d) -> list:
+    """(s, colour, I) of the file's KHR_lights_punctual nodes: +Z of the node's rotation, back
+    in the SH's axes (:data:`_BABYLON_GLTF_ROOT`)."""
+    lights = d.get("extensions", {}).get("KHR_lights_punctual", {}).get("lights", [])
+    rows = []
+    for node in d.get("nodes", []):
+        k = node.get("extensions", {}).get("KHR_lights_punctual", {}).get("light")
+        if k is not None:
+            z = _quat_matrix(node["rotation"]) @ np.array([0.0, 0.0, 1.0])
+            rows.append((_BABYLON_GLTF_ROOT @ z, lights[k]["color"], lights[k]["intensity"]))
+    return rows
 
 
 def _gltf_eval(text, n):
     """E(n) from irradianceCoefficients in shbake's (and Babylon's) basis."""
-    c = np.array(json.loads(text)["extensions"]["EXT_lights_image_based"]["lights"][0]
-                 ["irradianceCoefficients"])
-    return (_polys(n) * A) @ c
+    d = json.loads(text)
+    c = np.array(d["extensions"]["EXT_lights_image_based"]["lights"][0]["irradianceCoefficients"])
+    return (_polys(n) * A) @ c + _lights_eval(_gltf_lights(d), n)
 
 
 def _uuid(values) -> str:
@@ -150,24 +240,42 @@ def _uuid(values) -> str:
                          version=5))
 
 
-def _threejs(rad, note, ctx=None):
+def _threejs(rad, note, ctx=None, lights=()):
     t = rad * CS_SIGN[:, None]
     sh = [float(v) for v in t.ravel()]
-    obj = {"uuid": _uuid(sh), "type": "LightProbe", "name": "shbake", "layers": 1,
+    probe = _uuid(sh)
+    obj = {"uuid": probe, "type": "LightProbe", "name": "shbake", "layers": 1,
            "matrix": [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0],
            "up": [0.0, 1.0, 0.0], "color": 16777215, "intensity": 1.0, "sh": sh,
            "userData": {"shbake": dict(note, normalization=(
                "sh: SphericalHarmonics3 radiance coefficients (three.js basis, without the "
                "Condon-Shortley phase); three.js applies the cosine kernel in getIrradianceAt"))}}
+    if lights:
+        obj["children"] = []
+        for k, (s, e) in enumerate(lights):
+            colour, i = _split(e)
+            obj["children"].append({
+                "uuid": _uuid([k, *s, *e]), "type": "DirectionalLight", "name": f"shbake light {k}",
+                "layers": 1, "matrix": [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0,
+                                        *_vec(s), 1.0],
+                "up": [0.0, 1.0, 0.0], "color": f"rgb({', '.join(_srgb_percent(c) for c in colour)})",
+                "intensity": i, "target": probe,
+                "userData": {"shbake": {"units": "color * intensity = E_perp (linear; the colour "
+                                                 "string is sRGB, decoded by ColorManagement)",
+                                        "irradiance": _vec(e)}}})
     return strict_dumps({"metadata": {"version": 4.7, "type": "Object", "generator": "shbake"},
                        "object": obj}, indent=1) + "\n"
 
 
 def _threejs_eval(text, n):
     """SphericalHarmonics3.getIrradianceAt, with the constants three.js prints."""
-    c = np.array(json.loads(text)["object"]["sh"]).reshape(9, 3)
+    obj = json.loads(text)["object"]
+    c = np.array(obj["sh"]).reshape(9, 3)
+    rows = [(child["matrix"][12:15],
+             [_srgb_percent_decode(v) for v in re.match(r"rgb\((.*)\)", child["color"]).group(1).split(",")],
+             child["intensity"]) for child in obj.get("children", [])]
     x, y, z = (n[:, i:i + 1] for i in range(3))
-    return (c[0] * 0.886227 + c[1] * 2.0 * 0.511664 * y + c[2] * 2.0 * 0.511664 * z
+    return _lights_eval(rows, n) + (c[0] * 0.886227 + c[1] * 2.0 * 0.511664 * y + c[2] * 2.0 * 0.511664 * z
             + c[3] * 2.0 * 0.511664 * x + c[4] * 2.0 * 0.429043 * x * y
             + c[5] * 2.0 * 0.429043 * y * z + c[6] * (0.743125 * z * z - 0.247708)
             + c[7] * 2.0 * 0.429043 * x * z + c[8] * 0.429043 * (x * x - y * y))
@@ -203,9 +311,17 @@ def babylon_polynomial(rad) -> dict:
             "yz": -c["cross"] * h[5], "zx": -c["cross"] * h[7], "xy": c["cross"] * h[4]}
 
 
-def _babylon(rad, note, ctx=None):
+def _babylon(rad, note, ctx=None, lights=()):
     poly = babylon_polynomial(rad)
-    return strict_dumps({**{k: _vec(v) for k, v in poly.items()},
+    extra = {}
+    if lights:
+        extra["directionalLights"] = [
+            {"name": f"shbake light {k}", "direction": _vec(-np.asarray(s)), "diffuse": _vec(_split(e)[0]),
+             "intensity": _split(e)[1],
+             "units": "new DirectionalLight(name, Vector3.FromArray(direction)); diffuse * "
+                      "intensity = E_perp in lux (photometric scale 1; PBR Lambert 1/pi)"}
+            for k, (s, e) in enumerate(lights)]
+    return strict_dumps({**{k: _vec(v) for k, v in poly.items()}, **extra,
                        "fromArray": [_vec(poly[k]) for k in _BABYLON_ORDER],
                        "shbake": dict(note, normalization=(
                            "SphericalPolynomial in Babylon's own convention, the numbers Babylon "
@@ -220,33 +336,59 @@ def _babylon_eval(text, n):
     its convention (band factors Â_l/π, see :func:`babylon_polynomial`)."""
     d = json.loads(text)
     g = {k: np.array(d[k]) for k in _BABYLON_ORDER}
+    rows = [(-np.asarray(li["direction"]), li["diffuse"], li["intensity"])
+            for li in d.get("directionalLights", [])]
     nx, ny, nz = (n[:, i:i + 1] for i in range(3))
-    return math.pi * (g["x"] * nx + g["y"] * ny + g["z"] * nz + g["xx"] * nx * nx
+    return _lights_eval(rows, n) + math.pi * (g["x"] * nx + g["y"] * ny + g["z"] * nz + g["xx"] * nx * nx
                       + g["yy"] * ny * ny + g["zz"] * nz * nz + g["xy"] * nx * ny
                       + g["yz"] * ny * nz + g["zx"] * nz * nx)
 
 
-def _filament(rad, note, ctx=None):
+def _filament(rad, note, ctx=None, lights=()):
     f = prescaled(rad) / math.pi
-    return "".join(f"({v[0]:.9f}, {v[1]:.9f}, {v[2]:.9f}); // {NAMES[k]}, irradiance, pre-scaled base\n"
+    text = "".join(f"({v[0]:.9f}, {v[1]:.9f}, {v[2]:.9f}); // {NAMES[k]}, irradiance, pre-scaled base\n"
                    for k, v in enumerate(f))
+    for k, (s, e) in enumerate(lights):
+        c, i = _split(e)
+        d = -np.asarray(s)
+        text += (f"// shbake light {k}: LightManager::Builder(LightManager::Type::SUN)"
+                 f".direction({{{d[0]:.9g}, {d[1]:.9g}, {d[2]:.9g}}})"
+                 f".color({{{c[0]:.9g}, {c[1]:.9g}, {c[2]:.9g}}}).intensity({i:.9g})"
+                 f"  // lux; color * intensity = E_perp\n")
+    return text
+
+
+_FILAMENT_LIGHT = re.compile(r"^// shbake light \d+: .*\.direction\(\{([^}]*)\}\)\.color\(\{([^}]*)\}\)"
+                             r"\.intensity\(([^)]*)\)", re.M)
 
 
 def _filament_eval(text, n):
     """Filament's Irradiance_SphericalHarmonics (without its final max(..., 0)) × π."""
     f = np.array([[float(v) for v in re.match(r"\(([^)]*)\);", ln).group(1).split(",")]
-                  for ln in text.splitlines()])
-    return math.pi * (_polys(n) @ f)
+                  for ln in text.splitlines() if ln.startswith("(")])
+    rows = [(-np.array([float(v) for v in d.split(",")]), [float(v) for v in c.split(",")], float(i))
+            for d, c, i in _FILAMENT_LIGHT.findall(text)]
+    return _lights_eval(rows, n) + math.pi * (_polys(n) @ f)
 
 
-def _unity(rad, note, ctx=None):
+def _unity(rad, note, ctx=None, lights=()):
     u = (prescaled(rad) / math.pi).T  # sh[channel, k]
     vectors = {}
     for c, ch in enumerate("rgb"):
         vectors[f"unity_SHA{ch}"] = [u[c, 3], u[c, 1], u[c, 2], u[c, 0] - u[c, 6]]
         vectors[f"unity_SHB{ch}"] = [u[c, 4], u[c, 5], 3 * u[c, 6], u[c, 7]]
     vectors["unity_SHC"] = [u[0, 8], u[1, 8], u[2, 8], 1.0]
-    return strict_dumps({"sh": [_vec(r) for r in u],
+    extra = {}
+    if lights:
+        extra["directionalLights"] = [
+            {"name": f"shbake light {k}", "forward": _vec(-np.asarray(s)), "color": _vec(_split(e)[0]),
+             "intensity": _split(e)[1] / math.pi, "lux": _split(e)[1],
+             "units": "transform.rotation = Quaternion.LookRotation(forward); color linear "
+                      "(a Linear-colour-space project, lightsUseLinearIntensity); built-in and URP: "
+                      "color * intensity = E_perp / pi (Unity's Lambert has no 1/pi, as ShadeSH9 "
+                      "holds E/pi); HDRP: intensity in lux = lux"}
+            for k, (s, e) in enumerate(lights)]
+    return strict_dumps({"sh": [_vec(r) for r in u], **extra,
                        "shaderVectors": {k: _vec(v) for k, v in vectors.items()},
                        "shbake": dict(note, normalization=(
                            "SphericalHarmonicsL2 sh[channel, k] as ShadeSH9 sums them: "
@@ -255,11 +397,15 @@ def _unity(rad, note, ctx=None):
 
 def _unity_eval(text, n):
     """ShadeSH9 from the unity_SH* vectors × π."""
-    v = {k: np.array(x) for k, x in json.loads(text)["shaderVectors"].items()}
+    d = json.loads(text)
+    v = {k: np.array(x) for k, x in d["shaderVectors"].items()}
+    rows = [(-np.asarray(li["forward"]), li["color"], li["intensity"])
+            for li in d.get("directionalLights", [])]
     n4 = np.concatenate([n, np.ones((len(n), 1))], 1)
     vb = np.stack([n[:, 0] * n[:, 1], n[:, 1] * n[:, 2], n[:, 2] * n[:, 2], n[:, 2] * n[:, 0]], -1)
     out = np.stack([n4 @ v[f"unity_SHA{c}"] + vb @ v[f"unity_SHB{c}"] for c in "rgb"], -1)
-    return math.pi * (out + v["unity_SHC"][None, :3] * (n[:, 0] ** 2 - n[:, 1] ** 2)[:, None])
+    return math.pi * (out + v["unity_SHC"][None, :3] * (n[:, 0] ** 2 - n[:, 1] ** 2)[:, None]
+                      + _lights_eval(rows, n))
 
 
 _TERMS = ["", " * n.y", " * n.z", " * n.x", " * (n.x * n.y)", " * (n.y * n.z)",
@@ -267,9 +413,13 @@ _TERMS = ["", " * n.y", " * n.z", " * n.x", " * (n.x * n.y)", " * (n.y * n.z)",
 
 
 def _shader(vec):
-    def write(rad, note, ctx=None):
+    def write(rad, note, ctx=None, lights=()):
         body = "\n         + ".join(f"{vec}({v[0]:.9g}, {v[1]:.9g}, {v[2]:.9g}){_TERMS[k]}"
                                      for k, v in enumerate(prescaled(rad)))
+        for k, (s, e) in enumerate(lights):
+            body += (f"\n         + {vec}({e[0]:.9g}, {e[1]:.9g}, {e[2]:.9g}) * max(dot(n, "
+                     f"{vec}({s[0]:.9g}, {s[1]:.9g}, {s[2]:.9g})), 0.0)  /* shbake light {k}: "
+                     f"E_perp max(0, n.s) */")
         return (f"// shbake: irradiance E(n) = integral of L max(0, n.w) dw (frame {note['frame']});\n"
                 f"// n must be unit length; a Lambertian surface shows albedo * E / pi.\n"
                 f"{vec} shbake_irradiance({vec} n) {{\n    return {body};\n}}\n")
@@ -278,9 +428,17 @@ def _shader(vec):
 
 def _shader_eval(text, n):
     """The snippet's expression: the 9 vectors it bakes in, times its polynomial terms."""
-    vals = re.findall(r"(?:vec3|float3)\(([^)]*)\)", re.search(r"return (.*);", text, re.S).group(1))
-    f = np.array([[float(x) for x in v.split(",")] for v in vals])
-    return _polys(n) @ f
+    expr = re.search(r"return (.*);", text, re.S).group(1)
+    terms = expr.split("\n")
+    vec = r"(?:vec3|float3)\(([^)]*)\)"
+    f = np.array([[float(x) for x in re.search(vec, t).group(1).split(",")] for t in terms
+                  if "max(dot" not in t])
+    rows = []
+    for t in terms:
+        if "max(dot" in t:
+            e, s = (np.array([float(x) for x in v.split(",")]) for v in re.findall(vec, t))
+            rows.append((s, e, 1.0))
+    return _polys(n) @ f + _lights_eval(rows, n)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -306,7 +464,8 @@ class Target:
     (text, unit normals (M, 3) in the target frame → the engine's irradiance value (M, 3), by
     the target's own formula), ``placements`` (source model → :class:`Placement`: how the
     engine shows a file of that model, used by default) and ``band_factors`` (per band l, the
-    engine's value relative to the physical E: 1, except Babylon's doubled kernel)."""
+    engine's value relative to the physical E: 1, except Babylon's doubled kernel), ``lights``
+    (how a directional light is written, with its units, for the README table)."""
 
     name: str
     frame: str
@@ -317,6 +476,7 @@ class Target:
     placements: dict = dataclasses.field(default_factory=dict)
     band_factors: object = None
     needs_map: bool = False
+    lights: str = ""
 
     def factors(self, l_max: int = 2) -> np.ndarray:
         """Per-index factors of the engine's value relative to E (ones by default)."""
@@ -338,7 +498,8 @@ TARGETS = {t.name: t for t in (
                                             "tests/test_gltf.py"),
                        "cube": Placement(np.eye(3), "Babylon.js's glTF loader as CubeTexture",
                                          "tests/test_gltf.py")},
-           needs_map=True),
+           needs_map=True,
+           lights="`KHR_lights_punctual` `directional` light on a node whose −Z points away from the light (placed as Babylon's loader, the reference, puts it beside the SH); `color` · `intensity` (lux) = E⊥"),
     Target("threejs", "y-up", ".json", "`LightProbe` as `Object3D.toJSON` writes it, for "
            "`ObjectLoader`: `object.sh` = 27 radiance coefficients in three.js's basis (no "
            "Condon–Shortley phase, so odd m are negated); three.js applies Â itself",
@@ -350,7 +511,8 @@ TARGETS = {t.name: t for t in (
                                     "shader's equirectUv"),
                "cube": Placement(_MX, "three.js (CubeTextureLoader: px nx py ny pz nz)",
                                  "tests/engines/three_view.mjs: LightProbeGenerator."
-                                 "fromCubeTexture")}),
+                                 "fromCubeTexture")},
+           lights="`DirectionalLight` children of the `LightProbe`: position s, target the probe; `color` · `intensity` = E⊥, the colour written as an sRGB percentage string that ColorManagement decodes exactly; three's direct light and probe both meet Lambert 1/π"),
     Target("babylon", "y-up-left", ".json", "`SphericalPolynomial` x, y, z, xx, yy, zz, xy, yz, "
            "zx (and `fromArray` order) in Babylon's own convention: the numbers Babylon "
            "computes for the same file (band 1 is 2/3 and band 2 1/4 of E/π: Babylon applies "
@@ -360,7 +522,8 @@ TARGETS = {t.name: t for t in (
                                     "tests/engines/babylon_view.mjs: EXRCubeTexture's data path"),
                "cube": Placement(np.eye(3), "Babylon.js (CubeTexture)",
                                  "tests/engines/babylon_view.mjs: its cube-map SH tool")},
-           band_factors=lambda l: a_hat(l) / math.pi),
+           band_factors=lambda l: a_hat(l) / math.pi,
+           lights="`directionalLights`: `direction` = −s, `diffuse` · `intensity` = E⊥ in lux (a DirectionalLight's photometric scale is 1; PBR Lambert 1/π)"),
     Target("filament", "y-up", ".txt", "`sh.txt` as `cmgen --sh-shader` writes it: 9 lines "
            "`(r, g, b); // L00, irradiance, pre-scaled base`, E_k·A_k/π", _filament, _filament_eval,
            placements={  # read, not run: cmgen is a native tool
@@ -368,7 +531,8 @@ TARGETS = {t.name: t for t in (
                                     "default)", "read: cmgen.cpp and ibl/CubemapUtils.cpp "
                                     "(equirectangularToCubemap, then mirrorCubemap)"),
                "cube": Placement(_MX, "Filament (cmgen's cubemap, mirrored by cmgen's default)",
-                                 "read: cmgen.cpp (mirrorCubemap: N -> (-N.x, N.y, N.z))")}),
+                                 "read: cmgen.cpp (mirrorCubemap: N -> (-N.x, N.y, N.z))")},
+           lights="a `// shbake light k:` line per light after the 9: the `LightManager::Type::SUN` builder call, `direction` −s, linear `color`, `intensity` in lux (Fd_Lambert is 1/π)"),
     Target("unity", "y-up-left", ".json", "`SphericalHarmonicsL2` `sh[channel, k]` as `ShadeSH9` "
            "sums them (E/π), plus `unity_SHAr…unity_SHC`", _unity, _unity_eval,
            placements={  # read, not run: Unity's built-in shaders (MIT) and its cube faces
@@ -377,11 +541,14 @@ TARGETS = {t.name: t for t in (
                                     "(ToRadialCoords: u = 0.5 - atan2(z, x)/2pi, v = 1 - acos(y)/pi)"),
                "cube": Placement(np.eye(3), "Unity (cubemap import)",
                                  "read: the D3D/OpenGL face table, numerically in Unity's "
-                                 "left-handed axes, as Babylon (measured)")}),
+                                 "left-handed axes, as Babylon (measured)")},
+           lights="`directionalLights`: `forward` = −s (`Quaternion.LookRotation`), linear `color`; `intensity` = E⊥/π for built-in and URP (Unity's Lambert has no 1/π, as ShadeSH9 holds E/π), `lux` = E⊥ for HDRP"),
     Target("glsl", "y-up", ".glsl", "`vec3 shbake_irradiance(vec3 n)` returning E(n) with the "
-           "coefficients baked in", _shader("vec3"), _shader_eval),
+           "coefficients baked in", _shader("vec3"), _shader_eval,
+           lights="one added term per light, `E⊥ * max(dot(n, s), 0.0)`"),
     Target("hlsl", "y-up", ".hlsl", "`float3 shbake_irradiance(float3 n)` returning E(n)",
-           _shader("float3"), _shader_eval),
+           _shader("float3"), _shader_eval,
+           lights="one added term per light, `E⊥ * max(dot(n, s), 0.0)`"),
 )}
 #: Kept for callers: each target's default frame.
 DEFAULT_FRAME = {name: t.frame for name, t in TARGETS.items()}
@@ -398,9 +565,10 @@ def target(name: str) -> Target:
 
 def table() -> str:
     """The README's export table (Markdown), from the registry."""
-    rows = ["| `--to` | default `--frame` | what the file holds (the target's own convention) |",
-            "| --- | --- | --- |"]
-    rows += [f"| `{t.name}` | `{t.frame}` | {t.holds} |" for t in TARGETS.values()]
+    rows = ["| `--to` | default `--frame` | what the file holds (the target's own convention) | "
+            "directional lights (`--sun`, `--lights`; s towards the light) |",
+            "| --- | --- | --- | --- |"]
+    rows += [f"| `{t.name}` | `{t.frame}` | {t.holds} | {t.lights} |" for t in TARGETS.values()]
     return "\n".join(rows) + "\n"
 
 
@@ -546,7 +714,8 @@ def export(sh: SH, to: str, frame: str | None = None, mirror: str | None = None,
     ctx = _context(sh, m, map_path, specular_size) if t.needs_map else None
     note = {"generator": "shbake", "frame": what, "matrix": [[float(v) for v in r] for r in m],
             "source_frame": sh.frame}
-    return t.writer(nine(sh, m), note, ctx)
+    lights = [(m @ light.direction, light.irradiance) for light in sh.lights]
+    return t.writer(nine(sh, m), note, ctx, lights)
 
 
 def write(sh: SH, to: str, path, frame: str | None = None, mirror: str | None = None,

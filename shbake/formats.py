@@ -487,9 +487,11 @@ def convert_message(info: dict, output: str) -> str:
             f"{info['pixel_type']})")
 
 
-def export_message(to: str, placement: str, output: str) -> str:
-    """After ``shbake export``: the target and the frame the file is in (:func:`export.placement`)."""
-    return f"shbake: wrote {output} ({to}: {placement})"
+def export_message(to: str, placement: str, output: str, lights: int = 0) -> str:
+    """After ``shbake export``: the target, the frame the file is in (:func:`export.placement`)
+    and the directional lights it carries."""
+    with_lights = f", with {lights} directional light{'s' if lights != 1 else ''}" if lights else ""
+    return f"shbake: wrote {output} ({to}: {placement}{with_lights})"
 
 
 def rotate_message(sh: SH, output: str) -> str:

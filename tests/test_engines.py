@@ -150,9 +150,13 @@ def test_export_notes_say_the_frame(tmp_path):
 @pytest.mark.parametrize("target", ["glsl", "hlsl"])
 def test_shaders_compile_with_glslang(tmp_path, target):
     """The GLSL snippet in a GLSL 4.50 fragment shader and the HLSL one through glslang's HLSL
-    front end, both to SPIR-V; a shader with an error fails the same command (the control)."""
-    sh = shbake.bake(sun_map(16))
+    front end, both to SPIR-V, a directional light's term included; a shader with an error fails
+    the same command (the control)."""
+    from tests.test_lights import sunny
+
+    sh = shbake.bake(sunny(32)[0], lights=1)  # with its sun: the light's added term compiles too
     text = export.export(sh, target)
+    assert len(sh.lights) == 1 and "max(dot(n, " in text
     if target == "glsl":
         src = tmp_path / "t.frag"
         src.write_text("#version 450\n" + text + "layout(location = 0) in vec3 v_normal;\n"
@@ -202,3 +206,41 @@ def test_babylon_clamps_bright_suns_and_bake_clamp_reproduces_it(node, files):
         out = node("babylon_view.mjs", "equirect", path, _write(files, sh, "babylon"), files["normals"], 128)
         errs[clamp] = _err(out["e_ours_poly"], out["e_view_poly"])
     assert errs[None] > 0.2 and errs[4096.0] < 5e-2, errs
+
+
+def test_directional_lights_as_the_engines_load_them(node, tmp_path):
+    """Issue 17, point 4: a map baked with two lights, exported by default (lined up with each
+    engine's view of the file), and loaded by the engine's own code: three.js's ObjectLoader
+    (DirectionalLight children of the LightProbe, targeting it), Babylon's DirectionalLight
+    from the babylon file, and Babylon's glTF loader (KHR_lights_punctual, through its root
+    node).  Each light points where the export's frame puts the baked direction (1e-6: floats
+    printed in JSON; the glTF node's quaternion) and gives E⊥ as colour × intensity ×
+    photometric scale (1e-9; three decodes an sRGB percentage string), and the scripts check
+    in the engines' shipped shader text that a direct light meets the same Lambert 1/π as the
+    SH ambient.  gltf-validator reports no error or warning for KHR_lights_punctual."""
+    from tests.test_lights import interior
+
+    path = tmp_path / "room.exr"
+    shbake.write_exr(path, interior(48), compression="NO")
+    sh = shbake.bake(str(path), l_max=2, lights=2)
+    assert len(sh.lights) == 2
+    seen = {}
+    for to, script, args in (("threejs", "lights_view.mjs", ["three"]),
+                             ("babylon", "lights_view.mjs", ["babylon"]),
+                             ("gltf", "babylon_gltf.mjs", [])):
+        out = tmp_path / f"{to}{export.target(to).extension}"
+        export.write(sh, to, out)
+        got = node(script, *args, out)
+        m, _ = export.placement(sh, to)
+        assert len(got["lights"]) == 2, to
+        for light, g in zip(sh.lights, got["lights"]):
+            assert np.allclose(g["towards"], m @ light.direction, atol=1e-6), to
+            assert np.allclose(g["irradiance"], light.irradiance, rtol=1e-9), to
+        seen[to] = got
+    assert all(g["target_is_probe"] and g["parent_is_probe"] for g in seen["threejs"]["lights"])
+    assert seen["threejs"]["lambert"] == seen["babylon"]["lambert"] == 1 / np.pi
+    assert all(g["photometric_scale"] == 1 for g in seen["babylon"]["lights"])
+    assert all(g["falloff"] == g["gltf_falloff"] for g in seen["gltf"]["lights"])
+    report = node("gltf_validate.mjs", tmp_path / "gltf.gltf")["issues"]
+    assert report["numErrors"] == 0 and report["numWarnings"] == 0, report["messages"]
+    assert not any("KHR_lights_punctual" in m["message"] for m in report["messages"])

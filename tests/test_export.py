@@ -165,3 +165,40 @@ def test_export_cli(tmp_path, sh):
     assert r.returncode == 2 and str(bad) in r.stderr and not (tmp_path / "x.gltf").exists()
     r = run_cli("info", bad)
     assert r.returncode == 2 and str(bad) in r.stderr
+
+
+def test_every_target_carries_the_lights(normals, tmp_path):
+    """Issue 17, point 4: with two lights, each target's own formula (its evaluator: the engine's
+    value, × π where the engine shows albedo·E/π) gives the SH part (Babylon: in its band
+    convention) plus Σ E⊥ max(0, n·s) in every frame; and the units as each file states them."""
+    from shbake import frames
+    from tests.test_lights import interior
+
+    shbake.write_exr(tmp_path / "room.exr", interior(32))  # a file: glTF carries its specular cube
+    sh = shbake.bake(str(tmp_path / "room.exr"), l_max=2, lights=2)
+    assert len(sh.lights) == 2
+    direct = shbake.lights.irradiance_of(sh.lights, normals)
+    for name, t in export.TARGETS.items():
+        for frame in frames.FRAMES:
+            m = frames.frame_matrix(frame)
+            text = export.export(sh, name, frame=frame)
+            got = t.evaluate(text, normals @ m.T)
+            want = shbake.SH(radiance=sh.radiance * t.factors(2)[:, None]).irradiance_at(normals) + direct
+            # as the SH-only targets (test_house): printed digits, Babylon's 0.886277
+            assert np.abs(got - want).max() < 3e-5 * np.abs(want).max(), (name, frame)
+            # and the lights are really there: without them the file's value differs
+            assert np.abs(got - want + direct).max() > 0.1 * np.abs(direct).max(), (name, frame)
+    e = [li.irradiance for li in sh.lights]
+    u = json.loads(export.export(sh, "unity"))["directionalLights"]
+    assert [x["lux"] for x in u] == pytest.approx([max(v) for v in e], rel=1e-12)
+    assert [x["intensity"] * math.pi for x in u] == pytest.approx([max(v) for v in e], rel=1e-12)
+    g = json.loads(export.export(sh, "gltf"))
+    assert "KHR_lights_punctual" in g["extensionsUsed"] and g["scenes"][0]["nodes"] == [0, 1]
+    assert all(max(x["color"]) == 1.0 and x["type"] == "directional"
+               for x in g["extensions"]["KHR_lights_punctual"]["lights"])
+    fil = export.export(sh, "filament").splitlines()
+    assert len(fil) == 11 and fil[9].startswith("// shbake light 0: LightManager::Builder(LightManager::Type::SUN)")
+    # a bake without lights writes exactly what it wrote before: no light fields at all
+    plain = shbake.bake(interior(32), l_max=2)
+    assert "directionalLights" not in export.export(plain, "unity")
+    assert "children" not in json.loads(export.export(plain, "threejs"))["object"]
