@@ -238,7 +238,12 @@ def cmd_convert(args) -> int:
 def cmd_info(args) -> int:
     from . import formats
 
-    sys.stdout.write(formats.info_text(formats.read_json(args.input), args.input))
+    if str(args.input).lower().endswith(".npz"):  # a probe grid (shbake grid)
+        from .probe import load_grid
+
+        sys.stdout.write(formats.grid_info_text(load_grid(args.input), args.input))
+    else:
+        sys.stdout.write(formats.info_text(formats.read_json(args.input), args.input))
     return 0
 
 
@@ -424,10 +429,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_layout_args(cv_)
     cv_.set_defaults(func=cmd_convert)
 
-    inf = sub.add_parser("info", help="conventions and diagnostics of a coefficient file",
+    inf = sub.add_parser("info", help="conventions and diagnostics of a coefficient file or grid",
                          description="Print a shbake.sh/1 file's conventions, l_max, minimum "
-                                     "irradiance, negative fraction, truncation error and window.")
-    inf.add_argument("input", help="coefficient JSON (shbake.sh/1)")
+                                     "irradiance, negative fraction, truncation error, window and "
+                                     "lights; or a probe grid's (.npz) layout and truncation.")
+    inf.add_argument("input", help="coefficient JSON (shbake.sh/1) or probe grid (.npz)")
     inf.set_defaults(func=cmd_info)
 
     ex = sub.add_parser("export", help="write 9-term irradiance for an engine",

@@ -399,6 +399,8 @@ def info_text(sh: SH, where: str) -> str:
              ("  predicted error of E, SH + lights" if sh.lights else "  truncation error of E")
              + " (RMS over the sphere / mean E): " + (
                  f"{100 * d['truncation_rel_rmse']:.3g}% (bands {sh.l_max + 1}..{d.get('l_high')})"
+                 + (f"; Monte-Carlo noise taken out: {100 * d['truncation_noise_rel_rmse']:.3g}%"
+                    if d.get("truncation_noise_rel_rmse") is not None else "")
                  if d.get("truncation_rel_rmse") is not None else
                  d.get("truncation_rel_rmse_reason", "unknown (no higher bands recorded)")),
              f"  window: {w.get('type', 'none')}" + (
@@ -477,9 +479,41 @@ def probe_messages(probe, at, output: str | None) -> list:
     return out
 
 
+def _grid_truncation(grid) -> str:
+    """The worst and median probe truncation of a grid (probes outside geometry), or why not."""
+    if grid.truncation is None:
+        return "truncation error of E: not recorded (a grid saved before shbake recorded it)"
+    t = grid.truncation[~grid.inside]
+    t = t[np.isfinite(t)]
+    if not t.size:
+        return "truncation error of E: undefined (no lit probe outside geometry)"
+    return (f"truncation error of E (RMS over the sphere / mean E, bands {grid.l_max + 1}.."
+            f"{grid.meta.get('l_high')}): median {100 * np.median(t):.3g}%, worst {100 * t.max():.3g}%")
+
+
 def grid_message(grid, output: str) -> str:
     return (f"shbake: wrote {output} ({grid.res[0]}x{grid.res[1]}x{grid.res[2]} probes, "
-            f"{int(grid.inside.sum())} inside geometry, l_max {grid.l_max})")
+            f"{int(grid.inside.sum())} inside geometry, l_max {grid.l_max}; "
+            f"{_grid_truncation(grid)})")
+
+
+def grid_info_text(grid, where: str) -> str:
+    """``shbake info`` of a probe grid (.npz): its layout, capture and truncation figures."""
+    lo, hi = grid.bbox[:3], grid.bbox[3:]
+    lines = [f"{where}: probe grid {grid.res[0]}x{grid.res[1]}x{grid.res[2]}, l_max {grid.l_max}, "
+             f"frame {cv.FRAME}, basis {cv.BASIS}, order {cv.ORDER}",
+             f"  box: {tuple(lo)} .. {tuple(hi)}; scene {grid.meta.get('scene', '?')}, "
+             f"{grid.meta.get('spp', '?')} spp, capture {grid.meta.get('capture', '?')}, "
+             f"{grid.meta.get('batches', '?')} batches",
+             f"  probes inside geometry: {int(grid.inside.sum())}",
+             f"  {_grid_truncation(grid)}"]
+    if grid.truncation is not None and np.isfinite(grid.truncation).any():
+        k = np.unravel_index(np.nanargmax(np.where(grid.inside, np.nan, grid.truncation))
+                             if (~grid.inside).any() else 0, grid.res)
+        lines.append(f"  worst probe: index {tuple(int(v) for v in k)} at "
+                     f"{tuple(round(float(v), 4) for v in grid.positions()[k])}; noise taken out "
+                     f"{100 * grid.truncation_noise[k]:.3g}%")
+    return "\n".join(lines) + "\n"
 
 
 def convert_message(info: dict, output: str) -> str:

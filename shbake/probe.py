@@ -295,16 +295,29 @@ def _check(spp: int, batches: int, height: int, where: str) -> None:
                  f"{2 * height}x{height} texels x {spp // batches} rays", unit="rays")
 
 
-def _probes_from_coefficients(coeffs, positions, back, meta) -> list:
-    """Probes from the (P, B, N, 3) coefficient sets of their independent batches."""
+def _probes_from_coefficients(coeffs, positions, back, meta, l_max: int) -> list:
+    """Probes to ``l_max`` from the (P, B, N_high, 3) coefficient sets of their independent
+    batches, projected to l_high = :func:`shbake.window.diagnostic_order` as ``bake()`` does:
+    the bands above l_max give each probe its diagnostics, the truncation figure with the
+    batches' noise taken out (:func:`shbake.window.noisy_truncation`)."""
+    from . import window
+
+    n = cv.n_coeffs(l_max)
     out = []
     for p in range(coeffs.shape[0]):
-        per = coeffs[p].astype(np.float64)
+        per_high = coeffs[p].astype(np.float64)
+        per = per_high[:, :n]
         mean = per.mean(axis=0)
         se = per.std(axis=0, ddof=1) / math.sqrt(per.shape[0])
+        diag = window.diagnose(per_high.mean(axis=0), l_max)
+        if diag["l_high"] > l_max:
+            trunc, noise = window.noisy_truncation(per_high, l_max)
+            diag.update(truncation_rel_rmse=trunc, truncation_noise_rel_rmse=noise,
+                        truncation_estimator="bands l_max+1..l_high of the batches' mean, their "
+                                             "variance taken out (shbake.window.noisy_truncation)")
         src = dict(meta, position=[float(v) for v in positions[p]],
                    backface_fraction=float(back[p]), inside=bool(back[p] > INSIDE_FRACTION))
-        out.append(Probe(sh=SH(radiance=mean, std_error=se, source=src),
+        out.append(Probe(sh=SH(radiance=mean, std_error=se, source=src, diagnostics=diag),
                          position=tuple(float(v) for v in positions[p]), batches=per,
                          backface_fraction=float(back[p])))
     return out
@@ -350,10 +363,17 @@ def bake_probe(scene, position, spp: int = 256, l_max: int = 2, height: int = CA
     _check(spp, batches, height, "bake_probe()")
     sc, name = _load(scene)
     pos = np.asarray(position, dtype=np.float64).reshape(1, 3)
-    coeffs, back = _coefficients(sc, pos, spp, height, batches, seed, l_max)
+    coeffs, back = _coefficients(sc, pos, spp, height, batches, seed, _l_high(l_max))
     meta = {"scene": name, "spp": spp, "capture": [2 * height, height], "batches": batches,
             "seed": seed, "projection": "exact-bilinear", "variant": backend.variant()}
-    return _probes_from_coefficients(coeffs, pos, back, meta)[0]
+    return _probes_from_coefficients(coeffs, pos, back, meta, l_max)[0]
+
+
+def _l_high(l_max: int) -> int:
+    """The order probes are projected to for their truncation figure (as ``bake()``)."""
+    from .window import diagnostic_order
+
+    return diagnostic_order(l_max)
 
 
 @backend.serialized
@@ -428,7 +448,14 @@ class ProbeGrid:
     inside : numpy.ndarray
         (nx, ny, nz) bool: probes inside geometry (skipped by :meth:`irradiance`).
     meta : dict
-        Capture settings and provenance (saved as JSON by :func:`save_grid`).
+        Capture settings and provenance (saved as JSON by :func:`save_grid`; ``l_high``: the
+        order the truncation figures come from).
+    truncation : numpy.ndarray, optional
+        (nx, ny, nz) each probe's truncation error of E (RMS over the sphere / mean E, bands
+        l_max+1..l_high, noise taken out: :func:`shbake.window.noisy_truncation`); NaN where
+        no light reaches a probe; None for grids saved without it.
+    truncation_noise : numpy.ndarray, optional
+        (nx, ny, nz) the noise's share of the plain figure, same bands.
     """
 
     bbox: tuple
@@ -437,6 +464,8 @@ class ProbeGrid:
     std_error: np.ndarray
     inside: np.ndarray
     meta: dict
+    truncation: np.ndarray | None = None
+    truncation_noise: np.ndarray | None = None
 
     @property
     def l_max(self) -> int:
@@ -524,15 +553,25 @@ class ProbeGrid:
         Returns
         -------
         SH
-            Its coefficients with ``std_error`` and its position in ``source``.
+            Its coefficients with ``std_error``, its position in ``source`` and its
+            diagnostics (the grid's truncation figure of this probe).
 
         Raises
         ------
         IndexError
             Indices outside the grid.
         """
+        from .window import diagnose
+
+        diag = diagnose(self.radiance[ix, iy, iz], self.l_max)
+        if self.truncation is not None:
+            t, noise = (float(a[ix, iy, iz]) for a in (self.truncation, self.truncation_noise))
+            diag.update(truncation_rel_rmse=None if math.isnan(t) else t,
+                        truncation_noise_rel_rmse=None if math.isnan(noise) else noise,
+                        l_high=self.meta.get("l_high"))
         return SH(radiance=self.radiance[ix, iy, iz], std_error=self.std_error[ix, iy, iz],
-                  source=dict(self.meta, position=self.positions()[ix, iy, iz].tolist()))
+                  source=dict(self.meta, position=self.positions()[ix, iy, iz].tolist()),
+                  diagnostics=diag)
 
 
 def grid_positions(bbox, res) -> np.ndarray:
@@ -596,9 +635,11 @@ def bake_grid(scene, bbox, res=(4, 4, 4), spp: int = 64, l_max: int = 2,
 
     n_probes = res[0] * res[1] * res[2]
     # the (probes, batches, N, 3) coefficient sets are held until the standard errors
-    check_pixels(n_probes * batches * cv.n_coeffs(l_max),
+    n_high = cv.n_coeffs(_l_high(l_max))
+    check_pixels(n_probes * batches * n_high,
                  f"--res {','.join(map(str, res))}: {n_probes:,} probes x {batches} batches x "
-                 f"{cv.n_coeffs(l_max)} coefficients", unit="RGB values")
+                 f"{n_high} coefficients (to l {_l_high(l_max)}, for the truncation figure)",
+                 unit="RGB values")
     if scheduler is None:
         sc, name = _load(scene)
     elif isinstance(scene, (str, os.PathLike)):
@@ -613,19 +654,27 @@ def bake_grid(scene, bbox, res=(4, 4, 4), spp: int = 64, l_max: int = 2,
 
     total = len(pos) * 2 * height * height * spp
     bar = _bar(total, "probes", quiet)
-    coeffs, back = _coefficients(sc, pos, spp, height, batches, seed, l_max, scheduler=scheduler,
+    coeffs, back = _coefficients(sc, pos, spp, height, batches, seed, _l_high(l_max), scheduler=scheduler,
                                  progress=(lambda k: bar.update(k)) if bar is not None else None)
     if bar is not None:
         bar.close()
     meta = {"scene": name, "spp": spp, "capture": [2 * height, height], "batches": batches,
             "seed": seed, "projection": "exact-bilinear", "variant": backend.variant()}
-    probes = _probes_from_coefficients(coeffs, pos, back, meta)
+    probes = _probes_from_coefficients(coeffs, pos, back, meta, l_max)
     shape = res + (cv.n_coeffs(l_max), 3)
+
+    def figure(key):
+        return np.array([np.nan if p.sh.diagnostics.get(key) is None else p.sh.diagnostics[key]
+                         for p in probes], np.float64).reshape(res)
+
     return ProbeGrid(bbox=bbox, res=res,
                      radiance=np.stack([p.sh.radiance for p in probes]).reshape(shape),
                      std_error=np.stack([p.sh.std_error for p in probes]).reshape(shape),
                      inside=np.array([p.inside for p in probes]).reshape(res),
-                     meta=dict(meta, backface_fraction=back.reshape(res).tolist()))
+                     meta=dict(meta, backface_fraction=back.reshape(res).tolist(),
+                               l_high=_l_high(l_max)),
+                     truncation=figure("truncation_rel_rmse"),
+                     truncation_noise=figure("truncation_noise_rel_rmse"))
 
 
 GRID_FORMAT = "shbake.grid/1"
@@ -655,9 +704,12 @@ def save_grid(grid: ProbeGrid, path) -> None:
                 l_max=grid.l_max, bbox=list(grid.bbox), res=list(grid.res))
     with atomic_path(path, suffix=".npz") as tmp:
         with open(tmp, "wb") as fh:
+            extra = {} if grid.truncation is None else {
+                "truncation_rel_rmse": grid.truncation,
+                "truncation_noise_rel_rmse": grid.truncation_noise}
             np.savez_compressed(fh, radiance=grid.radiance, std_error=grid.std_error,
                                 inside=grid.inside, positions=grid.positions(),
-                                meta=np.array(json.dumps(meta)))
+                                meta=np.array(json.dumps(meta)), **extra)
 
 
 def load_grid(path) -> ProbeGrid:
@@ -685,6 +737,8 @@ def load_grid(path) -> ProbeGrid:
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
             arrays = {k: z[k] for k in ("radiance", "std_error", "inside")}
+            for k in ("truncation_rel_rmse", "truncation_noise_rel_rmse"):
+                arrays[k] = z[k].astype(np.float64) if k in z.files else None
     except FileNotFoundError:
         raise InputError(f"{path}: no such file") from None
     except Exception as e:
@@ -692,8 +746,12 @@ def load_grid(path) -> ProbeGrid:
     if meta.get("format") != GRID_FORMAT:
         raise InputError(f"{path}: 'format' must be {GRID_FORMAT!r}, got {meta.get('format')!r}")
     res, n = tuple(meta["res"]), cv.n_coeffs(meta["l_max"])
-    if arrays["radiance"].shape != res + (n, 3) or arrays["inside"].shape != res:
+    if arrays["radiance"].shape != res + (n, 3) or arrays["inside"].shape != res or any(
+            arrays[k] is not None and arrays[k].shape != res
+            for k in ("truncation_rel_rmse", "truncation_noise_rel_rmse")):
         raise InputError(f"{path}: arrays do not match res {res} and l_max {meta['l_max']}")
     keep = {k: v for k, v in meta.items() if k not in ("bbox", "res", "l_max", "format")}
     return ProbeGrid(bbox=tuple(meta["bbox"]), res=res, radiance=arrays["radiance"],
-                     std_error=arrays["std_error"], inside=arrays["inside"].astype(bool), meta=keep)
+                     std_error=arrays["std_error"], inside=arrays["inside"].astype(bool), meta=keep,
+                     truncation=arrays["truncation_rel_rmse"],
+                     truncation_noise=arrays["truncation_noise_rel_rmse"])

@@ -387,6 +387,29 @@ def window_cost(high: np.ndarray, l_max: int, weights: np.ndarray) -> float:
     return model_error(high, w[:, None] * high)
 
 
+def noisy_truncation(batches: np.ndarray, l_max: int) -> tuple:
+    """The truncation figure of a Monte-Carlo estimate from its independent batches (B, N_high,
+    3): (RMS over the sphere of E(<= l_max) - E(<= l_high), relative to mean E, with the noise
+    taken out; the noise's own share of the plain figure), in luminance, both None where mean
+    E is not positive.
+
+    The plain figure (:func:`window_cost`) of a noisy mean is high by its noise: E[m²] = μ² + σ²
+    per coefficient.  So each band term Â_l² m_lm² is replaced by Â_l² (m_lm² - s_lm²), s² the
+    batches' variance of the mean (unbiased), the sum clipped at 0; the noise figure is
+    sqrt(Σ Â_l² s_lm² / 4π) / mean E over the same bands."""
+    lum = np.stack([luminance_coeffs(b) for b in np.asarray(batches, np.float64)])  # (B, N)
+    m, var = lum.mean(axis=0), lum.var(axis=0, ddof=1) / lum.shape[0]
+    l_high = math.isqrt(lum.shape[1]) - 1
+    a = a_hat_per_index(l_high)
+    hi = slice((l_max + 1) ** 2, None)
+    mean_e = a[0] * m[0] / (2 * math.sqrt(math.pi))
+    if not mean_e > 0:
+        return None, None
+    signal = float(np.sum(a[hi] ** 2 * (m[hi] ** 2 - var[hi]))) / (4 * math.pi)
+    noise = float(np.sum(a[hi] ** 2 * var[hi])) / (4 * math.pi)
+    return math.sqrt(max(signal, 0.0)) / mean_e, math.sqrt(noise) / mean_e
+
+
 def model_error(high: np.ndarray, model: np.ndarray) -> float | None:
     """RMS over the sphere of E_model - E, relative to mean E, in luminance, from radiance SH of
     the map (``high``, to l_high) and of a model of it (same shape): Parseval,

@@ -51,6 +51,34 @@ def test_low_order_within_its_reported_truncation(probes):
     assert worst[2] > 0.05 and worst[8] > 0.02  # the figures quoted in the README are real
 
 
+def test_probe_reports_its_truncation(probes, tmp_path):
+    """Issue 17, point 5: a probe projects to l_high (8 for l_max 2, 20 for 8, as bake() does)
+    and records the truncation error of E with its noise taken out.  Checked against E from the
+    l_max 16 probe of the same rays (same seed, so only the order differs) at 1500 normals:
+    RMS over the sphere / mean E within 10 % (measured within 1.2 %: the bands 9..16 or 21..16
+    the reported figure leaves out, and the 1500-point average); the near-light probe's
+    figures are the README's (7.4 % at l_max 2, 0.21 % at 8; the far one 6.0 % and 0.75 %)."""
+    from shbake.window import fibonacci_sphere
+
+    lum = np.array([0.2126, 0.7152, 0.0722])
+    n = fibonacci_sphere(1500)
+    for x, hi in probes.items():
+        e16 = hi.irradiance_at(n) @ lum
+        for l_max, l_high in ((2, 8), (8, 20)):
+            p = bake_probe(CBOX, x, spp=64, l_max=l_max)
+            d = p.sh.diagnostics
+            brute = math.sqrt(np.mean((p.irradiance_at(n) @ lum - e16) ** 2)) / e16.mean()
+            assert d["l_high"] == l_high and p.sh.l_max == l_max
+            assert d["truncation_rel_rmse"] == pytest.approx(brute, rel=0.10), (x, l_max)
+            assert d["truncation_noise_rel_rmse"] < 0.1 * d["truncation_rel_rmse"]
+            # the low bands are the same numbers as the l_max 16 probe's (same rays)
+            assert np.allclose(p.sh.radiance, hi.sh.radiance[: (l_max + 1) ** 2], rtol=1e-6, atol=1e-9)
+    shbake.write_json(p.sh, tmp_path / "p.json")
+    r = run_cli("info", tmp_path / "p.json")
+    assert r.returncode == 0 and "truncation error of E" in r.stdout and "(bands 9..20)" in r.stdout
+    assert "Monte-Carlo noise taken out" in r.stdout
+
+
 def test_std_error_is_calibrated():
     """The reported std_error equals the actual scatter of the coefficients over 20 seeds.
     (The coefficients are strongly correlated, so two probes alone say little.)  With 19
@@ -190,7 +218,14 @@ def test_probe_and_grid_cli(tmp_path):
     r = run_cli("grid", CBOX, "--bbox", "-0.5,-0.5,-0.5,0.5,0.5,0.5", "--res", "2,2,2",
                 "--spp", "16", "-o", g)
     assert r.returncode == 0, r.stderr
-    assert load_grid(g).radiance.shape == (2, 2, 2, 9, 3)
+    grid = load_grid(g)
+    assert grid.radiance.shape == (2, 2, 2, 9, 3)
+    assert grid.truncation.shape == (2, 2, 2) and np.isfinite(grid.truncation).all()
+    assert grid.meta["l_high"] == 8 and "truncation error of E" in r.stderr
+    assert grid.probe(1, 0, 1).diagnostics["truncation_rel_rmse"] == grid.truncation[1, 0, 1]
+    r = run_cli("info", g)
+    assert r.returncode == 0 and "probe grid 2x2x2" in r.stdout and "worst" in r.stdout
+    assert f"worst {100 * grid.truncation.max():.3g}%" in r.stdout
     r = run_cli("probe", tmp_path / "nope.xml", "--at", "0,0,0")
     assert r.returncode == 2 and "no such scene file" in r.stderr
     r = run_cli("probe", CBOX, "--at", "0,0,0", "--spp", "10")
