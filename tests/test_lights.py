@@ -133,8 +133,8 @@ def test_sun_figures_against_brute_force(case, default_sky_env):
 
 def test_interior_keeps_lamps_and_is_never_worse():
     """Point 3: a room lit by four lamps: auto keeps more than one, and SH + lights is never
-    worse than plain by brute force (measured: 4 lights, 0.1× the plain error); asking for one
-    light is never worse either."""
+    worse than plain by brute force (measured: 4 lights, 3.24 % → 0.43 %, 0.13×); asking for
+    one light is never worse either (2.51 %), and E ≥ 0 with either."""
     img = interior()
     n = fibonacci_sphere(1500)
     ref = brute_e(img, n, n_theta=384)
@@ -145,6 +145,7 @@ def test_interior_keeps_lamps_and_is_never_worse():
     ea, e1 = rel_rmse(auto.irradiance_at(n), ref), rel_rmse(one.irradiance_at(n), ref)
     print(f"interior: plain {plain:.4f}, 1 light {e1:.4f}, auto ({len(auto.lights)}) {ea:.4f}")
     assert e1 <= plain and ea <= e1
+    assert (auto.irradiance_at(n) >= 0).all() and (one.irradiance_at(n) >= 0).all()
     assert auto.diagnostics["lights"]["kept"] == len(auto.lights)
     # brightest first: E⊥ falls (luminance) in the order they were taken
     lum = [float(li.irradiance @ LUM) for li in auto.lights]
