@@ -33,6 +33,7 @@ class Outcome:
     truncation_rel_rmse: float | None = None
     seconds: float = 0.0
     layout: str = ""
+    lights: int = 0
 
 
 def _internal(path: str, e: BaseException) -> str:
@@ -110,7 +111,8 @@ def bake_file(path: str, output: str, options: dict, settings=None,
     return Outcome(path=path, output=output, ok=True, l_max=sh.l_max,
                    min_irradiance=tuple(d.get("min_irradiance", ())),
                    truncation_rel_rmse=d.get("truncation_rel_rmse"),
-                   seconds=time.perf_counter() - t0, layout=dict(sh.source).get("layout", ""))
+                   seconds=time.perf_counter() - t0, layout=dict(sh.source).get("layout", ""),
+                   lights=len(sh.lights))
 
 
 def _init_worker(settings) -> None:

@@ -534,15 +534,16 @@ def rotate_message(sh: SH, output: str) -> str:
 
 def batch_summary(results) -> str:
     """The table printed after a batch."""
+    lit = any(r.ok and r.lights for r in results)  # a lights column where a map has lights
     rows = [f"{'file':<40} {'status':<7} {'layout':<8} {'l_max':>5} {'min E (G)':>12} {'trunc.':>8} "
-            f"{'time':>7}"]
+            + (f"{'lights':>6} " if lit else "") + f"{'time':>7}"]
     for r in results:
         name = r.path if len(r.path) <= 40 else "…" + r.path[-39:]
         if r.ok:
             e = f"{r.min_irradiance[1]:.4g}" if len(r.min_irradiance) > 1 else "-"
             t = f"{100 * r.truncation_rel_rmse:.2f}%" if r.truncation_rel_rmse is not None else "-"
             rows.append(f"{name:<40} {'ok':<7} {r.layout:<8} {r.l_max:>5} {e:>12} {t:>8} "
-                        f"{r.seconds:>6.2f}s")
+                        + (f"{r.lights:>6} " if lit else "") + f"{r.seconds:>6.2f}s")
         else:
             rows.append(f"{name:<40} {'FAILED':<7} {r.error}")
     ok = sum(r.ok for r in results)

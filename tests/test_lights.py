@@ -218,9 +218,41 @@ def test_cli_sun_lights_and_bad_values(tmp_path):
         assert not dest.exists()
         assert len(r.stderr.strip().splitlines()) == 1 or "usage" in r.stderr
     assert "--lights" in run_cli("bake", src, "--lights", "9", "-o", tmp_path / "x.json").stderr
+    # a batch: each map keeps what helps it (the smooth one none), the table says how many
+    flat = tmp_path / "smooth.exr"
+    shbake.write_exr(flat, smooth(32))
+    r = run_cli("bake", src, flat, "--lights", "auto", "-o", tmp_path / "lib")
+    assert r.returncode == 0, r.stderr
+    table = (r.stdout + r.stderr).splitlines()
+    assert "lights" in table[0].split()
+    kept = {line.split()[0].rsplit("/", 1)[-1]: int(line.split()[-2]) for line in table[1:3]}
+    assert kept == {"sun.exr": 1, "smooth.exr": 0}
+    assert json.loads((tmp_path / "lib" / "smooth.json").read_text())["lights"] == []
 
 
 def test_api_bad_count():
     for bad in (9, -1, "some", 1.5, True):
         with pytest.raises(shbake.UsageError, match="lights"):
             shbake.bake(np.ones((8, 16, 3), np.float32), lights=bad)
+
+
+@pytest.mark.parametrize("layout,size", [("faces", 64), ("angular", 192)])
+def test_lights_in_cube_and_angular_maps(layout, size):
+    """Every layout gives its texels' directions and solid angles (summing to 4π: exactly for
+    cube faces, to the pixel quadrature of the angular Jacobian, 1.6e-6 measured), so the sun
+    comes out of a cube map or an angular map of the same sky as out of the lat-long one:
+    direction within 0.1° (measured 0.03°), E⊥ within 3 % (measured 1.1 % and 0.8 %: the
+    resampling's smoothing moves a little of the sun into the ring), and the split is exact in
+    the layout's own projection."""
+    img, _ = sunny(96)
+    ref = shbake.bake(img, lights=1).lights[0]
+    data = shbake.resample(shbake.load(img), layout, size)
+    env = shbake.load(data, layout="auto" if layout == "faces" else layout)
+    _, omega = env.texels()
+    assert omega.sum() == pytest.approx(4 * math.pi, rel=1e-5)
+    light = shbake.bake(data, layout="auto" if layout == "faces" else layout, lights=1).lights[0]
+    assert math.degrees(math.acos(min(1.0, light.direction @ ref.direction))) < 0.1
+    assert np.allclose(light.irradiance, ref.irradiance, rtol=0.03)
+    high = env.project(8)
+    found = lt.extract(env, high, 2, 1)
+    assert np.abs(found.light_coeffs + found.residual.project(8) - high).max() < 1e-9 * abs(high[0]).max()
