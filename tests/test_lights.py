@@ -227,7 +227,8 @@ def test_cli_sun_lights_and_bad_values(tmp_path):
     assert "lights" in table[0].split()
     kept = {line.split()[0].rsplit("/", 1)[-1]: int(line.split()[-2]) for line in table[1:3]}
     assert kept == {"sun.exr": 1, "smooth.exr": 0}
-    assert json.loads((tmp_path / "lib" / "smooth.json").read_text())["lights"] == []
+    doc = json.loads((tmp_path / "lib" / "smooth.json").read_text())
+    assert "lights" not in doc and doc["diagnostics"]["lights"]["kept"] == 0
 
 
 def test_api_bad_count():
