@@ -133,7 +133,7 @@ def compare(source=None, scene=None, l_max: int = 2, spp: int = 256, size: int =
         where = env.source.get("path", "input")
         raise InputError(f"{where}: compare renders with Mitsuba's envmap, which is lat-long; this "
                          f"is a {env.source['layout']} map (shbake convert {where} --to latlong)")
-    high = bake(env, l_max=high_order(l_max))
+    high = bake(env, l_max=high_order(l_max), diagnostics=False)  # the reference: coefficients only
     sh = high.truncated(l_max)  # a lower l_max is an exact prefix of a higher one
     with_lights = bake(env, l_max=l_max, lights=want) if want != 0 else None
     timings["projection_s"] = time.perf_counter() - t0
