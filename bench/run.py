@@ -82,11 +82,68 @@ def run_subprocess(args) -> None:
     subprocess.run(args, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
+def run_parallel(commands) -> None:
+    """Start every command at once and wait for all (the two-process baselines)."""
+    procs = [subprocess.Popen(c, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for c in commands]
+    for p in procs:
+        if p.wait():
+            raise subprocess.CalledProcessError(p.returncode, p.args)
+
+
+def peer_pyshtools(img: np.ndarray, l_max: int):
+    """The peer row: pyshtools' SHExpandDH (Driscoll-Healy quadrature) of the same lighting, or
+    None where pyshtools is not installed (``pip install pyshtools``).
+
+    pyshtools is given the map's own radiance function (Mitsuba's bilinear interpolant) at its
+    DH nodes (n × 2n, colatitude π j / n from +z, longitude 2π i / 2n from +x), its setup not
+    timed; its real orthonormal basis with csphase=-1 is shbake's (checked here at random
+    directions, as a function of the unit vector), while its grid puts colatitude and longitude
+    about z where shbake's maps put them about y: d_shbake = M d_pyshtools for the same pixel,
+    so its coefficients come back into shbake's frame through :func:`shbake.frames.transform`.  Returns (time function, coefficients in shbake's frame).
+    """
+    try:
+        import pyshtools
+    except ImportError:
+        return None
+    from shbake import frames
+    from shbake.conventions import latlong_lookup, sh_index
+    from shbake.reconstruct import basis_matrix
+
+    m = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-1.0, 0.0, 0.0]])
+    d = np.random.default_rng(5).normal(size=(16, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    lat, lon = np.degrees(np.arcsin(d[:, 2])), np.degrees(np.arctan2(d[:, 1], d[:, 0]))
+    for l in range(l_max + 1):
+        for mm in range(-l, l + 1):
+            c = np.zeros((2, l_max + 1, l_max + 1))
+            c[0 if mm >= 0 else 1, l, abs(mm)] = 1.0
+            theirs = [pyshtools.expand.MakeGridPoint(c, a, b, norm=4, csphase=-1) for a, b in zip(lat, lon)]
+            assert np.allclose(theirs, basis_matrix(d, l_max)[:, sh_index(l, mm)], atol=1e-12)
+    n = img.shape[0]
+    th, ph = np.pi * np.arange(n) / n, np.pi * np.arange(2 * n) / n
+    t, p = np.meshgrid(th, ph, indexing="ij")
+    dp = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], -1)
+    grid = [np.ascontiguousarray(g) for g in np.moveaxis(latlong_lookup(img, *np.moveaxis(dp @ m.T, -1, 0)), -1, 0)]
+
+    def run():
+        return [pyshtools.expand.SHExpandDH(g, norm=4, sampling=2, csphase=-1, lmax_calc=l_max) for g in grid]
+
+    flat = np.zeros(((l_max + 1) ** 2, 3))
+    for ch, cilm in enumerate(run()):
+        for l in range(l_max + 1):
+            for mm in range(-l, l + 1):
+                flat[sh_index(l, mm), ch] = cilm[0 if mm >= 0 else 1, l, abs(mm)]
+    return run, frames.transform(flat, m)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smaller maps, fewer repeats (< 1 min)")
     ap.add_argument("--out", help="results JSON (default bench/results/<date>.json)")
     args = ap.parse_args(argv)
+    import warnings
+
+    warnings.simplefilter("ignore", shbake.NegativePixelsWarning)  # the noisy test maps dip below 0
     reps = 3 if args.quick else 5
     big = 1024 if args.quick else 2048
     rng = np.random.default_rng(1)
@@ -110,6 +167,30 @@ def main(argv=None) -> int:
         t8 = timed(lambda: project_latlong(img, 8), reps)
         row(f"exact projection {2 * big}x{big}, l_max 8", t8, "same at l_max 2",
             timed(lambda: project_latlong(img, 2), reps), "cost of 81 vs 9 coefficients")
+
+        t_sum = timed(lambda: img.sum(dtype=np.float64), reps)
+        for l in (2, 8):
+            row(f"default bake(array) {2 * big}x{big}, l_max {l} (diagnostics on)",
+                timed(lambda: shbake.bake(img, l_max=l), reps), "np.sum over the array", t_sum,
+                "issue 16: <= 3x (l_max 2), <= 4x (l_max 8) one np.sum pass")
+        small1k = make_map(512, rng)
+        path1k = write_zip(os.path.join(tmp, "map1k.exr"), small1k)
+        row("default bake() of a ZIP 1024x512 EXR, in process",
+            timed(lambda: shbake.bake(path1k, l_max=2), reps), "decoding it alone",
+            timed(lambda: decode_only(path1k), reps), "issue 16: <= 1.3x the decode")
+        peer = peer_pyshtools(small1k, 2)
+        if peer is not None:
+            run_peer, theirs = peer
+            exact = project_latlong_reference(small1k, 2)
+            ours = project_latlong(small1k, 2)
+            scale = float(np.abs(exact[0]).max())
+            err_p, err_o = (float(np.abs(c - exact).max()) / scale for c in (theirs, ours))
+            row("exact projection 1024x512, l_max 2 (peer)", timed(lambda: project_latlong(small1k, 2), reps),
+                "pyshtools SHExpandDH, the map at its DH nodes", timed(run_peer, reps),
+                f"max error / |L00| against the exact projection: shbake {err_o:.1e}, pyshtools "
+                f"{err_p:.1e} ({err_p / err_o:.0f}x)")
+        else:
+            print("(peer row skipped: pip install pyshtools)")
 
         path = write_zip(os.path.join(tmp, "map.exr"), img)
         t_bake = timed(lambda: shbake.bake(path, l_max=2), reps)
@@ -155,7 +236,8 @@ def main(argv=None) -> int:
                      "shbake_s": peaks["bake"], "baseline": "decoding alone",
                      "baseline_s": peaks["decode"], "ratio": peaks["decode"] / peaks["bake"],
                      "note": f"bytes, not seconds; bake = {peaks['bake'] / decoded:.2f}x the "
-                             f"decoded image ({decoded / 2**20:.0f} MiB)", "unit": "bytes"})
+                             f"decoded image ({decoded / 2**20:.0f} MiB); issue 16: <= 1.3x plus "
+                             f"the fixed JIT cost", "unit": "bytes"})
 
         from shbake.frames import rotate_coeffs
 
@@ -187,7 +269,8 @@ def main(argv=None) -> int:
         t_render = timed(lambda: render_passes(sc, 256, 8), reps)
         split = rep["timings"]
         row("compare 128x128, 256 spp, l_max 2 (whole)", t_cmp, "the beauty render alone",
-            t_render, "split: " + ", ".join(f"{k[:-2]} {v * 1e3:.0f} ms" for k, v in split.items()))
+            t_render, "issue 16: compare <= 1.25x the render (ratio >= 0.8); split: "
+            + ", ".join(f"{k[:-2]} {v * 1e3:.0f} ms" for k, v in split.items()))
 
         from shbake.probe import bake_grid, bake_probe
 
@@ -233,6 +316,31 @@ def main(argv=None) -> int:
         t1, t2 = statistics.median(t1s), statistics.median(t2s)
         row(f"`shbake bake` {n_maps} maps 1024x512, --jobs 2", t2, "--jobs 1", t1,
             "ratio = speed-up of 2 processes on 2 cores; issue 8 asks >= 1.6x (50 maps)")
+        halves = [maps[0::2], maps[1::2]]
+        dec2 = [[sys.executable, "-c", "import sys, OpenEXR\nfor p in sys.argv[1:]: OpenEXR.File(p).channels()",
+                 *h] for h in halves]
+        t_dec2 = timed(lambda: run_parallel(dec2), reps)
+        mb = sum(os.path.getsize(m_) for m_ in maps) / 1e6
+        row(f"`shbake bake` {n_maps} maps, --jobs 2 (throughput)", t2,
+            "2 decode-only processes, half the maps each", t_dec2,
+            f"issue 16: >= 0.85; {n_maps / t2:.1f} maps/s, {mb / t2:.1f} MB/s against "
+            f"{n_maps / t_dec2:.1f} maps/s, {mb / t_dec2:.1f} MB/s")
+        try:
+            import distributed
+        except ImportError:
+            distributed = None
+            print("(Dask row skipped: pip install 'shbake[dask]')")
+        if distributed is not None:
+            from shbake.batch import bake_many
+
+            with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                          dashboard_address=None) as cluster, \
+                    distributed.Client(cluster) as client:
+                outd = os.path.join(tmp, "dask")
+                t_dask = timed(lambda: bake_many(maps, outd, scheduler=client), reps)
+            row(f"bake_many {n_maps} maps on a Dask LocalCluster (2 workers)", t_dask,
+                "2 decode-only processes, half the maps each", t_dec2,
+                f"issue 16: >= 0.85; {n_maps / t_dask:.1f} maps/s, {mb / t_dask:.1f} MB/s (warm cluster)")
 
         one = [sys.executable, os.path.join(ROOT, "cli.py"), "bake", maps[0], "-q", "-o",
                os.path.join(tmp, "one.json")]
@@ -250,7 +358,8 @@ def main(argv=None) -> int:
         row("cold start: `shbake --version`", timed(lambda: run_subprocess(ver), reps),
             "python -c pass", timed(lambda: run_subprocess([sys.executable, "-c", "pass"]), reps))
 
-    print(f"{'work':<46} {'shbake':>9}  {'baseline':<40} {'time':>9} {'ratio':>8}")
+    print(f"{'work':<46} {'shbake':>9}  {'baseline':<40} {'time':>9} {'ratio':>8}  "
+          f"(ratio = baseline / shbake; x = shbake / baseline)")
     for r in rows:
         if "rays/s" in r["work"]:
             print(f"{r['work']:<46} {r['shbake_s'] * 1e3:>7.1f}ms  {r['baseline']:<40} "
@@ -261,7 +370,7 @@ def main(argv=None) -> int:
                   f"{r['baseline_s'] / 2**20:>6.0f}MiB {r['ratio']:>8.2f}  {r['note']}")
             continue
         print(f"{r['work']:<46} {r['shbake_s'] * 1e3:>7.1f}ms  {r['baseline']:<40} "
-              f"{r['baseline_s'] * 1e3:>7.1f}ms {r['ratio']:>8.2f}")
+              f"{r['baseline_s'] * 1e3:>7.1f}ms {r['ratio']:>8.2f}  x{1 / r['ratio']:.2f}  {r['note']}")
     machine = {"platform": platform.platform(), "python": platform.python_version(),
                "cpus": os.cpu_count(), "variant": shbake.variant(),
                "shared_map": os.path.exists(SHARED_MAP)}
