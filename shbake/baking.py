@@ -99,13 +99,14 @@ def _check_finite(env, coeffs: np.ndarray) -> None:
 
 
 def condition(env, nan: str = "refuse", clamp: float | None = None,
-              clamp_negative: bool = False):
+              clamp_negative: bool = False, negatives: bool = True):
     """Apply the explicit input policies; what they changed is recorded in ``source``.
 
     * ``nan="zero"`` sets NaN and ±Inf pixel values to 0 (default "refuse": bake() raises).
     * ``clamp=MAX`` limits values (and +Inf) to MAX.
     * negative values are kept, with a :class:`NegativePixelsWarning` and their count, unless
-      ``clamp_negative`` sets them to 0.
+      ``clamp_negative`` sets them to 0 (:func:`negative_policy`; ``negatives=False`` leaves
+      that to the caller, who has counted them in its projection).
     """
     if nan not in NAN_POLICIES:
         raise UsageError(f"bake(): nan must be one of {', '.join(NAN_POLICIES)}, got {nan!r}")
@@ -123,17 +124,28 @@ def condition(env, nan: str = "refuse", clamp: float | None = None,
         src["clamped_above"] = int(over.sum())
         if src["clamped_above"]:
             img = np.minimum(img, np.float32(clamp))
-    if img.min(initial=0.0) < 0:  # one fast reduction; count only when there is something
-        neg = sum(int(np.count_nonzero(img[r:r + 256] < 0)) for r in range(0, img.shape[0], 256))
-        where = src.get("path") or src.get("array") or "map"
-        if clamp_negative:
-            src["negative_clamped"] = neg
-            img = np.maximum(img, np.float32(0))
-        else:
-            src["negative_pixels"] = neg
-            warnings.warn(f"{where}: {neg} negative pixel values kept (--clamp-negative / "
-                          f"clamp_negative=True sets them to 0)", NegativePixelsWarning, stacklevel=3)
-    return dataclasses.replace(env, image=np.ascontiguousarray(img), source=src)
+    env = dataclasses.replace(env, image=np.ascontiguousarray(img), source=src)
+    if negatives:
+        from .layouts.core import count_negatives
+
+        env = negative_policy(env, count_negatives(env.image), clamp_negative, stacklevel=4)
+    return env
+
+
+def negative_policy(env, count: int, clamp_negative: bool, stacklevel: int = 3):
+    """``count`` negative pixel values in ``env``: set to 0 (``clamp_negative``) or kept with
+    a :class:`NegativePixelsWarning`; either way ``source`` records the count."""
+    if not count:
+        return env
+    src = dict(env.source)
+    if clamp_negative:
+        src["negative_clamped"] = count
+        return dataclasses.replace(env, image=np.maximum(env.image, np.float32(0)), source=src)
+    where = src.get("path") or src.get("array") or "map"
+    src["negative_pixels"] = count
+    warnings.warn(f"{where}: {count} negative pixel values kept (--clamp-negative / "
+                  f"clamp_negative=True sets them to 0)", NegativePixelsWarning, stacklevel=stacklevel)
+    return dataclasses.replace(env, source=src)
 
 
 def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None = None,
@@ -205,9 +217,13 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
     want = lt.parse_count(lights)
     if mirror is not None and mirror not in MIRROR_AXES:
         raise UsageError(f"bake(): mirror must be one of {', '.join(MIRROR_AXES)}, got {mirror!r}")
-    env = condition(load(source, layer, max_pixels, layout, flip), nan, clamp, clamp_negative)
+    env = condition(load(source, layer, max_pixels, layout, flip), nan, clamp, negatives=False)
     need_high = diagnostics or spec.name != "none" or want != 0
-    high = env.project(win.diagnostic_order(l_max) if need_high else l_max)
+    order = win.diagnostic_order(l_max) if need_high else l_max
+    high, negatives = env.project_counting(order)  # one pass over the pixels for both
+    env = negative_policy(env, negatives, clamp_negative)
+    if negatives and clamp_negative:  # the map changed: project what is baked
+        high = env.project(order)
     _check_finite(env, high)
     src = dict(env.source)
     found = lt.extract(env, high, l_max, want) if want != 0 else None

@@ -106,17 +106,19 @@ def lm_pairs(l_max: int) -> tuple:
     return tuple((l, m) for l in range(l_max + 1) for m in range(l + 1))
 
 
-def column_sums(image: np.ndarray, l_max: int) -> np.ndarray:
-    """Row blocks of :func:`_column_sums` (fixed partition: deterministic, bounded memory)."""
+def column_sums(image: np.ndarray, l_max: int) -> tuple:
+    """Row blocks of :func:`_column_sums` (fixed partition: deterministic, bounded memory):
+    (S, the number of negative pixel values)."""
     h, w, _ = image.shape
     rows = max(1, _PIXELS_PER_LAUNCH // w)
-    if h <= rows:
-        return _column_sums(image, l_max)
-    return np.concatenate([_column_sums(image[r:r + rows], l_max) for r in range(0, h, rows)])
+    parts = [_column_sums(image[r:r + rows], l_max) for r in range(0, h, rows)]
+    return np.concatenate([p[0] for p in parts]), sum(p[1] for p in parts)
 
 
-def _column_sums(image: np.ndarray, l_max: int) -> np.ndarray:
-    """S[j, m + l_max, c] = Σ_i T[j, i, c] · {sin |m|φ_i (m<0), 1 (m=0), cos mφ_i (m>0)}.
+def _column_sums(image: np.ndarray, l_max: int) -> tuple:
+    """S[j, m + l_max, c] = Σ_i T[j, i, c] · {sin |m|φ_i (m<0), 1 (m=0), cos mφ_i (m>0)}, and
+    the number of values T < 0 (counted in the same pass: bake's negative-pixel policy needs it,
+    and a second pass over a 4096×2048 map cost about a third of the projection).
 
     One Dr.Jit kernel over all pixels (float32 products, float32 running sums over at most
     ``ceil(W / chunks)`` columns, float64 sums of the chunks).  ``image``: (H, W, 3) float32,
@@ -139,14 +141,16 @@ def _column_sums(image: np.ndarray, l_max: int) -> np.ndarray:
     n_m = 2 * l_max + 1
     acc = [t.Float(0.0) for _ in range(3 * n_m)]
 
-    def cond(col, *acc):
+    def cond(col, neg, *acc):
         return col < end
 
-    def body(col, *acc):
+    def body(col, neg, *acc):
         acc = list(acc)
         s1, c1 = dr.sincos((t.Float(col) + 0.5) * dphi)
         base = (row * width + col) * 3
         rgb = [dr.gather(t.Float, pixels, base + c) for c in range(3)]
+        for c in range(3):
+            neg = dr.select(rgb[c] < 0, neg + 1, neg)
         cm, sm = t.Float(1.0), t.Float(0.0)
         for m in range(l_max + 1):
             if m:
@@ -157,23 +161,28 @@ def _column_sums(image: np.ndarray, l_max: int) -> np.ndarray:
                 if m:
                     k = (l_max - m) * 3 + c
                     acc[k] = dr.fma(rgb[c], sm, acc[k])
-        return (col + 1, *acc)
+        return (col + 1, neg, *acc)
 
-    out = dr.while_loop((col, *acc), cond, body)
-    sums = out[1:]
-    dr.eval(*sums)
+    out = dr.while_loop((col, t.UInt32(0), *acc), cond, body)
+    neg, sums = out[1], out[2:]
+    dr.eval(neg, *sums)
     part = np.stack([np.asarray(s, dtype=np.float64) for s in sums], axis=-1)
+    negatives = int(np.asarray(neg, dtype=np.int64).sum())
     with np.errstate(invalid="ignore", over="ignore"):  # overflowed chunks: project_latlong rescales
-        return part.reshape(h, chunks, n_m, 3).sum(axis=1)
+        return part.reshape(h, chunks, n_m, 3).sum(axis=1), negatives
 
 
-def project_native(images: np.ndarray, l_max: int) -> np.ndarray:
+def project_native(images: np.ndarray, l_max: int, negatives: list | None = None) -> np.ndarray:
     """Coefficients (K, N, 3) float64 of K images (K, H, W, 3) in their native frame.
 
     Rows are independent in :func:`column_sums`, so K maps are one (K·H)-row kernel launch.
+    ``negatives``, a list, receives the number of negative pixel values the kernel counted.
     """
     k, h, w, _ = images.shape
-    s = column_sums(images.reshape(k * h, w, 3), l_max).reshape(k, h, 2 * l_max + 1, 3)
+    s, neg = column_sums(images.reshape(k * h, w, 3), l_max)
+    s = s.reshape(k, h, 2 * l_max + 1, 3)
+    if negatives is not None:
+        negatives.append(neg)
     a = theta_weights(h, l_max)  # (H, n_lm)
     phi = phi_factors(w, l_max)
     out = np.zeros((k, n_coeffs(l_max), 3))
@@ -195,7 +204,7 @@ def native_to_world(coeffs: np.ndarray, l_max: int) -> np.ndarray:
 
 
 @backend.serialized
-def project_latlong(image: np.ndarray, l_max: int) -> np.ndarray:
+def project_latlong(image: np.ndarray, l_max: int, negatives: list | None = None) -> np.ndarray:
     """Exact world-frame radiance coefficients of lat-long maps (module docstring).
 
     Parameters
@@ -205,6 +214,9 @@ def project_latlong(image: np.ndarray, l_max: int) -> np.ndarray:
         projected in one kernel.
     l_max : int
         Highest band, in [0, 32].
+    negatives : list, optional
+        Receives the number of negative pixel values (counted by the projection's own pass
+        over the pixels, so a caller needs no second one).
 
     Returns
     -------
@@ -225,7 +237,7 @@ def project_latlong(image: np.ndarray, l_max: int) -> np.ndarray:
         raise UsageError(f"project_latlong(): a lat-long map needs at least {MIN_ROWS} rows, "
                          f"got {img.shape[-3]}")
     maps = img.reshape((-1,) + img.shape[-3:])
-    native = project_native(maps, l_max)
+    native = project_native(maps, l_max, negatives)
     if not np.isfinite(native).all() and np.isfinite(maps).all():
         # finite pixels near float32's maximum overflow the float32 running sums: project the
         # map scaled by an exact power of two (peak → 2^64) and scale the float64 result back

@@ -14,7 +14,7 @@ import pytest
 
 import shbake
 from shbake import conventions as cv
-from shbake.project import (band_matrices, gl_nodes_per_cell, project_latlong_reference,
+from shbake.project import (band_matrices, gl_nodes_per_cell, project_latlong, project_latlong_reference,
                             theta_weights)
 from tests.conftest import emitter_eval
 
@@ -163,3 +163,32 @@ def test_bake_validates_l_max():
         shbake.bake(img, l_max=33)
     with pytest.raises(ValueError, match=r"bake\(\): l_max must be an integer"):
         shbake.bake(img, l_max="2")
+
+
+def test_projection_counts_negative_values_in_its_own_pass(rng, monkeypatch):
+    """bake()'s negative-pixel policy takes its count from the projection kernel (no second
+    pass over the map): the count equals numpy's, NaN is not counted, and it survives the
+    row-block partition of large maps (forced here by a small launch size)."""
+    import shbake.project as pj
+
+    img = rng.normal(0.3, 0.5, (40, 80, 3)).astype(np.float32)
+    img[3, 7, 1] = np.nan
+    img[5, 9, 0] = -0.0  # not < 0
+    want = int(np.count_nonzero(img < 0))
+    for launch in (pj._PIXELS_PER_LAUNCH, 80 * 7):  # one launch, then 6 row blocks
+        monkeypatch.setattr(pj, "_PIXELS_PER_LAUNCH", launch)
+        got = []
+        coeffs = project_latlong(np.nan_to_num(img, nan=0.0), 2, got)
+        assert got == [int(np.count_nonzero(np.nan_to_num(img, nan=0.0) < 0))]
+        assert np.array_equal(coeffs, project_latlong(np.nan_to_num(img, nan=0.0), 2))
+        got = []
+        project_latlong(img, 2, got)
+        assert got == [want]
+    # and bake() records the same count, clamping when asked
+    clean = np.nan_to_num(img, nan=0.0)
+    with pytest.warns(shbake.NegativePixelsWarning, match=f"{int(np.count_nonzero(clean < 0))} negative"):
+        sh = shbake.bake(clean)
+    assert sh.source["negative_pixels"] == int(np.count_nonzero(clean < 0))
+    clamped = shbake.bake(clean, clamp_negative=True)
+    assert clamped.source["negative_clamped"] == sh.source["negative_pixels"]
+    assert np.array_equal(clamped.radiance, shbake.bake(np.maximum(clean, 0)).radiance)

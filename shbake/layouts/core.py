@@ -98,6 +98,29 @@ class Environment:
         """
         raise NotImplementedError
 
+    def project_counting(self, l_max: int) -> tuple:
+        """:meth:`project`, and the number of negative pixel values (bake's policy needs it).
+
+        Lat-long maps count them in the projection's own pass over the pixels; other models
+        count with one numpy pass (:func:`count_negatives`).
+
+        Parameters
+        ----------
+        l_max : int
+            Highest band, in [0, 32].
+
+        Returns
+        -------
+        tuple
+            (coefficients (N, 3) float64, number of values < 0).
+
+        Raises
+        ------
+        UsageError
+            l_max out of range.
+        """
+        return self.project(l_max), count_negatives(self.image)
+
     def texels(self) -> tuple:  # pragma: no cover - protocol
         """Every texel's centre direction and solid angle (the shapes of ``image[..., 0]``).
 
@@ -142,6 +165,15 @@ class Environment:
         """The environment with its faces read bottom row first (cube models only)."""
         raise UsageError(f"--flip applies to cube layouts; for a {self.layout} map a vertical "
                          f"flip is --mirror y")
+
+
+def count_negatives(image: np.ndarray) -> int:
+    """The number of values < 0 (NaN is not), in one fast reduction where there are none."""
+    if not image.min(initial=0.0) < 0:
+        return 0
+    flat = image.reshape(-1, image.shape[-1])
+    step = 1 << 20  # blocks: bounded temporaries
+    return sum(int(np.count_nonzero(flat[r:r + step] < 0)) for r in range(0, len(flat), step))
 
 
 def _near(dirs, omega, index, direction, radius):

@@ -45,6 +45,13 @@ class LatLong(Environment):
 
         return project_latlong(self.image, l_max)
 
+    def project_counting(self, l_max: int) -> tuple:
+        from ..project import project_latlong
+
+        negatives = []
+        coeffs = project_latlong(self.image, l_max, negatives)
+        return coeffs, negatives[0]
+
     def row_solid_angles(self, rows=None) -> np.ndarray:
         """Solid angle of one texel of each row: its footprint (:mod:`shbake.conventions`), row j
         covering θ = π (j ± ½) / (H - 1) clipped to [0, π], times 2π / W.
