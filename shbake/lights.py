@@ -14,7 +14,8 @@ instead takes the light out of the map itself, exactly, and projects the rest:
    incidence), direction s = the first moment ∫ ΔL ω dω of its luminance, normalized (band 1
    of ΔL's projection).  Its irradiance is E⊥ max(0, n·s), whose SH are Â_l E⊥ Y_lm(s).
 4. **The predicted error** of E = (SH of the residual to l_max) + (the lights) against the
-   map's E, from bands to l_high as the diagnostics do (:mod:`shbake.window`, Parseval):
+   map's E, from bands to l_high as the diagnostics do (Parseval,
+   :func:`shbake.window.split_error`):
    ``err_lm = Â_l (L_lm - [l <= l_max] L^res_lm - Σ_k E⊥_k Y_lm(s_k))``, RMS over the sphere
    relative to mean E, in luminance.  Each cap is scored with ΔL's projection by the texel
    rule (centres × solid angles), the kept one with its exact projection.
@@ -180,14 +181,6 @@ def irradiance_of(lights, normals: np.ndarray) -> np.ndarray:
     return out
 
 
-def delta_coeffs(lights, l_max: int) -> np.ndarray:
-    """Σ_k E⊥_k Y_lm(s_k): the radiance SH of the lights as deltas, (N, 3)."""
-    out = np.zeros(((l_max + 1) ** 2, 3))
-    for light in lights:
-        out += light.coeffs(l_max)
-    return out
-
-
 def parse_count(value, where: str = "bake(): lights") -> int | str:
     """0..MAX_LIGHTS or "auto" (``--sun`` is 1)."""
     if isinstance(value, str) and value.strip().lower() == "auto":
@@ -217,44 +210,28 @@ def _direction(coeffs: np.ndarray) -> np.ndarray | None:
 @dataclasses.dataclass
 class Extraction:
     """What :func:`extract` found: the kept lights, the residual map, the coefficients of the
-    lights' removed radiance (exact, to l_high) and the predicted errors with and without."""
+    lights' removed radiance (exact, to l_high) and how many peaks were tried."""
 
     lights: list
     residual: object
     light_coeffs: np.ndarray
-    rel_rmse: float | None
-    rel_rmse_without: float | None
     tried: int
-
-
-def predicted_error(high: np.ndarray, light_coeffs: np.ndarray, lights, l_max: int) -> float | None:
-    """RMS over the sphere of E_model - E (luminance, bands to l_high) relative to mean E, where
-    E_model = the residual's SH to l_max plus the lights as directional lights (module
-    docstring, step 4; :func:`shbake.window.model_error`).  None where mean E is not positive.
-    (:func:`shbake.window.diagnose` builds the same model for the recorded figure.)"""
-    from .window import model_error
-
-    n = len(high)
-    l_high = math.isqrt(n) - 1
-    keep = np.zeros((n, 1))
-    keep[: (l_max + 1) ** 2] = 1.0
-    return model_error(high, keep * (high - light_coeffs) + delta_coeffs(lights, l_high))
 
 
 def _candidates(env, work: np.ndarray, high: np.ndarray, light_coeffs: np.ndarray, lights,
                 l_max: int):
-    """Score the caps around the brightest texel of ``work``; the best as (error, light, index,
-    ΔL) or None when the map has no positive peak."""
+    """Score the caps around the brightest texel of ``work``; the best as (error, light, its
+    texels' flat indices, the fill) or None when the map has no positive peak."""
     from .color import luminance
     from .reconstruct import basis_matrix
+    from .window import split_error
 
     flat = work.reshape(-1, 3)
     lum = luminance(flat)
     peak = int(np.argmax(lum))
     if not lum[peak] > 0:
         return None
-    dirs, omega = _texel_at(env, peak)
-    s0 = dirs
+    s0, omega = env.texel(peak)
     pitch = math.sqrt(omega)
     outer = MAX_RADIUS * GROWTH + 2 * pitch
     index, d, ang, om = env.texels_near(s0, outer)
@@ -286,23 +263,10 @@ def _candidates(env, work: np.ndarray, high: np.ndarray, light_coeffs: np.ndarra
         light = Light(direction=s, irradiance=2 * math.sqrt(math.pi) * c[0],
                       solid_angle=float(om[:inside].sum()), texels=int(np.count_nonzero(
                           delta.any(axis=1))), radius=r)
-        err = predicted_error(high, light_coeffs + c, lights + [light], l_max)
+        err = split_error(high, light_coeffs + c, lights + [light], l_max)
         if err is not None and (best is None or err < best[0]):
             best = (err, light, index[:inside], fill)
     return best
-
-
-def _texel_at(env, flat_index: int):
-    """The direction and solid angle of one texel."""
-    if hasattr(env, "row_solid_angles"):  # lat-long: no need to build every direction
-        import shbake.conventions as cv
-
-        w, h = env.width, env.height
-        j, i = divmod(flat_index, w)
-        u, v = cv.texel_uv(float(i), float(j), w, h)
-        return np.array(cv.uv_to_dir(u, v), np.float64), float(env.row_solid_angles([j])[0])
-    dirs, omega = env.texels()
-    return dirs.reshape(-1, 3)[flat_index], float(omega.ravel()[flat_index])
 
 
 def extract(env, high: np.ndarray, l_max: int, count) -> Extraction:
@@ -329,10 +293,12 @@ def extract(env, high: np.ndarray, l_max: int, count) -> Extraction:
     UsageError
         A bad count.
     """
+    from .window import split_error
+
     count = parse_count(count)
     limit = MAX_LIGHTS if count == "auto" else count
     light_coeffs = np.zeros_like(high)
-    without = predicted_error(high, light_coeffs, [], l_max)
+    without = split_error(high, light_coeffs, [], l_max)
     current, lights, tried = without, [], 0
     work = env.image
     while len(lights) < limit and current is not None and current > 0:
@@ -346,7 +312,8 @@ def extract(env, high: np.ndarray, l_max: int, count) -> Extraction:
         before = work.reshape(-1, 3)[index]
         after = np.minimum(before, fill.astype(np.float32))  # = L - max(L - fill, 0), exactly
         work.reshape(-1, 3)[index] = after
-        # the removed radiance, exact in float64 (a difference of two float32 values)
+        # the removed radiance, a difference of two float32 values kept in float64 (the cube and
+        # angular rules project it in float64; the lat-long kernel sums in float32, ~1e-7)
         light_image = np.zeros(env.image.shape, np.float64)
         light_image.reshape(-1, 3)[index] = before.astype(np.float64) - after
         exact = dataclasses.replace(env, image=light_image).project(math.isqrt(len(high)) - 1)
@@ -355,7 +322,6 @@ def extract(env, high: np.ndarray, l_max: int, count) -> Extraction:
         light = dataclasses.replace(approx, direction=s, irradiance=2 * math.sqrt(math.pi) * exact[0])
         lights.append(light)
         light_coeffs = light_coeffs + exact
-        current = predicted_error(high, light_coeffs, lights, l_max)
+        current = split_error(high, light_coeffs, lights, l_max)
     residual = dataclasses.replace(env, image=work)
-    return Extraction(lights=lights, residual=residual, light_coeffs=light_coeffs,
-                      rel_rmse=current, rel_rmse_without=without, tried=tried)
+    return Extraction(lights=lights, residual=residual, light_coeffs=light_coeffs, tried=tried)

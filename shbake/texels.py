@@ -166,6 +166,14 @@ def _tables(kind: str, n: int, l_max: int, grid: str = "box"):
         yield from _table_rows(kind, n, l_max, grid)
 
 
+def angular_solid_angles(n: int) -> np.ndarray:
+    """The solid angle of each pixel of an n×n angular map, (n, n) float64, as the projection
+    integrates it: 2√π times its texel table's Y_00 row (0 for pixels whose centre is outside
+    the circle)."""
+    (_, table), = _tables("angular", n, 0)
+    return 2.0 * math.sqrt(math.pi) * table[0]
+
+
 def project_cube(faces: np.ndarray, l_max: int, grid: str = "box") -> np.ndarray:
     """Exact world-frame radiance coefficients of a cube map, texel by texel.
 

@@ -202,12 +202,7 @@ def diagnose(high: np.ndarray, l_max: int, weights: np.ndarray | None = None,
     rad = rest[: (l_max + 1) ** 2] * per_index(w)[:, None]
     mins, dirs, neg = minimum(rad * a, lights=lights)
     l_high = math.isqrt(len(high)) - 1
-    trunc = None
-    if l_high > l_max:  # the model: the rest to l_max plus each light's delta (shbake.lights)
-        keep = np.zeros((len(high), 1))
-        keep[: (l_max + 1) ** 2] = 1.0
-        model = keep * rest + sum((light.coeffs(l_high) for light in lights), np.zeros_like(high))
-        trunc = model_error(high, model)
+    trunc = split_error(high, high - rest, lights, l_max) if l_high > l_max else None
     reason = {} if trunc is not None or l_high <= l_max else {"truncation_rel_rmse_reason": NO_MEAN}
     out = {"min_irradiance": mins, "min_direction": dirs, "negative_fraction": neg,
            "truncation_rel_rmse": trunc, **reason,
@@ -408,6 +403,17 @@ def noisy_truncation(batches: np.ndarray, l_max: int) -> tuple:
     signal = float(np.sum(a[hi] ** 2 * (m[hi] ** 2 - var[hi]))) / (4 * math.pi)
     noise = float(np.sum(a[hi] ** 2 * var[hi])) / (4 * math.pi)
     return math.sqrt(max(signal, 0.0)) / mean_e, math.sqrt(noise) / mean_e
+
+
+def split_error(high: np.ndarray, taken: np.ndarray, lights, l_max: int) -> float | None:
+    """:func:`model_error` of SH + directional lights: the model is the SH of the rest
+    (``high - taken``, the radiance the ``lights`` took out, :mod:`shbake.lights`) kept to
+    l_max, plus each light as a delta, E⊥ Y_lm(s) to l_high."""
+    l_high = math.isqrt(len(high)) - 1
+    keep = np.zeros((len(high), 1))
+    keep[: (l_max + 1) ** 2] = 1.0
+    deltas = sum((light.coeffs(l_high) for light in lights), np.zeros_like(high))
+    return model_error(high, keep * (high - taken) + deltas)
 
 
 def model_error(high: np.ndarray, model: np.ndarray) -> float | None:

@@ -240,7 +240,8 @@ def test_api_bad_count():
 @pytest.mark.parametrize("layout,size", [("faces", 64), ("angular", 192)])
 def test_lights_in_cube_and_angular_maps(layout, size):
     """Every layout gives its texels' directions and solid angles (summing to 4π: exactly for
-    cube faces, to the pixel quadrature of the angular Jacobian, 1.6e-6 measured), so the sun
+    cube faces; for the angular map as its projection integrates the pixels, which leaves out
+    those whose centre is outside the circle, 9.1e-6 short at 192²), so the sun
     comes out of a cube map or an angular map of the same sky as out of the lat-long one:
     direction within 0.1° (measured 0.03°), E⊥ within 3 % (measured 1.1 % and 0.8 %: the
     resampling's smoothing moves a little of the sun into the ring), and the split is exact in

@@ -46,16 +46,11 @@ class AngularMap(Environment):
                         weight=(~outside_mask(n)).astype(np.float64))
 
     def texels(self):
-        # pixel centres; solid angles dω = π sin(π r) / r dA (θ = π r), 0 outside the circle
-        n = self.size
-        u, v = cv.angular_pixel_uv(n)
+        from ..texels import angular_solid_angles
+
+        u, v = cv.angular_pixel_uv(self.size)
         uu, vv = np.meshgrid(u, v)
-        dirs = cv.angular_to_dir(uu, vv)
-        r = np.hypot(uu, vv)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            jac = np.where(r > 0, math.pi * np.sin(math.pi * r) / np.where(r > 0, r, 1), math.pi ** 2)
-        omega = np.where(r > 1.0, 0.0, jac * (2.0 / n) ** 2)
-        return dirs, omega
+        return cv.angular_to_dir(uu, vv), angular_solid_angles(self.size)
 
     def project(self, l_max: int) -> np.ndarray:
         from ..texels import project_angular

@@ -137,6 +137,27 @@ class Environment:
         """
         raise NotImplementedError
 
+    def texel(self, index: int) -> tuple:
+        """One texel's centre direction and solid angle.
+
+        Parameters
+        ----------
+        index : int
+            A flat index into ``image[..., 0]``.
+
+        Returns
+        -------
+        tuple
+            (direction (3,) float64 unit vector, solid angle in sr).
+
+        Raises
+        ------
+        IndexError
+            An index outside the image.
+        """
+        dirs, omega = self.texels()
+        return dirs.reshape(-1, 3)[index], float(omega.ravel()[index])
+
     def texels_near(self, direction, radius: float) -> tuple:
         """The texels whose centre is within ``radius`` (radians) of a unit ``direction``.
 

@@ -82,6 +82,13 @@ class LatLong(Environment):
         dirs = cv.latlong_directions(self.width, self.height)
         return dirs, np.broadcast_to(self.row_solid_angles()[:, None], dirs.shape[:2])
 
+    def texel(self, index):
+        j, i = divmod(int(index), self.width)  # one row's solid angle: no need for every texel
+        if not 0 <= j < self.height:
+            raise IndexError(f"texel {index} outside a {self.width}x{self.height} map")
+        u, v = cv.texel_uv(float(i), float(j), self.width, self.height)
+        return np.array(cv.uv_to_dir(u, v), np.float64), float(self.row_solid_angles([j])[0])
+
     def texels_near(self, direction, radius):
         from .core import _near
 
