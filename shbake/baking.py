@@ -11,7 +11,7 @@ import numpy as np
 
 from . import conventions as cv
 from .errors import InputError, UsageError
-from .frames import MIRROR_AXES, mirror_signs
+from .frames import MIRROR_AXES, mirror_matrix, mirror_signs
 from .irradiance import a_hat_per_index
 from .result import SH
 
@@ -232,8 +232,7 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
     if mirror:
         signs = mirror_signs(mirror, math.isqrt(len(high)) - 1)[:, None]
         high, taken = high * signs, taken * signs
-        flip = np.diag([-1.0 if a == mirror else 1.0 for a in MIRROR_AXES])
-        kept = [light.transformed(flip) for light in kept]
+        kept = [light.transformed(mirror_matrix(mirror)) for light in kept]
         src["mirror"] = mirror
     rest = high - taken  # the map less its lights: exact, the projection is linear
     coeffs = rest[: cv.n_coeffs(l_max)]

@@ -182,9 +182,9 @@ def compare(source=None, scene=None, l_max: int = 2, spp: int = 256, size: int =
         lit_rmse = float(np.sqrt(np.mean((lit - g) ** 2)) / mean_gt)
         diag = dict(with_lights.diagnostics)
         rows, cols = np.nonzero(mask)
-        marks = tuple(None if not n.size or (n @ light.direction).max() < FACING else
-                      (int(rows[np.argmax(n @ light.direction)]), int(cols[np.argmax(n @ light.direction)]))
-                      for light in with_lights.lights)
+        facing = [n @ light.direction for light in with_lights.lights]
+        marks = tuple(None if not f.size or f.max() < FACING else
+                      (int(rows[np.argmax(f)]), int(cols[np.argmax(f)])) for f in facing)
         metrics["lights"] = {
             "requested": want, "count": len(with_lights.lights),
             "rel_rmse": lit_rmse,

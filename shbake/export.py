@@ -315,12 +315,14 @@ def _babylon(rad, note, ctx=None, lights=()):
     poly = babylon_polynomial(rad)
     extra = {}
     if lights:
-        extra["directionalLights"] = [
-            {"name": f"shbake light {k}", "direction": _vec(-np.asarray(s)), "diffuse": _vec(_split(e)[0]),
-             "intensity": _split(e)[1],
-             "units": "new DirectionalLight(name, Vector3.FromArray(direction)); diffuse * "
-                      "intensity = E_perp in lux (photometric scale 1; PBR Lambert 1/pi)"}
-            for k, (s, e) in enumerate(lights)]
+        extra["directionalLights"] = []
+        for k, (s, e) in enumerate(lights):
+            colour, i = _split(e)
+            extra["directionalLights"].append(
+                {"name": f"shbake light {k}", "direction": _vec(-np.asarray(s)), "diffuse": _vec(colour),
+                 "intensity": i,
+                 "units": "new DirectionalLight(name, Vector3.FromArray(direction)); diffuse * "
+                          "intensity = E_perp in lux (photometric scale 1; PBR Lambert 1/pi)"})
     return strict_dumps({**{k: _vec(v) for k, v in poly.items()}, **extra,
                        "fromArray": [_vec(poly[k]) for k in _BABYLON_ORDER],
                        "shbake": dict(note, normalization=(
@@ -380,14 +382,16 @@ def _unity(rad, note, ctx=None, lights=()):
     vectors["unity_SHC"] = [u[0, 8], u[1, 8], u[2, 8], 1.0]
     extra = {}
     if lights:
-        extra["directionalLights"] = [
-            {"name": f"shbake light {k}", "forward": _vec(-np.asarray(s)), "color": _vec(_split(e)[0]),
-             "intensity": _split(e)[1] / math.pi, "lux": _split(e)[1],
-             "units": "transform.rotation = Quaternion.LookRotation(forward); color linear "
-                      "(a Linear-colour-space project, lightsUseLinearIntensity); built-in and URP: "
-                      "color * intensity = E_perp / pi (Unity's Lambert has no 1/pi, as ShadeSH9 "
-                      "holds E/pi); HDRP: intensity in lux = lux"}
-            for k, (s, e) in enumerate(lights)]
+        extra["directionalLights"] = []
+        for k, (s, e) in enumerate(lights):
+            colour, i = _split(e)
+            extra["directionalLights"].append(
+                {"name": f"shbake light {k}", "forward": _vec(-np.asarray(s)), "color": _vec(colour),
+                 "intensity": i / math.pi, "lux": i,
+                 "units": "transform.rotation = Quaternion.LookRotation(forward); color linear "
+                          "(a Linear-colour-space project, lightsUseLinearIntensity); built-in and "
+                          "URP: color * intensity = E_perp / pi (Unity's Lambert has no 1/pi, as "
+                          "ShadeSH9 holds E/pi); HDRP: intensity in lux = lux"})
     return strict_dumps({"sh": [_vec(r) for r in u], **extra,
                        "shaderVectors": {k: _vec(v) for k, v in vectors.items()},
                        "shbake": dict(note, normalization=(

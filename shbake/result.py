@@ -223,10 +223,8 @@ class SH:
         diag = None
         if self.diagnostics is not None:
             diag = thaw(self.diagnostics)
-            diag["min_direction"] = [list(np.asarray(d) @ m.T) for d in diag["min_direction"]]
-            if "without_lights" in diag:
-                plain = diag["without_lights"]
-                plain["min_direction"] = [list(np.asarray(d) @ m.T) for d in plain["min_direction"]]
+            for figures in [diag] + ([diag["without_lights"]] if "without_lights" in diag else []):
+                figures["min_direction"] = [list(np.asarray(d) @ m.T) for d in figures["min_direction"]]
         return dataclasses.replace(self, radiance=rotate_coeffs(self.radiance, m), std_error=None,
                                    diagnostics=diag, lights=tuple(x.transformed(m) for x in self.lights),
                                    source=dict(self.source, rotation=total.tolist()))
