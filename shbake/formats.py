@@ -350,7 +350,7 @@ def bake_message(sh: SH, output: str | None) -> str:
     chose = f", layout {src['layout']} (auto{by})" if src.get("layout_chosen") == "auto" else ""
     if output:
         n = len(sh.lights)
-        lights = f", {n} directional light{'s' if n != 1 else ''}" if sh.lights or (
+        lights = f", {_lights_phrase(n)}" if sh.lights or (
             sh.diagnostics and "lights" in sh.diagnostics) else ""
         return (f"shbake: wrote {output} (l_max {sh.l_max}, {cv.n_coeffs(sh.l_max)} RGB "
                 f"coefficients{lights}{chose})")
@@ -412,6 +412,10 @@ def info_text(sh: SH, where: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _lights_phrase(n: int) -> str:
+    return f"{n} directional light{'s' if n != 1 else ''}"
+
+
 def lights_lines(sh: SH, diag: dict | None) -> list:
     """``shbake info``'s lines about the directional lights and the figures without them."""
     out = []
@@ -446,8 +450,8 @@ def compare_summary(metrics: dict) -> str:
     return strict_dumps(out, indent=1) + "\n"
 
 
-def compare_written(folder: str, files=("groundtruth.exr", "sh.exr", "error.exr", "sheet.png",
-                                        "metrics.json")) -> str:
+def compare_written(folder: str, files) -> str:
+    """After ``shbake compare``: the folder and its files (:meth:`shbake.compare.Report.files`)."""
     return f"shbake: wrote {folder}/ ({', '.join(files)})"
 
 
@@ -479,11 +483,16 @@ def probe_messages(probe, at, output: str | None) -> list:
     return out
 
 
+def _grid_figures(grid) -> np.ndarray:
+    """The grid's truncation figures with NaN where a probe is inside geometry or unlit."""
+    return np.where(grid.inside, np.nan, grid.truncation)
+
+
 def _grid_truncation(grid) -> str:
     """The worst and median probe truncation of a grid (probes outside geometry), or why not."""
     if grid.truncation is None:
         return "truncation error of E: not recorded (a grid saved before shbake recorded it)"
-    t = grid.truncation[~grid.inside]
+    t = _grid_figures(grid)
     t = t[np.isfinite(t)]
     if not t.size:
         return "truncation error of E: undefined (no lit probe outside geometry)"
@@ -507,9 +516,8 @@ def grid_info_text(grid, where: str) -> str:
              f"{grid.meta.get('batches', '?')} batches",
              f"  probes inside geometry: {int(grid.inside.sum())}",
              f"  {_grid_truncation(grid)}"]
-    if grid.truncation is not None and np.isfinite(grid.truncation).any():
-        k = np.unravel_index(np.nanargmax(np.where(grid.inside, np.nan, grid.truncation))
-                             if (~grid.inside).any() else 0, grid.res)
+    if grid.truncation is not None and np.isfinite(_grid_figures(grid)).any():
+        k = np.unravel_index(np.nanargmax(_grid_figures(grid)), grid.res)
         lines.append(f"  worst probe: index {tuple(int(v) for v in k)} at "
                      f"{tuple(round(float(v), 4) for v in grid.positions()[k])}; noise taken out "
                      f"{100 * grid.truncation_noise[k]:.3g}%")
@@ -524,7 +532,7 @@ def convert_message(info: dict, output: str) -> str:
 def export_message(to: str, placement: str, output: str, lights: int = 0) -> str:
     """After ``shbake export``: the target, the frame the file is in (:func:`export.placement`)
     and the directional lights it carries."""
-    with_lights = f", with {lights} directional light{'s' if lights != 1 else ''}" if lights else ""
+    with_lights = f", with {_lights_phrase(lights)}" if lights else ""
     return f"shbake: wrote {output} ({to}: {placement}{with_lights})"
 
 

@@ -295,11 +295,13 @@ def _check(spp: int, batches: int, height: int, where: str) -> None:
                  f"{2 * height}x{height} texels x {spp // batches} rays", unit="rays")
 
 
-def _probes_from_coefficients(coeffs, positions, back, meta, l_max: int) -> list:
+def _probes_from_coefficients(coeffs, positions, back, meta, l_max: int,
+                              diagnostics: bool = True) -> list:
     """Probes to ``l_max`` from the (P, B, N_high, 3) coefficient sets of their independent
-    batches, projected to l_high = :func:`shbake.window.diagnostic_order` as ``bake()`` does:
-    the bands above l_max give each probe its diagnostics, the truncation figure with the
-    batches' noise taken out (:func:`shbake.window.noisy_truncation`)."""
+    batches, projected to l_high = :func:`shbake.window.diagnostic_order` as ``bake()`` does.
+    With ``diagnostics`` each probe gets bake()'s diagnostics, its truncation figure with the
+    batches' noise taken out (:func:`shbake.window.noisy_truncation`); a grid, which keeps only
+    that figure, asks for none."""
     from . import window
 
     n = cv.n_coeffs(l_max)
@@ -309,8 +311,8 @@ def _probes_from_coefficients(coeffs, positions, back, meta, l_max: int) -> list
         per = per_high[:, :n]
         mean = per.mean(axis=0)
         se = per.std(axis=0, ddof=1) / math.sqrt(per.shape[0])
-        diag = window.diagnose(per_high.mean(axis=0), l_max)
-        if diag["l_high"] > l_max:
+        diag = window.diagnose(per_high.mean(axis=0), l_max) if diagnostics else None
+        if diag is not None and diag["l_high"] > l_max:
             trunc, noise = window.noisy_truncation(per_high, l_max)
             diag.update(truncation_rel_rmse=trunc, truncation_noise_rel_rmse=noise,
                         truncation_estimator="bands l_max+1..l_high of the batches' mean, their "
@@ -660,12 +662,14 @@ def bake_grid(scene, bbox, res=(4, 4, 4), spp: int = 64, l_max: int = 2,
         bar.close()
     meta = {"scene": name, "spp": spp, "capture": [2 * height, height], "batches": batches,
             "seed": seed, "projection": "exact-bilinear", "variant": backend.variant()}
-    probes = _probes_from_coefficients(coeffs, pos, back, meta, l_max)
+    probes = _probes_from_coefficients(coeffs, pos, back, meta, l_max, diagnostics=False)
     shape = res + (cv.n_coeffs(l_max), 3)
+    from .window import noisy_truncation
 
-    def figure(key):
-        return np.array([np.nan if p.sh.diagnostics.get(key) is None else p.sh.diagnostics[key]
-                         for p in probes], np.float64).reshape(res)
+    figures = np.full((len(coeffs), 2), np.nan)  # (P, 2): truncation, its noise (NaN: none)
+    if _l_high(l_max) > l_max:
+        for p, c in enumerate(coeffs):
+            figures[p] = [np.nan if v is None else v for v in noisy_truncation(c.astype(np.float64), l_max)]
 
     return ProbeGrid(bbox=bbox, res=res,
                      radiance=np.stack([p.sh.radiance for p in probes]).reshape(shape),
@@ -673,8 +677,8 @@ def bake_grid(scene, bbox, res=(4, 4, 4), spp: int = 64, l_max: int = 2,
                      inside=np.array([p.inside for p in probes]).reshape(res),
                      meta=dict(meta, backface_fraction=back.reshape(res).tolist(),
                                l_high=_l_high(l_max)),
-                     truncation=figure("truncation_rel_rmse"),
-                     truncation_noise=figure("truncation_noise_rel_rmse"))
+                     truncation=figures[:, 0].reshape(res),
+                     truncation_noise=figures[:, 1].reshape(res))
 
 
 GRID_FORMAT = "shbake.grid/1"

@@ -152,6 +152,13 @@ def test_grid_save_load_and_interpolation(grid, tmp_path):
     assert np.allclose(flagged.irradiance(((pos[0, 0, 0] + pos[1, 0, 0]) / 2)[None], n[:1])[0],
                        g.probe(1, 0, 0).irradiance_at(n[:1])[0], rtol=1e-12)
     assert np.isnan(g.irradiance([[5.0, 0, 0]], [[0, 1, 0]])).all()  # outside the bbox
+    # info of a grid whose only figures belong to probes inside geometry: none to rank
+    inside = shbake.probe.ProbeGrid(g.bbox, g.res, g.radiance, g.std_error,
+                                    np.arange(27).reshape(3, 3, 3) < 5, g.meta,
+                                    truncation=np.where(np.arange(27).reshape(3, 3, 3) < 5, 0.1, np.nan),
+                                    truncation_noise=np.zeros((3, 3, 3)))
+    text = shbake.formats.grid_info_text(inside, "g.npz")
+    assert "undefined (no lit probe outside geometry)" in text and "worst probe" not in text
 
 
 def test_grid_probe_matches_single_probe(grid):
