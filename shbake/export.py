@@ -103,6 +103,18 @@ def _split(e) -> tuple:
     return (np.asarray(e, np.float64) / i if i > 0 else np.zeros(3)), i
 
 
+def _directional_lights(lights, row) -> dict:
+    """``{"directionalLights": [row(name, -s, colour, I), ...]}`` (the direction the light
+    travels, the colour and intensity of :func:`_split`), or ``{}`` without lights."""
+    if not lights:
+        return {}
+    out = []
+    for k, (s, e) in enumerate(lights):
+        colour, i = _split(e)
+        out.append(row(f"shbake light {k}", _vec(-np.asarray(s)), _vec(colour), i))
+    return {"directionalLights": out}
+
+
 def _lights_eval(rows, n) -> np.ndarray:
     """Σ (colour · I) max(0, n·s) over rows of (s towards the light, colour, I)."""
     out = np.zeros((len(n), 3))
@@ -313,16 +325,10 @@ def babylon_polynomial(rad) -> dict:
 
 def _babylon(rad, note, ctx=None, lights=()):
     poly = babylon_polynomial(rad)
-    extra = {}
-    if lights:
-        extra["directionalLights"] = []
-        for k, (s, e) in enumerate(lights):
-            colour, i = _split(e)
-            extra["directionalLights"].append(
-                {"name": f"shbake light {k}", "direction": _vec(-np.asarray(s)), "diffuse": _vec(colour),
-                 "intensity": i,
-                 "units": "new DirectionalLight(name, Vector3.FromArray(direction)); diffuse * "
-                          "intensity = E_perp in lux (photometric scale 1; PBR Lambert 1/pi)"})
+    extra = _directional_lights(lights, lambda name, away, colour, i: {
+        "name": name, "direction": away, "diffuse": colour, "intensity": i,
+        "units": "new DirectionalLight(name, Vector3.FromArray(direction)); diffuse * "
+                 "intensity = E_perp in lux (photometric scale 1; PBR Lambert 1/pi)"})
     return strict_dumps({**{k: _vec(v) for k, v in poly.items()}, **extra,
                        "fromArray": [_vec(poly[k]) for k in _BABYLON_ORDER],
                        "shbake": dict(note, normalization=(
@@ -380,18 +386,12 @@ def _unity(rad, note, ctx=None, lights=()):
         vectors[f"unity_SHA{ch}"] = [u[c, 3], u[c, 1], u[c, 2], u[c, 0] - u[c, 6]]
         vectors[f"unity_SHB{ch}"] = [u[c, 4], u[c, 5], 3 * u[c, 6], u[c, 7]]
     vectors["unity_SHC"] = [u[0, 8], u[1, 8], u[2, 8], 1.0]
-    extra = {}
-    if lights:
-        extra["directionalLights"] = []
-        for k, (s, e) in enumerate(lights):
-            colour, i = _split(e)
-            extra["directionalLights"].append(
-                {"name": f"shbake light {k}", "forward": _vec(-np.asarray(s)), "color": _vec(colour),
-                 "intensity": i / math.pi, "lux": i,
-                 "units": "transform.rotation = Quaternion.LookRotation(forward); color linear "
-                          "(a Linear-colour-space project, lightsUseLinearIntensity); built-in and "
-                          "URP: color * intensity = E_perp / pi (Unity's Lambert has no 1/pi, as "
-                          "ShadeSH9 holds E/pi); HDRP: intensity in lux = lux"})
+    extra = _directional_lights(lights, lambda name, away, colour, i: {
+        "name": name, "forward": away, "color": colour, "intensity": i / math.pi, "lux": i,
+        "units": "transform.rotation = Quaternion.LookRotation(forward); color linear "
+                 "(a Linear-colour-space project, lightsUseLinearIntensity); built-in and "
+                 "URP: color * intensity = E_perp / pi (Unity's Lambert has no 1/pi, as "
+                 "ShadeSH9 holds E/pi); HDRP: intensity in lux = lux"})
     return strict_dumps({"sh": [_vec(r) for r in u], **extra,
                        "shaderVectors": {k: _vec(v) for k, v in vectors.items()},
                        "shbake": dict(note, normalization=(
