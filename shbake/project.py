@@ -18,8 +18,8 @@ with
   cell between two rows, with enough nodes to be exact to float64 rounding (the integrand is a
   trigonometric polynomial of degree l+1 times a linear function);
 * the inner sums over columns (the only pass over all pixels) as one Dr.Jit kernel: a symbolic
-  loop per (row, chunk of columns) that accumulates in registers, with no atomics, so results
-  are deterministic; partial sums are added in float64.
+  loop per (row, every 16th column) that accumulates in registers, with no atomics, so results
+  are deterministic; the 16 partial sums of a row are added by a fixed block sum.
 
 Finally each band is taken from the native to the world basis by an exact orthogonal matrix
 (:func:`native_to_world`, :mod:`shbake.frames`).
@@ -45,8 +45,11 @@ from .conventions import MIN_ROWS, NATIVE_FROM_WORLD, check_l_max, n_coeffs, sh_
 from .errors import UsageError
 from .frames import apply, band_matrices
 
-#: Threads the column-sum kernel aims for (rows × column chunks).
-_TARGET_THREADS = 8192
+#: Threads per row in the column-sum kernel: thread k of a row takes columns k, k + 16, k + 32,
+#: ..., so the 16 SIMD lanes of one vector (AVX-512; 8 with AVX2) read 16 adjacent pixels, a
+#: few cache lines, instead of 16 rows apart.  Measured against contiguous column ranges per
+#: thread: 1.7x faster at l_high 20 on 4096x2048 (32 and 64 threads per row were slower).
+_INTERLEAVE = 16
 #: Pixels per launch: maps above this go in row blocks (bounded working set for huge maps).
 #: Up to 4096×4096 is one launch: each launch re-records the loop, and with 1 << 20 a 4096×2048
 #: map took 8 launches and ~40 % longer; smaller blocks did not lower the peak memory (measured).
@@ -108,45 +111,51 @@ def lm_pairs(l_max: int) -> tuple:
 
 def column_sums(image: np.ndarray, l_max: int) -> tuple:
     """Row blocks of :func:`_column_sums` (fixed partition: deterministic, bounded memory):
-    (S, the number of negative pixel values)."""
+    (S as (2·l_max+1, 3, H), the number of negative pixel values)."""
     h, w, _ = image.shape
     rows = max(1, _PIXELS_PER_LAUNCH // w)
     parts = [_column_sums(image[r:r + rows], l_max) for r in range(0, h, rows)]
-    return np.concatenate([p[0] for p in parts]), sum(p[1] for p in parts)
+    return np.concatenate([p[0] for p in parts], axis=-1), sum(p[1] for p in parts)
 
 
 def _column_sums(image: np.ndarray, l_max: int) -> tuple:
-    """S[j, m + l_max, c] = Σ_i T[j, i, c] · {sin |m|φ_i (m<0), 1 (m=0), cos mφ_i (m>0)}, and
+    """S[m + l_max, c, j] = Σ_i T[j, i, c] · {sin |m|φ_i (m<0), 1 (m=0), cos mφ_i (m>0)}, and
     the number of values T < 0 (counted in the same pass: bake's negative-pixel policy needs it,
     and a second pass over a 4096×2048 map cost about a third of the projection).
 
-    One Dr.Jit kernel over all pixels (float32 products, float32 running sums over at most
-    ``ceil(W / chunks)`` columns, float64 sums of the chunks).  ``image``: (H, W, 3) float32,
-    C-contiguous.
+    One Dr.Jit kernel over all pixels: :data:`_INTERLEAVE` threads per row, each a symbolic
+    loop over every 16th column with float32 products and running sums (W/16 terms), its
+    cos/sin(mφ) by the angle-addition recurrence from cos/sin φ.  A second kernel
+    packs the 3(2·l_max+1) sums of every thread into one buffer and adds the 16 partial sums of
+    each row (``dr.block_sum``, fixed blocks: deterministic, no atomics); numpy gets one array.
+    ``image``: (H, W, 3) float32, C-contiguous (mapped, not copied).
     """
     t = backend.arrays()
     import drjit as dr
 
     h, w, _ = image.shape
-    chunks = max(1, min(w, -(-_TARGET_THREADS // h)))
-    per = -(-w // chunks)
+    chunks = min(_INTERLEAVE, w)
     pixels = t.Float(image.reshape(-1))
-
-    tid = dr.arange(t.UInt32, h * chunks)
+    threads = h * chunks
+    tid = dr.arange(t.UInt32, threads)
     n_chunks, width = dr.opaque(t.UInt32, chunks), dr.opaque(t.UInt32, w)
     row = tid // n_chunks
-    col = (tid - row * n_chunks) * dr.opaque(t.UInt32, per)
-    end = dr.minimum(col + dr.opaque(t.UInt32, per), width)
-    dphi = dr.opaque(t.Float, 2.0 * math.pi / w)
+    col = tid - row * n_chunks
+    dphi = 2.0 * math.pi / w
     n_m = 2 * l_max + 1
     acc = [t.Float(0.0) for _ in range(3 * n_m)]
+    # cos/sin φ of the thread's column, stepped by the exact rotation through chunks·Δφ in
+    # float64 (drift ~1e-16 a step; one float32 sincos per pixel cost 10-20 % more)
+    s0, c0 = dr.sincos((t.Float64(col) + 0.5) * dr.opaque(t.Float64, dphi))
+    c_step = dr.opaque(t.Float64, math.cos(chunks * dphi))
+    s_step = dr.opaque(t.Float64, math.sin(chunks * dphi))
 
-    def cond(col, neg, *acc):
-        return col < end
+    def cond(col, neg, c64, s64, *acc):
+        return col < width
 
-    def body(col, neg, *acc):
+    def body(col, neg, c64, s64, *acc):
         acc = list(acc)
-        s1, c1 = dr.sincos((t.Float(col) + 0.5) * dphi)
+        c1, s1 = t.Float(c64), t.Float(s64)
         base = (row * width + col) * 3
         rgb = [dr.gather(t.Float, pixels, base + c) for c in range(3)]
         for c in range(3):
@@ -161,15 +170,32 @@ def _column_sums(image: np.ndarray, l_max: int) -> tuple:
                 if m:
                     k = (l_max - m) * 3 + c
                     acc[k] = dr.fma(rgb[c], sm, acc[k])
-        return (col + 1, neg, *acc)
+        c64, s64 = c64 * c_step - s64 * s_step, s64 * c_step + c64 * s_step
+        return (col + n_chunks, neg, c64, s64, *acc)
 
-    out = dr.while_loop((col, t.UInt32(0), *acc), cond, body)
-    neg, sums = out[1], out[2:]
-    dr.eval(neg, *sums)
-    part = np.stack([np.asarray(s, dtype=np.float64) for s in sums], axis=-1)
-    negatives = int(np.asarray(neg, dtype=np.int64).sum())
-    with np.errstate(invalid="ignore", over="ignore"):  # overflowed chunks: project_latlong rescales
-        return part.reshape(h, chunks, n_m, 3).sum(axis=1), negatives
+    out = dr.while_loop((col, t.UInt32(0), c0, s0, *acc), cond, body)
+    neg, sums = out[1], out[4:]
+    dr.eval(neg, *sums)  # the loop kernel alone: scattering its results in it was ~10x slower
+    packed = dr.empty(t.Float, len(sums) * threads)
+    for k, v in enumerate(sums):
+        dr.scatter(packed, v, tid + k * threads)
+    rows = dr.block_sum(packed, chunks, mode="evaluated")  # [k][row]
+    negatives = int(np.asarray(neg, dtype=np.int64).sum())  # int64: no overflow at any size
+    return np.asarray(rows, dtype=np.float64).reshape(n_m, 3, h), negatives
+
+
+@functools.lru_cache(maxsize=16)
+def slot_weights(height: int, width: int, l_max: int) -> tuple:
+    """For each φ slot m + l_max of :func:`column_sums` (m in [-l_max, l_max]): the coefficient
+    indices it feeds and their row weights A_l|m|(j) · Φ_|m|, (H, count) float64, read-only."""
+    a, phi = theta_weights(height, l_max), phi_factors(width, l_max)
+    out = []
+    for m in range(-l_max, l_max + 1):
+        cols = [(col, l) for col, (l, mm) in enumerate(lm_pairs(l_max)) if mm == abs(m)]
+        weights = np.ascontiguousarray(a[:, [col for col, _ in cols]] * phi[abs(m)])
+        weights.setflags(write=False)
+        out.append((np.array([sh_index(l, m) for _, l in cols]), weights))
+    return tuple(out)
 
 
 def project_native(images: np.ndarray, l_max: int, negatives: list | None = None) -> np.ndarray:
@@ -180,18 +206,13 @@ def project_native(images: np.ndarray, l_max: int, negatives: list | None = None
     """
     k, h, w, _ = images.shape
     s, neg = column_sums(images.reshape(k * h, w, 3), l_max)
-    s = s.reshape(k, h, 2 * l_max + 1, 3)
+    s = s.reshape(2 * l_max + 1, 3, k, h)  # (slot, channel, map, row)
     if negatives is not None:
         negatives.append(neg)
-    a = theta_weights(h, l_max)  # (H, n_lm)
-    phi = phi_factors(w, l_max)
-    out = np.zeros((k, n_coeffs(l_max), 3))
-    for col, (l, m) in enumerate(lm_pairs(l_max)):
-        weights = a[:, col] * phi[m]
-        out[:, sh_index(l, m)] = np.einsum("j,kjc->kc", weights, s[:, :, l_max + m])
-        if m:
-            out[:, sh_index(l, -m)] = np.einsum("j,kjc->kc", weights, s[:, :, l_max - m])
-    return out
+    out = np.zeros((n_coeffs(l_max), k, 3))
+    for slot, (index, weights) in enumerate(slot_weights(h, w, l_max)):  # C = Σ_j A Φ S (eq. above)
+        out[index] = (s[slot] @ weights).transpose(2, 1, 0)
+    return out.transpose(1, 0, 2)
 
 
 def native_to_world(coeffs: np.ndarray, l_max: int) -> np.ndarray:
@@ -200,7 +221,17 @@ def native_to_world(coeffs: np.ndarray, l_max: int) -> np.ndarray:
     The native basis is Z_lm(d) = Y_lm(Q d) with Q = NATIVE_FROM_WORLD, so the native
     coefficients are c' = B(Q) c (:mod:`shbake.frames`) and c = B(Qᵀ) c' per band.
     """
-    return apply(band_matrices(NATIVE_FROM_WORLD.T, l_max), coeffs, axis=-2)
+    return np.matmul(_world_from_native(l_max), coeffs)
+
+
+@functools.lru_cache(maxsize=None)
+def _world_from_native(l_max: int) -> np.ndarray:
+    """The blocks of :func:`native_to_world` as one block-diagonal (N, N) matrix (one matmul
+    instead of a loop over bands), read-only."""
+    eye = np.eye(n_coeffs(l_max))
+    m = apply(band_matrices(NATIVE_FROM_WORLD.T, l_max), eye)
+    m.setflags(write=False)
+    return m
 
 
 @backend.serialized
