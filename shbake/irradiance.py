@@ -13,6 +13,7 @@ odd-m coefficients L_1,±1 and L_2,±1 enter eq. (12) with the opposite sign her
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -56,9 +57,12 @@ def a_hat(l: int) -> float:
     return 2.0 * math.pi * (-1) ** (l // 2 - 1) / ((l + 2) * (l - 1)) * central
 
 
+@functools.lru_cache(maxsize=None)
 def a_hat_per_index(l_max: int) -> np.ndarray:
-    """Â_l for every flat index k (length (l_max+1)²)."""
-    return np.array([a_hat(l) for l in band_of_index(l_max)])
+    """Â_l for every flat index k (length (l_max+1)²), read-only (cached: every bake asks)."""
+    out = np.array([a_hat(l) for l in band_of_index(l_max)])
+    out.setflags(write=False)
+    return out
 
 
 def irradiance_coeffs(radiance: np.ndarray) -> np.ndarray:

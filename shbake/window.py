@@ -208,7 +208,10 @@ def diagnose(high: np.ndarray, l_max: int, weights: np.ndarray | None = None,
            "truncation_rel_rmse": trunc, **reason,
            "l_high": l_high, "measure": "luminance (Rec.709) for the RMS figures; per channel "
                                         "for min and negative fraction"}
-    if taken is not None:
+    if taken is not None and not lights and not taken.any():  # nothing taken: the same map
+        out["without_lights"] = {k: out[k] for k in ("min_irradiance", "min_direction",
+                                                     "negative_fraction", "truncation_rel_rmse")}
+    elif taken is not None:
         p_min, p_dir, p_neg = minimum(high[: (l_max + 1) ** 2] * per_index(w)[:, None] * a)
         out["without_lights"] = {"min_irradiance": p_min, "min_direction": p_dir,
                                  "negative_fraction": p_neg,
@@ -240,16 +243,20 @@ def fibonacci_sphere(n: int) -> np.ndarray:
 #: Candidates per refinement step, and the first cap's angular radius.
 CAP_POINTS = 64
 CAP_RADIUS = math.radians(2.0)
+#: Cap points evaluated per loop iteration (same points, same order, same answer): independent
+#: evaluations overlap in the CPU's pipeline; at l_max 8 one point per iteration was latency
+#: bound.
+CAP_UNROLL = 4
 
 
 @backend.serialized
 def _refine(e_coeffs: np.ndarray, seeds: np.ndarray, steps: int, lights=()) -> tuple:
     """Shrinking-cap refinement of every seed of every channel, in one Dr.Jit kernel.
 
-    One thread per (channel, seed); a symbolic loop runs ``steps`` × CAP_POINTS iterations: each
-    step evaluates E at CAP_POINTS points of a cap (Fibonacci spiral, radius r) around the
-    current centre, moves the centre to the lowest point (the centre itself wins ties), and
-    halves r.  ``seeds``: (C, S, 3) unit vectors; ``lights`` add E⊥ max(0, n·s) per channel.
+    One thread per (channel, seed); a symbolic loop over ``steps`` × CAP_POINTS points
+    (CAP_UNROLL an iteration): each step evaluates E at CAP_POINTS points of a cap (Fibonacci
+    spiral, radius r) around the current centre, moves the centre to the lowest point (the
+    centre itself wins ties), and halves r.  ``seeds``: (C, S, 3) unit vectors; ``lights`` add E⊥ max(0, n·s) per channel.
     Returns (values (C, S), directions (C, S, 3)).
     """
     t = backend.arrays()
@@ -285,12 +292,14 @@ def _refine(e_coeffs: np.ndarray, seeds: np.ndarray, steps: int, lights=()) -> t
     i = t.UInt32(0)
     state = (i, bx, by, bz, bv, bx, by, bz, bv, F(CAP_RADIUS))
 
+    per = CAP_POINTS // CAP_UNROLL
+
     def cond(i, *rest):
-        return i < steps * CAP_POINTS
+        return i < steps * per
 
     def body(i, bx, by, bz, bv, cx, cy, cz, cv, r):
-        c = i % CAP_POINTS
-        first = c == 0
+        q = i % per
+        first = q == 0
         cx, cy, cz, cv = (dr.select(first, b, v) for b, v in ((bx, cx), (by, cy), (bz, cz), (bv, cv)))
         # the tangent frame of the centre, as _cap built it: t = z unless the centre is near z
         near = dr.abs(bz) >= 0.9
@@ -299,19 +308,20 @@ def _refine(e_coeffs: np.ndarray, seeds: np.ndarray, steps: int, lights=()) -> t
         un = dr.rsqrt(ux * ux + uy * uy + uz * uz)
         ux, uy, uz = ux * un, uy * un, uz * un
         vx, vy, vz = by * uz - bz * uy, bz * ux - bx * uz, bx * uy - by * ux  # centre × u
-        k = F(c) + 0.5
-        ang = r * dr.sqrt(k / CAP_POINTS)
-        sa, ca = dr.sincos(ang)
-        sp, cp = dr.sincos(golden * k)
-        dx = ca * bx + sa * (cp * ux + sp * vx)
-        dy = ca * by + sa * (cp * uy + sp * vy)
-        dz = ca * bz + sa * (cp * uz + sp * vz)
-        dn = dr.rsqrt(dx * dx + dy * dy + dz * dz)
-        dx, dy, dz = dx * dn, dy * dn, dz * dn
-        val = energy(dx, dy, dz)
-        better = val < cv
-        cx, cy, cz, cv = (dr.select(better, d, o) for d, o in ((dx, cx), (dy, cy), (dz, cz), (val, cv)))
-        last = c == CAP_POINTS - 1  # the step ends: move the centre, halve the radius
+        for j in range(CAP_UNROLL):  # independent points: their evaluations overlap (ILP)
+            k = F(q * CAP_UNROLL + j) + 0.5
+            ang = r * dr.sqrt(k / CAP_POINTS)
+            sa, ca = dr.sincos(ang)
+            sp, cp = dr.sincos(golden * k)
+            dx = ca * bx + sa * (cp * ux + sp * vx)
+            dy = ca * by + sa * (cp * uy + sp * vy)
+            dz = ca * bz + sa * (cp * uz + sp * vz)
+            dn = dr.rsqrt(dx * dx + dy * dy + dz * dz)
+            dx, dy, dz = dx * dn, dy * dn, dz * dn
+            val = energy(dx, dy, dz)
+            better = val < cv  # in spiral order, strict: the earlier point wins ties
+            cx, cy, cz, cv = (dr.select(better, d, o) for d, o in ((dx, cx), (dy, cy), (dz, cz), (val, cv)))
+        last = q == per - 1  # the step ends: move the centre, halve the radius
         bx, by, bz, bv = (dr.select(last, d, o) for d, o in ((cx, bx), (cy, by), (cz, bz), (cv, bv)))
         r = dr.select(last, r * 0.5, r)
         return i + 1, bx, by, bz, bv, cx, cy, cz, cv, r
@@ -323,6 +333,35 @@ def _refine(e_coeffs: np.ndarray, seeds: np.ndarray, steps: int, lights=()) -> t
     return np.asarray(bv, np.float64).reshape(c_count, s_count), dirs.reshape(c_count, s_count, 3)
 
 
+#: Up to this l_max the dense normals' basis is cached ((l+1)² × 16384 float64: 10 MB at 8,
+#: 38 MB at 16); above it E is evaluated afresh by :func:`shbake.reconstruct.eval_sh`.
+DENSE_CACHE_L_MAX = 16
+
+
+@functools.lru_cache(maxsize=2)
+def _dense_basis(l_max: int) -> np.ndarray:
+    """Y_k at the dense normals as an (N, Q) read-only matrix: E there is one matmul."""
+    from .reconstruct import basis_matrix
+
+    b = np.ascontiguousarray(basis_matrix(_dense(), l_max).T)
+    b.setflags(write=False)
+    return b
+
+
+def dense_irradiance(e_coeffs: np.ndarray, lights=()) -> np.ndarray:
+    """E at the :data:`N_DENSE` normals of :func:`_dense`, (C, Q): SH coefficients (N, C) plus
+    directional ``lights``."""
+    c = np.asarray(e_coeffs, np.float64)
+    l_max = math.isqrt(len(c)) - 1
+    if l_max <= DENSE_CACHE_L_MAX:
+        e = c.T @ _dense_basis(l_max)
+    else:
+        e = np.ascontiguousarray(eval_sh(c, _dense()).T)
+    for light in lights:  # each E⊥ max(0, n·s) (shbake.lights.Light)
+        e += light.irradiance_at(_dense())[:, : e.shape[0]].T
+    return e
+
+
 def minimum(e_coeffs: np.ndarray, seeds: int = 8, steps: int = 30, lights=()):
     """(min E, direction, negative fraction) per channel of irradiance coefficients (N, C), plus
     directional ``lights`` (each E⊥ max(0, n·s), :mod:`shbake.lights`).
@@ -330,16 +369,14 @@ def minimum(e_coeffs: np.ndarray, seeds: int = 8, steps: int = 30, lights=()):
     E at :data:`N_DENSE` evenly spread normals, then the ``seeds`` lowest of each channel
     refined together in one Dr.Jit kernel (:func:`_refine`)."""
     dense = _dense()
-    e = eval_sh(e_coeffs, dense)  # (Q, C)
-    for light in lights:  # each E⊥ max(0, n·s) (shbake.lights.Light)
-        e = e + light.irradiance_at(dense)[:, : e.shape[1]]
-    low = np.argpartition(e, seeds - 1, axis=0)[:seeds]  # the seeds lowest, in any order
-    order = np.take_along_axis(low, np.argsort(np.take_along_axis(e, low, 0), 0, kind="stable"), 0).T
+    e = dense_irradiance(e_coeffs, lights)  # (C, Q)
+    low = np.argpartition(e, seeds - 1, axis=1)[:, :seeds]  # the seeds lowest, in any order
+    order = np.take_along_axis(low, np.argsort(np.take_along_axis(e, low, 1), 1, kind="stable"), 1)
     vals, dirs = _refine(np.asarray(e_coeffs, np.float64), dense[order], steps, lights)
     best = vals.argmin(axis=1)
-    mins = [float(vals[c, best[c]]) for c in range(e.shape[1])]
-    where = [[float(v) for v in dirs[c, best[c]]] for c in range(e.shape[1])]
-    return mins, where, [float(np.mean(e[:, c] < 0)) for c in range(e.shape[1])]
+    mins = [float(vals[c, best[c]]) for c in range(e.shape[0])]
+    where = [[float(v) for v in dirs[c, best[c]]] for c in range(e.shape[0])]
+    return mins, where, [float(np.mean(e[c] < 0)) for c in range(e.shape[0])]
 
 
 def window_weights(spec: str, l_max: int) -> np.ndarray:
