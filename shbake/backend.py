@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import threading
@@ -28,6 +29,9 @@ LOCK = threading.RLock()
 
 _variant: str | None = None
 _arrays: SimpleNamespace | None = None
+_loader: threading.Thread | None = None
+#: True inside :func:`start_while_decoding` (per thread: set by bake() around its file read).
+_overlap = threading.local()
 
 
 class BackendError(RuntimeError):
@@ -227,6 +231,43 @@ def arrays() -> SimpleNamespace:
                                       Int32=mod.Int32, Bool=mod.Bool, Array3f=mod.Array3f,
                                       TensorXf=mod.TensorXf, module=mod)
     return _arrays
+
+
+@contextlib.contextmanager
+def start_while_decoding():
+    """Inside this block, the first :func:`decoding` of the process starts the backend.
+
+    ``bake()`` reads its file in this block: a new process (``shbake bake FILE``) then loads
+    Dr.Jit (its extension and libLLVM, ~0.2 s) while OpenEXR decodes the pixels, which it does
+    without the GIL, instead of after it.
+    """
+    old = getattr(_overlap, "on", False)
+    _overlap.on = True
+    try:
+        yield
+    finally:
+        _overlap.on = old
+
+
+def decoding() -> None:
+    """A decoder is about to spend a while in C without the GIL: within
+    :func:`start_while_decoding`, start :func:`arrays` in another thread (once per process).
+
+    Called right before the pixels are decoded, not earlier: the extension loads holding the
+    GIL, so Python work of this thread in between would only wait for it.  An error is left
+    for the caller's own :func:`arrays` call to raise (it runs the same checks again)."""
+    global _loader
+    if not getattr(_overlap, "on", False) or _arrays is not None or _loader is not None:
+        return
+
+    def load():
+        try:
+            arrays()
+        except BaseException:  # noqa: BLE001 - raised again where the backend is needed
+            pass
+
+    _loader = threading.Thread(target=load, name="shbake-backend-start")
+    _loader.start()
 
 
 def mitsuba():

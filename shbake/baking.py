@@ -210,14 +210,16 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
     """
     from . import lights as lt
     from . import window as win
-    from .backend import variant
+    from .backend import start_while_decoding, variant
 
     l_max = cv.check_l_max(l_max, "bake()")
     spec = win.parse(window, l_max)  # validated before any work
     want = lt.parse_count(lights)
     if mirror is not None and mirror not in MIRROR_AXES:
         raise UsageError(f"bake(): mirror must be one of {', '.join(MIRROR_AXES)}, got {mirror!r}")
-    env = condition(load(source, layer, max_pixels, layout, flip), nan, clamp, negatives=False)
+    with start_while_decoding():  # a new process loads Dr.Jit while the file decodes
+        env = load(source, layer, max_pixels, layout, flip)
+    env = condition(env, nan, clamp, negatives=False)
     need_high = diagnostics or spec.name != "none" or want != 0
     order = win.diagnostic_order(l_max) if need_high else l_max
     high, negatives = env.project_counting(order)  # one pass over the pixels for both

@@ -302,19 +302,7 @@ def _add_lights_args(p) -> None:
                    help="the same as --lights 1: the sun as a directional light")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of every command (its choices come from the library)."""
-    p = _Parser(prog="shbake", description="Spherical-harmonic irradiance baking on Mitsuba 3.")
-    p.add_argument("--version", action="version", version=f"shbake {__version__}")
-    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    sub.required = True
-
-    b = sub.add_parser("bake", help="project an environment map (or the default sky) onto SH",
-                       description="Project an environment map onto real SH exactly, texel by "
-                                   "texel, in any layout (lat-long read as Mitsuba's envmap "
-                                   "reads it, cube maps, angular maps) from EXR or Radiance HDR "
-                                   "files. Without INPUT: the built-in default sky (Mitsuba's "
-                                   "sunsky).")
+def _bake_args(b) -> None:
     b.add_argument("input", nargs="*", help="image file (EXR or HDR); omit for the default sky; "
                                             "several: one JSON each in the -o folder; six with "
                                             "--layout faces")
@@ -342,23 +330,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the file's directions are mirrored in this axis (cmgen's default cube "
                         "output: x; a left-handed D3D cube: z)")
     _add_lights_args(b)
-    b.set_defaults(func=cmd_bake)
     _add_rotation_args(b)
 
-    r = sub.add_parser("rotate", help="rotate a coefficient file (no re-projection)",
-                       description="Rotate shbake.sh/1 coefficients by R, giving the lighting "
-                                   "f'(w) = f(R^-1 w): the same as Mitsuba's envmap with "
-                                   "to_world = R.")
+
+def _rotate_args(r) -> None:
     r.add_argument("input", help="coefficient JSON (shbake.sh/1)")
     r.add_argument("-o", "--output", required=True, help="rotated coefficient JSON")
-    r.set_defaults(func=cmd_rotate)
     _add_rotation_args(r)
 
-    c = sub.add_parser("compare", help="Mitsuba ground truth vs SH reconstruction, with a report",
-                       description="Render a diffuse convex object lit by the map (Mitsuba, direct "
-                                   "lighting only) and compare it with the SH irradiance shading "
-                                   "of the same pixels. Writes groundtruth.exr, sh.exr, error.exr, "
-                                   "sheet.png, metrics.json.")
+
+def _compare_args(c) -> None:
     c.add_argument("input", nargs="?", help="lat-long map (2:1); omit for the default sky")
     c.add_argument("-o", "--output", required=True, help="report folder")
     c.add_argument("--scene", default=None, help="Mitsuba scene XML using $envmap, $spp, $size "
@@ -374,33 +355,26 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--tol", type=_t(opt.positive("--tol")),
                    help="fail (exit 1) if the SH error beyond noise exceeds this")
     _add_lights_args(c)
-    c.set_defaults(func=cmd_compare)
 
-    d = sub.add_parser("diff", help="image regression check: exit 0 pass, 1 fail",
-                       description="Compare IMAGE against REFERENCE on luminance. rel-rmse and "
-                                   "max-rel pass at or below --tol, psnr at or above.")
+
+def _diff_args(d) -> None:
     d.add_argument("image")
     d.add_argument("reference")
     d.add_argument("--metric", choices=opt.metrics(), default="rel-rmse")
     d.add_argument("--tol", type=_t(opt.tolerance), help="threshold (default 0.01, 40 dB, 0.05)")
     d.add_argument("--mask", help="EXR whose pixels with luminance > 0.5 are compared")
     d.add_argument("--diff-image", metavar="EXR", help="write IMAGE - REFERENCE here")
-    d.set_defaults(func=cmd_diff)
 
-    pr = sub.add_parser("probe", help="SH of the radiance Mitsuba renders at a point in a scene",
-                        description="Capture the incident radiance at a point through the "
-                                    "scene's integrator and project it exactly; the JSON has "
-                                    "std_error for every coefficient.")
+
+def _probe_args(pr) -> None:
     _add_probe_args(pr)
     pr.add_argument("--at", type=_t(opt.floats(3, "--at")), required=True, metavar="X,Y,Z")
     pr.add_argument("--spp", type=_t(opt.count("--spp", 2)), default=256,
                     help="rays per capture texel (default 256)")
     pr.add_argument("-o", "--output", help="probe JSON; without it, print a table")
-    pr.set_defaults(func=cmd_probe)
 
-    gr = sub.add_parser("grid", help="a regular 3D grid of probes, saved as .npz",
-                        description="Bake probes on a regular grid over a box (vectorized over "
-                                    "probes); probes inside geometry are flagged.")
+
+def _grid_args(gr) -> None:
     _add_probe_args(gr)
     gr.add_argument("--bbox", type=_t(opt.floats(6, "--bbox")), required=True,
                     metavar="X0,Y0,Z0,X1,Y1,Z1")
@@ -411,12 +385,9 @@ def build_parser() -> argparse.ArgumentParser:
     gr.add_argument("--scheduler", metavar="ADDRESS",
                     help="trace the grid's batches of rays on a Dask cluster (tcp://host:8786); "
                          "its workers must read SCENE at the same path (pip install 'shbake[dask]')")
-    gr.set_defaults(func=cmd_grid)
 
-    cv_ = sub.add_parser("convert", help="convert an environment between layouts",
-                         description="Resample an environment into another layout (bilinear, "
-                                     "supersampled when shrinking); chromaticities, pixel type "
-                                     "and header attributes are kept; the output is atomic.")
+
+def _convert_args(cv_) -> None:
     cv_.add_argument("input", nargs="+", help="image file (six with --layout faces)")
     cv_.add_argument("--to", required=True, choices=opt.layouts())
     cv_.add_argument("-o", "--output", required=True,
@@ -427,18 +398,13 @@ def build_parser() -> argparse.ArgumentParser:
                           "default: about as many pixels as the input")
     cv_.add_argument("--layer", metavar="NAME", help="EXR layer to read")
     _add_layout_args(cv_)
-    cv_.set_defaults(func=cmd_convert)
 
-    inf = sub.add_parser("info", help="conventions and diagnostics of a coefficient file or grid",
-                         description="Print a shbake.sh/1 file's conventions, l_max, minimum "
-                                     "irradiance, negative fraction, truncation error, window and "
-                                     "lights; or a probe grid's (.npz) layout and truncation.")
+
+def _info_args(inf) -> None:
     inf.add_argument("input", help="coefficient JSON (shbake.sh/1) or probe grid (.npz)")
-    inf.set_defaults(func=cmd_info)
 
-    ex = sub.add_parser("export", help="write 9-term irradiance for an engine",
-                        description="Write the coefficients in a target's own convention "
-                                    "(see README: one table of targets, frames and units).")
+
+def _export_args(ex) -> None:
     ex.add_argument("input", help="coefficient JSON (shbake.sh/1)")
     ex.add_argument("--to", required=True, choices=opt.targets())
     ex.add_argument("-o", "--output", required=True)
@@ -452,19 +418,96 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--specular-size", type=_t(opt.count("--specular-size", 2)), metavar="N",
                     help="gltf: face size of the specular cube's mip 0, a power of two >= 32 "
                          "(default: about the map's face size, at most 256)")
+
+
+def _common_args(sp) -> None:
+    sp.add_argument("--variant", choices=opt.variants(),
+                    help="Dr.Jit/Mitsuba variant, for this process and every worker "
+                         "(default: $SHBAKE_VARIANT or auto: CUDA where Dr.Jit finds a GPU, "
+                         "else LLVM)")
+    sp.add_argument("--threads", type=_t(opt.count("--threads")), metavar="N",
+                    help="decode and kernel threads (default: all cores; $SHBAKE_THREADS)")
+    sp.add_argument("--max-pixels", type=_t(opt.count("--max-pixels")), metavar="N",
+                    help="refuse larger maps (default $SHBAKE_MAX_PIXELS or 2^27)")
+    sp.add_argument("-q", "--quiet", action="store_true", help="print only errors")
+    sp.add_argument("--debug", action="store_true", help="show tracebacks")
+
+
+#: Each command's arguments (added by :func:`build_parser` for the command being run).
+_FILL = {"bake": _bake_args, "rotate": _rotate_args, "compare": _compare_args, "diff": _diff_args,
+         "probe": _probe_args, "grid": _grid_args, "convert": _convert_args, "info": _info_args,
+         "export": _export_args}
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser (its choices come from the library).
+
+    With ``command`` only that command's arguments are added, so only the registries it needs
+    are imported (``shbake bake`` does not load the export targets); None adds every command's
+    (``shbake --help``, the docs)."""
+    p = _Parser(prog="shbake", description="Spherical-harmonic irradiance baking on Mitsuba 3.")
+    p.add_argument("--version", action="version", version=f"shbake {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    b = sub.add_parser("bake", help="project an environment map (or the default sky) onto SH",
+                       description="Project an environment map onto real SH exactly, texel by "
+                                   "texel, in any layout (lat-long read as Mitsuba's envmap "
+                                   "reads it, cube maps, angular maps) from EXR or Radiance HDR "
+                                   "files. Without INPUT: the built-in default sky (Mitsuba's "
+                                   "sunsky).")
+    b.set_defaults(func=cmd_bake)
+
+    r = sub.add_parser("rotate", help="rotate a coefficient file (no re-projection)",
+                       description="Rotate shbake.sh/1 coefficients by R, giving the lighting "
+                                   "f'(w) = f(R^-1 w): the same as Mitsuba's envmap with "
+                                   "to_world = R.")
+    r.set_defaults(func=cmd_rotate)
+
+    c = sub.add_parser("compare", help="Mitsuba ground truth vs SH reconstruction, with a report",
+                       description="Render a diffuse convex object lit by the map (Mitsuba, direct "
+                                   "lighting only) and compare it with the SH irradiance shading "
+                                   "of the same pixels. Writes groundtruth.exr, sh.exr, error.exr, "
+                                   "sheet.png, metrics.json.")
+    c.set_defaults(func=cmd_compare)
+
+    d = sub.add_parser("diff", help="image regression check: exit 0 pass, 1 fail",
+                       description="Compare IMAGE against REFERENCE on luminance. rel-rmse and "
+                                   "max-rel pass at or below --tol, psnr at or above.")
+    d.set_defaults(func=cmd_diff)
+
+    pr = sub.add_parser("probe", help="SH of the radiance Mitsuba renders at a point in a scene",
+                        description="Capture the incident radiance at a point through the "
+                                    "scene's integrator and project it exactly; the JSON has "
+                                    "std_error for every coefficient.")
+    pr.set_defaults(func=cmd_probe)
+
+    gr = sub.add_parser("grid", help="a regular 3D grid of probes, saved as .npz",
+                        description="Bake probes on a regular grid over a box (vectorized over "
+                                    "probes); probes inside geometry are flagged.")
+    gr.set_defaults(func=cmd_grid)
+
+    cv_ = sub.add_parser("convert", help="convert an environment between layouts",
+                         description="Resample an environment into another layout (bilinear, "
+                                     "supersampled when shrinking); chromaticities, pixel type "
+                                     "and header attributes are kept; the output is atomic.")
+    cv_.set_defaults(func=cmd_convert)
+
+    inf = sub.add_parser("info", help="conventions and diagnostics of a coefficient file or grid",
+                         description="Print a shbake.sh/1 file's conventions, l_max, minimum "
+                                     "irradiance, negative fraction, truncation error, window and "
+                                     "lights; or a probe grid's (.npz) layout and truncation.")
+    inf.set_defaults(func=cmd_info)
+
+    ex = sub.add_parser("export", help="write 9-term irradiance for an engine",
+                        description="Write the coefficients in a target's own convention "
+                                    "(see README: one table of targets, frames and units).")
     ex.set_defaults(func=cmd_export)
 
-    for sp in (b, r, c, d, pr, gr, cv_, inf, ex):
-        sp.add_argument("--variant", choices=opt.variants(),
-                        help="Dr.Jit/Mitsuba variant, for this process and every worker "
-                             "(default: $SHBAKE_VARIANT or auto: CUDA where Dr.Jit finds a GPU, "
-                             "else LLVM)")
-        sp.add_argument("--threads", type=_t(opt.count("--threads")), metavar="N",
-                        help="decode and kernel threads (default: all cores; $SHBAKE_THREADS)")
-        sp.add_argument("--max-pixels", type=_t(opt.count("--max-pixels")), metavar="N",
-                        help="refuse larger maps (default $SHBAKE_MAX_PIXELS or 2^27)")
-        sp.add_argument("-q", "--quiet", action="store_true", help="print only errors")
-        sp.add_argument("--debug", action="store_true", help="show tracebacks")
+    for name, sp in sub.choices.items():
+        if command in (None, name):
+            _FILL[name](sp)
+            _common_args(sp)
     return p
 
 
@@ -480,7 +523,7 @@ def _load_extensions(args) -> None:
     if args.command in NEEDS_DRJIT and not workers:  # with workers, only they bake
         if args.command in NEEDS_MITSUBA or (args.command == "bake" and not args.input):
             backend.mitsuba()  # the variant's extension too (after the libLLVM checks)
-        else:
+        elif args.command != "bake":  # bake() loads Dr.Jit while its file decodes
             backend.arrays()
     signals.current.go_live()
 
@@ -507,7 +550,7 @@ def _main(argv=None) -> int:
     from .backend import BackendError
 
     argv = opt.join_negative_values(list(sys.argv[1:] if argv is None else argv))
-    parser = build_parser()
+    parser = build_parser(argv[0] if argv and argv[0] in _FILL else None)
     args = parser.parse_args(argv)
     try:
         from .backend import configure

@@ -237,6 +237,9 @@ def read(path, layer: str | None = None, check=None):
     if chroma is not None:
         chroma = check_chromaticities(chroma, path)
     _check_chunks(path)  # what the decoder would print about, found first
+    from .backend import decoding
+
+    decoding()  # the decode runs without the GIL: a first bake's Dr.Jit start overlaps it
     attrs, channels = decode(header_only=False)
     pixels, used = _channels_to_rgb(path, channels, layer, chroma)
     src = {"path": path, "format": "exr", "channels": used, "pixel_type": str(pixels.dtype),

@@ -6,13 +6,14 @@ import json
 import os
 import shutil
 import subprocess
+import sys
 
 import numpy as np
 import pytest
 
 import shbake
 from shbake import conventions as cv
-from tests.conftest import run_cli, write_exr
+from tests.conftest import ROOT, run_cli, write_exr
 
 
 @pytest.fixture
@@ -131,6 +132,70 @@ def test_missing_libllvm_gives_a_message(tmp_path):
 def test_console_script():
     r = subprocess.run(["shbake", "--version"], capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout.strip() == f"shbake {shbake.__version__}"
+
+
+def test_each_command_parses_as_in_the_full_parser():
+    """The parser adds only the command being run's arguments (so `bake` imports no export
+    targets); each command's arguments, defaults and choices are those of the full parser."""
+    import argparse
+
+    from shbake.cli import build_parser
+
+    def spec(parser, name):
+        sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        return [(a.dest, tuple(a.option_strings), a.default, tuple(a.choices or ()), a.nargs)
+                for a in sub.choices[name]._actions]
+
+    full = build_parser()
+    sub = next(a for a in full._actions if isinstance(a, argparse._SubParsersAction))
+    for name in sub.choices:
+        assert spec(build_parser(name), name) == spec(full, name), name
+        assert len(spec(full, name)) > 3, name  # --variant, --threads, ... at least
+
+
+def test_a_file_bake_loads_only_what_it_needs(env_exr, tmp_path):
+    """`shbake bake FILE` starts no Mitsuba and imports no export targets, report renderers or
+    image-diff code: its process pays for the decoder, Dr.Jit and the bake (issue 16, point 3)."""
+    path, _ = env_exr
+    code = ("import sys; from shbake.cli import main; "
+            f"rc = main(['bake', {str(path)!r}, '-q', '-o', {str(tmp_path / 'o.json')!r}]); "
+            "print(rc, sorted(m for m in ('mitsuba', 'shbake.export', 'shbake.imagediff', "
+            "'shbake.compare', 'shbake.sheet', 'PIL', 'tqdm') if m in sys.modules))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split("\n")[-2] == "0 []", r.stdout
+
+
+def test_a_file_bake_starts_dr_jit_while_it_decodes(env_exr, tmp_path):
+    """The first bake of a file in a process loads the backend in another thread as the pixels
+    start to decode (so a new `shbake bake` process overlaps the two); an array bake does not,
+    and the coefficients are the same either way."""
+    path, img = env_exr
+    code = ("import numpy as np, shbake, shbake.backend as b; "
+            f"a = shbake.bake(np.asarray({img.tolist()!r}, np.float32)).radiance; "
+            "first = b._loader; "
+            f"f = shbake.bake({str(path)!r}).radiance; "
+            "print(first is None, b._loader is None, np.array_equal(a, f))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["True", "True", "True"]  # the array bake had loaded it already
+    code = ("import numpy as np, shbake, shbake.backend as b; "
+            f"f = shbake.bake({str(path)!r}).radiance; "
+            f"a = shbake.bake(np.asarray({img.tolist()!r}, np.float32)).radiance; "
+            "print(b._loader is not None, not b._loader.is_alive(), np.array_equal(a, f))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["True", "True", "True"]
+
+
+def test_a_file_bake_still_names_a_missing_libllvm(env_exr, tmp_path):
+    """With the backend started beside the decode, a libLLVM Dr.Jit cannot load is still one
+    message and exit status 3 (raised where the projection needs the backend)."""
+    path, _ = env_exr
+    r = run_cli("bake", path, "-o", tmp_path / "o.json",
+                env={"DRJIT_LIBLLVM_PATH": str(tmp_path / "libLLVM-none.so")})
+    assert r.returncode == 3 and "could not load libLLVM" in r.stderr, r.stderr
+    assert not (tmp_path / "o.json").exists()
 
 
 def test_rotate_and_bake_with_rotation_agree(tmp_path, env_exr):
