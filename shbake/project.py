@@ -177,8 +177,8 @@ def _column_sums(image: np.ndarray, l_max: int) -> tuple:
     neg, sums = out[1], out[4:]
     dr.eval(neg, *sums)  # the loop kernel alone: scattering its results in it was ~10x slower
     packed = dr.empty(t.Float, len(sums) * threads)
-    for k, v in enumerate(sums):
-        dr.scatter(packed, v, tid + k * threads)
+    for k, v in enumerate(sums):  # an opaque offset: one compiled kernel for every k and size
+        dr.scatter(packed, v, tid + dr.opaque(t.UInt32, k * threads))
     rows = dr.block_sum(packed, chunks, mode="evaluated")  # [k][row]
     negatives = int(np.asarray(neg, dtype=np.int64).sum())  # int64: no overflow at any size
     return np.asarray(rows, dtype=np.float64).reshape(n_m, 3, h), negatives
@@ -221,7 +221,8 @@ def native_to_world(coeffs: np.ndarray, l_max: int) -> np.ndarray:
     The native basis is Z_lm(d) = Y_lm(Q d) with Q = NATIVE_FROM_WORLD, so the native
     coefficients are c' = B(Q) c (:mod:`shbake.frames`) and c = B(Qᵀ) c' per band.
     """
-    return np.matmul(_world_from_native(l_max), coeffs)
+    with np.errstate(invalid="ignore", over="ignore"):  # NaN pixels: bake() names them
+        return np.matmul(_world_from_native(l_max), coeffs)
 
 
 @functools.lru_cache(maxsize=None)
