@@ -281,10 +281,20 @@ def test_interrupt_during_start_up_is_clean(tmp_path):
     """A signal that arrives while the process is still importing exits 130 too, without a
     traceback and without output."""
     out = tmp_path / "o.json"
+    # The signal must come once main() has started (before it, Python's own start-up and the
+    # import of shbake.cli run with Python's default handlers): measured here, since a fixed
+    # 0.15 s fell inside the interpreter's start on a slow day; 0.1 s later the process is
+    # importing numpy, Dr.Jit and Mitsuba for the default sky, long before the bake finishes.
+    starts = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", "import shbake.cli"], check=True, cwd=ROOT)
+        starts.append(time.perf_counter() - t0)
+    delay = sorted(starts)[1] + 0.1
     for sig in (signal.SIGINT, signal.SIGTERM):
         p = subprocess.Popen([sys.executable, os.path.join(ROOT, "cli.py"), "bake", "-o", str(out)],
                              stderr=subprocess.PIPE, text=True)
-        time.sleep(0.15)  # inside imports or the default sky, long before the bake finishes
+        time.sleep(delay)  # inside imports or the default sky, long before the bake finishes
         p.send_signal(sig)
         _, err = p.communicate(timeout=120)
         assert p.returncode == 130, (sig, p.returncode, err)
