@@ -5,7 +5,9 @@
 
 Prints one table (work, shbake time, baseline, baseline time, ratio) and saves the raw numbers
 to ``bench/results/<date>.json``.  Times are the median of the repeats after one warm-up run
-(which also fills Dr.Jit's kernel cache), so they measure steady-state work, not compilation.
+(which also fills Dr.Jit's kernel cache), so they measure steady-state work, not compilation;
+the rows with an issue-16 target time the work and its baseline alternately (:func:`paired`),
+so that the shared machine's drift hits both.
 
 Test maps: ``../shared/hdri/forest.exr`` upsampled (with 2 % multiplicative noise so ZIP cannot
 exploit repeated pixels) where that file exists, otherwise a synthetic sky with noise; written
@@ -44,6 +46,20 @@ def timed(fn, repeats: int) -> float:
         fn()
         times.append(time.perf_counter() - t0)
     return statistics.median(times)
+
+
+def paired(fn, base, repeats: int) -> tuple:
+    """(median time of fn, median time of base), the two called alternately after one warm-up
+    each: on a shared machine, drift then hits the work and its baseline alike (the issue-16
+    rows, whose targets are ratios of the two)."""
+    fn(), base()
+    ours, theirs = [], []
+    for _ in range(repeats):
+        for f, ts in ((fn, ours), (base, theirs)):
+            t0 = time.perf_counter()
+            f()
+            ts.append(time.perf_counter() - t0)
+    return statistics.median(ours), statistics.median(theirs)
 
 
 def make_map(height: int, rng) -> np.ndarray:
@@ -168,16 +184,18 @@ def main(argv=None) -> int:
         row(f"exact projection {2 * big}x{big}, l_max 8", t8, "same at l_max 2",
             timed(lambda: project_latlong(img, 2), reps), "cost of 81 vs 9 coefficients")
 
-        t_sum = timed(lambda: img.sum(dtype=np.float64), reps)
         for l in (2, 8):
-            row(f"default bake(array) {2 * big}x{big}, l_max {l} (diagnostics on)",
-                timed(lambda: shbake.bake(img, l_max=l), reps), "np.sum over the array", t_sum,
+            t_bake, t_sum = paired(lambda: shbake.bake(img, l_max=l),
+                                   lambda: img.sum(dtype=np.float64), 2 * reps)
+            row(f"default bake(array) {2 * big}x{big}, l_max {l} (diagnostics on)", t_bake,
+                "np.sum over the array (alternated with it)", t_sum,
                 "issue 16: <= 3x (l_max 2), <= 4x (l_max 8) one np.sum pass")
         small1k = make_map(512, rng)
         path1k = write_zip(os.path.join(tmp, "map1k.exr"), small1k)
-        row("default bake() of a ZIP 1024x512 EXR, in process",
-            timed(lambda: shbake.bake(path1k, l_max=2), reps), "decoding it alone",
-            timed(lambda: decode_only(path1k), reps), "issue 16: <= 1.3x the decode")
+        t_bake1k, t_dec1k = paired(lambda: shbake.bake(path1k, l_max=2), lambda: decode_only(path1k),
+                                   3 * reps)
+        row("default bake() of a ZIP 1024x512 EXR, in process", t_bake1k,
+            "decoding it alone (alternated with it)", t_dec1k, "issue 16: <= 1.3x the decode")
         peer = peer_pyshtools(small1k, 2)
         if peer is not None:
             run_peer, theirs = peer
@@ -193,8 +211,7 @@ def main(argv=None) -> int:
             print("(peer row skipped: pip install pyshtools)")
 
         path = write_zip(os.path.join(tmp, "map.exr"), img)
-        t_bake = timed(lambda: shbake.bake(path, l_max=2), reps)
-        t_dec = timed(lambda: decode_only(path), reps)
+        t_bake, t_dec = paired(lambda: shbake.bake(path, l_max=2), lambda: decode_only(path), reps)
         row(f"bake() of a ZIP {2 * big}x{big} EXR, in process", t_bake, "decoding it alone",
             t_dec, "ratio >= 1/1.5 = 0.67 means bake <= 1.5x decode (issue 2)")
 
@@ -213,31 +230,36 @@ def main(argv=None) -> int:
         cli = [sys.executable, os.path.join(ROOT, "cli.py"), "bake", path, "-q",
                "-o", os.path.join(tmp, "out.json")]
         dec = [sys.executable, "-c", f"import OpenEXR; OpenEXR.File({path!r}).channels()"]
-        t_cli = timed(lambda: run_subprocess(cli), reps)
-        t_cdec = timed(lambda: run_subprocess(dec), reps)
+        t_cli, t_cdec = paired(lambda: run_subprocess(cli), lambda: run_subprocess(dec), reps)
         row("`shbake bake` of the same file, new process", t_cli,
-            "python -c 'decode it' (new process)", t_cdec,
-            "end to end, interpreter and imports included")
+            "python -c 'decode it' (new process, alternated)", t_cdec,
+            "issue 16: <= 1.25x; end to end, interpreter and imports included")
         # VmHWM (peak RSS of this address space; ru_maxrss would inherit the parent's peak
-        # across fork/exec), in kB, before and after the work
-        mem = ("import re, sys; sys.path.insert(0, {root!r}); import shbake, OpenEXR; "
+        # across fork/exec), in kB, before and after the work.  The base is taken after a bake
+        # of a 64x32 map, which pays the fixed JIT cost (LLVM, the thread pool, the kernels:
+        # they take the map size as a parameter, so a 4k bake reuses them): issue 16 counts
+        # the peak above "the decoded image plus the fixed JIT cost".
+        mem = ("import re, sys, warnings; sys.path.insert(0, {root!r}); import numpy as np; "
+               "import shbake, OpenEXR; "
                "import shbake.baking, shbake.project, shbake.layouts.latlong, shbake.exr; "
                "rss = lambda: int(re.search(r'VmHWM:\\s+(\\d+)', open('/proc/self/status').read())[1]); "
-               "base = rss(); {work}; print(base, rss())")
-        peaks = {}
+               "fixed = rss(); shbake.bake(np.ones((32, 64, 3), np.float32)); base = rss(); "
+               "{work}; print(base, rss(), base - fixed)")
+        peaks, fixed = {}, 0.0
         for name, work in (("decode", f"OpenEXR.File({path!r}).channels()"),
                            ("bake", f"shbake.bake({path!r})")):
             r = subprocess.run([sys.executable, "-c", mem.format(root=ROOT, work=work)],
                                capture_output=True, text=True, check=True)
-            base, peak = map(int, r.stdout.split())
-            peaks[name] = (peak - base) * 1024.0
+            base, peak, jit = map(int, r.stdout.split())
+            peaks[name], fixed = (peak - base) * 1024.0, max(fixed, jit * 1024.0)
         decoded = img.nbytes
-        rows.append({"work": f"peak memory of bake() {2 * big}x{big}, above imports",
+        rows.append({"work": f"peak memory of bake() {2 * big}x{big}, above the fixed JIT cost",
                      "shbake_s": peaks["bake"], "baseline": "decoding alone",
                      "baseline_s": peaks["decode"], "ratio": peaks["decode"] / peaks["bake"],
                      "note": f"bytes, not seconds; bake = {peaks['bake'] / decoded:.2f}x the "
-                             f"decoded image ({decoded / 2**20:.0f} MiB); issue 16: <= 1.3x plus "
-                             f"the fixed JIT cost", "unit": "bytes"})
+                             f"decoded image ({decoded / 2**20:.0f} MiB) above the fixed JIT cost "
+                             f"({fixed / 2**20:.0f} MiB, a 64x32 bake first); issue 16: <= 1.3x",
+                     "unit": "bytes", "decoded_bytes": decoded, "fixed_jit_bytes": fixed})
 
         from shbake.frames import rotate_coeffs
 
@@ -264,9 +286,9 @@ def main(argv=None) -> int:
 
         sky = make_map(128, rng)
         rep = {}
-        t_cmp = timed(lambda: rep.update(compare(sky, l_max=2, spp=256, size=128).metrics), reps)
         sc = load_scene(DEFAULT_SCENE, sky, 256, 128)
-        t_render = timed(lambda: render_passes(sc, 256, 8), reps)
+        t_cmp, t_render = paired(lambda: rep.update(compare(sky, l_max=2, spp=256, size=128).metrics),
+                                 lambda: render_passes(sc, 256, 8), reps)
         split = rep["timings"]
         row("compare 128x128, 256 spp, l_max 2 (whole)", t_cmp, "the beauty render alone",
             t_render, "issue 16: compare <= 1.25x the render (ratio >= 0.8); split: "

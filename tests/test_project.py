@@ -142,7 +142,7 @@ def test_large_map_float32_accumulation(rng):
     ref = project_latlong_reference(img, 2)
     err = np.abs(ours - ref).max() / np.abs(ref[0]).max()
     assert err < TARGET
-    assert err < 1e-6  # measured ~1e-7: chunks of <= 4096/4 float32 terms, then float64
+    assert err < 1e-6  # measured ~1e-7: float32 sums of 4096/16 terms, then of 16 partial sums
 
 
 def test_theta_quadrature_converged():
