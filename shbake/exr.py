@@ -160,12 +160,13 @@ def _check_chunks(path: str) -> None:
             raise InputError(f"{bad}: its offset table needs {table_end} bytes, the file has {size})")
         fh.seek(i)
         offsets = struct.unpack(f"<{n_chunks}Q", fh.read(8 * n_chunks))
+        fd = fh.fileno()
         for k, off in enumerate(offsets):
             if off < table_end or off + 8 > size:
                 raise InputError(f"{bad}: chunk {k} of {n_chunks} is at offset {off}, outside "
                                  f"the file's {size} bytes)")
-            fh.seek(off)
-            y, packed = struct.unpack("<ii", fh.read(8))
+            # 8 bytes each, unbuffered: a buffered seek + read filled 8 KiB per chunk
+            y, packed = struct.unpack("<ii", os.pread(fd, 8, off))
             if y != y0 + k * lines or packed < 0 or off + 8 + packed > size:
                 raise InputError(f"{bad}: chunk {k} of {n_chunks} has a bad leader (line {y}, "
                                  f"{packed} bytes at offset {off} of {size}))")

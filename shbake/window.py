@@ -245,8 +245,8 @@ CAP_POINTS = 64
 CAP_RADIUS = math.radians(2.0)
 #: Cap points evaluated per loop iteration (same points, same order, same answer): independent
 #: evaluations overlap in the CPU's pipeline; at l_max 8 one point per iteration was latency
-#: bound.
-CAP_UNROLL = 4
+#: bound (2 measured as fast as 4, with half the tracing; 8 and 16 were slower).
+CAP_UNROLL = 2
 
 
 @backend.serialized
