@@ -433,10 +433,55 @@ def _common_args(sp) -> None:
     sp.add_argument("--debug", action="store_true", help="show tracebacks")
 
 
-#: Each command's arguments (added by :func:`build_parser` for the command being run).
-_FILL = {"bake": _bake_args, "rotate": _rotate_args, "compare": _compare_args, "diff": _diff_args,
-         "probe": _probe_args, "grid": _grid_args, "convert": _convert_args, "info": _info_args,
-         "export": _export_args}
+#: Every command: (name, help, description, handler, its arguments); :func:`build_parser`
+#: adds the arguments of the command being run only.
+_COMMANDS = (
+    ("bake", "project an environment map (or the default sky) onto SH",
+        "Project an environment map onto real SH exactly, texel by "
+        "texel, in any layout (lat-long read as Mitsuba's envmap "
+        "reads it, cube maps, angular maps) from EXR or Radiance HDR "
+        "files. Without INPUT: the built-in default sky (Mitsuba's "
+        "sunsky).",
+        cmd_bake, _bake_args),
+    ("rotate", "rotate a coefficient file (no re-projection)",
+        "Rotate shbake.sh/1 coefficients by R, giving the lighting "
+        "f'(w) = f(R^-1 w): the same as Mitsuba's envmap with "
+        "to_world = R.",
+        cmd_rotate, _rotate_args),
+    ("compare", "Mitsuba ground truth vs SH reconstruction, with a report",
+        "Render a diffuse convex object lit by the map (Mitsuba, direct "
+        "lighting only) and compare it with the SH irradiance shading "
+        "of the same pixels. Writes groundtruth.exr, sh.exr, error.exr, "
+        "sheet.png, metrics.json.",
+        cmd_compare, _compare_args),
+    ("diff", "image regression check: exit 0 pass, 1 fail",
+        "Compare IMAGE against REFERENCE on luminance. rel-rmse and "
+        "max-rel pass at or below --tol, psnr at or above.",
+        cmd_diff, _diff_args),
+    ("probe", "SH of the radiance Mitsuba renders at a point in a scene",
+        "Capture the incident radiance at a point through the "
+        "scene's integrator and project it exactly; the JSON has "
+        "std_error for every coefficient.",
+        cmd_probe, _probe_args),
+    ("grid", "a regular 3D grid of probes, saved as .npz",
+        "Bake probes on a regular grid over a box (vectorized over "
+        "probes); probes inside geometry are flagged.",
+        cmd_grid, _grid_args),
+    ("convert", "convert an environment between layouts",
+        "Resample an environment into another layout (bilinear, "
+        "supersampled when shrinking); chromaticities, pixel type "
+        "and header attributes are kept; the output is atomic.",
+        cmd_convert, _convert_args),
+    ("info", "conventions and diagnostics of a coefficient file or grid",
+        "Print a shbake.sh/1 file's conventions, l_max, minimum "
+        "irradiance, negative fraction, truncation error, window and "
+        "lights; or a probe grid's (.npz) layout and truncation.",
+        cmd_info, _info_args),
+    ("export", "write 9-term irradiance for an engine",
+        "Write the coefficients in a target's own convention "
+        "(see README: one table of targets, frames and units).",
+        cmd_export, _export_args),
+)
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
@@ -449,64 +494,11 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"shbake {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
-
-    b = sub.add_parser("bake", help="project an environment map (or the default sky) onto SH",
-                       description="Project an environment map onto real SH exactly, texel by "
-                                   "texel, in any layout (lat-long read as Mitsuba's envmap "
-                                   "reads it, cube maps, angular maps) from EXR or Radiance HDR "
-                                   "files. Without INPUT: the built-in default sky (Mitsuba's "
-                                   "sunsky).")
-    b.set_defaults(func=cmd_bake)
-
-    r = sub.add_parser("rotate", help="rotate a coefficient file (no re-projection)",
-                       description="Rotate shbake.sh/1 coefficients by R, giving the lighting "
-                                   "f'(w) = f(R^-1 w): the same as Mitsuba's envmap with "
-                                   "to_world = R.")
-    r.set_defaults(func=cmd_rotate)
-
-    c = sub.add_parser("compare", help="Mitsuba ground truth vs SH reconstruction, with a report",
-                       description="Render a diffuse convex object lit by the map (Mitsuba, direct "
-                                   "lighting only) and compare it with the SH irradiance shading "
-                                   "of the same pixels. Writes groundtruth.exr, sh.exr, error.exr, "
-                                   "sheet.png, metrics.json.")
-    c.set_defaults(func=cmd_compare)
-
-    d = sub.add_parser("diff", help="image regression check: exit 0 pass, 1 fail",
-                       description="Compare IMAGE against REFERENCE on luminance. rel-rmse and "
-                                   "max-rel pass at or below --tol, psnr at or above.")
-    d.set_defaults(func=cmd_diff)
-
-    pr = sub.add_parser("probe", help="SH of the radiance Mitsuba renders at a point in a scene",
-                        description="Capture the incident radiance at a point through the "
-                                    "scene's integrator and project it exactly; the JSON has "
-                                    "std_error for every coefficient.")
-    pr.set_defaults(func=cmd_probe)
-
-    gr = sub.add_parser("grid", help="a regular 3D grid of probes, saved as .npz",
-                        description="Bake probes on a regular grid over a box (vectorized over "
-                                    "probes); probes inside geometry are flagged.")
-    gr.set_defaults(func=cmd_grid)
-
-    cv_ = sub.add_parser("convert", help="convert an environment between layouts",
-                         description="Resample an environment into another layout (bilinear, "
-                                     "supersampled when shrinking); chromaticities, pixel type "
-                                     "and header attributes are kept; the output is atomic.")
-    cv_.set_defaults(func=cmd_convert)
-
-    inf = sub.add_parser("info", help="conventions and diagnostics of a coefficient file or grid",
-                         description="Print a shbake.sh/1 file's conventions, l_max, minimum "
-                                     "irradiance, negative fraction, truncation error, window and "
-                                     "lights; or a probe grid's (.npz) layout and truncation.")
-    inf.set_defaults(func=cmd_info)
-
-    ex = sub.add_parser("export", help="write 9-term irradiance for an engine",
-                        description="Write the coefficients in a target's own convention "
-                                    "(see README: one table of targets, frames and units).")
-    ex.set_defaults(func=cmd_export)
-
-    for name, sp in sub.choices.items():
+    for name, help_, description, func, add_arguments in _COMMANDS:
+        sp = sub.add_parser(name, help=help_, description=description)
+        sp.set_defaults(func=func)
         if command in (None, name):
-            _FILL[name](sp)
+            add_arguments(sp)
             _common_args(sp)
     return p
 
@@ -550,7 +542,8 @@ def _main(argv=None) -> int:
     from .backend import BackendError
 
     argv = opt.join_negative_values(list(sys.argv[1:] if argv is None else argv))
-    parser = build_parser(argv[0] if argv and argv[0] in _FILL else None)
+    names = {c[0] for c in _COMMANDS}
+    parser = build_parser(argv[0] if argv and argv[0] in names else None)
     args = parser.parse_args(argv)
     try:
         from .backend import configure
