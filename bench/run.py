@@ -94,13 +94,23 @@ def dr_eval(x):
     return x
 
 
-def run_subprocess(args) -> None:
-    subprocess.run(args, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+#: The environment of every process the bench starts (set in main()).  Where the machine sets
+#: PYTHONDONTWRITEBYTECODE (this one does), a process would compile shbake's ~20 modules from
+#: source at every start (~0.13 s here) while the decode-only baseline imports none of them; an
+#: installed wheel has its bytecode, so the processes get a bytecode cache of their own in the
+#: bench's temporary folder (PYTHONPYCACHEPREFIX), filled by the warm-up runs.
+SUB_ENV = dict(os.environ)
+
+
+def run_subprocess(args, env=None) -> None:
+    subprocess.run(args, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                   env=env or SUB_ENV)
 
 
 def run_parallel(commands) -> None:
     """Start every command at once and wait for all (the two-process baselines)."""
-    procs = [subprocess.Popen(c, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for c in commands]
+    procs = [subprocess.Popen(c, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=SUB_ENV)
+             for c in commands]
     for p in procs:
         if p.wait():
             raise subprocess.CalledProcessError(p.returncode, p.args)
@@ -170,6 +180,8 @@ def main(argv=None) -> int:
                      "ratio": base / ours, "note": note})
 
     with tempfile.TemporaryDirectory() as tmp:
+        SUB_ENV.pop("PYTHONDONTWRITEBYTECODE", None)
+        SUB_ENV["PYTHONPYCACHEPREFIX"] = os.path.join(tmp, "pycache")
         for h in (512, big):
             img = make_map(h, rng)
             size = f"{2 * h}x{h}"
@@ -249,7 +261,7 @@ def main(argv=None) -> int:
         for name, work in (("decode", f"OpenEXR.File({path!r}).channels()"),
                            ("bake", f"shbake.bake({path!r})")):
             r = subprocess.run([sys.executable, "-c", mem.format(root=ROOT, work=work)],
-                               capture_output=True, text=True, check=True)
+                               capture_output=True, text=True, check=True, env=SUB_ENV)
             base, peak, jit = map(int, r.stdout.split())
             peaks[name], fixed = (peak - base) * 1024.0, max(fixed, jit * 1024.0)
         decoded = img.nbytes
@@ -369,8 +381,7 @@ def main(argv=None) -> int:
 
         def cold():  # an empty Dr.Jit kernel cache: a fresh HOME (the cache is ~/.drjit)
             home = tempfile.mkdtemp(dir=tmp)
-            subprocess.run(one, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                           env=dict(os.environ, HOME=home))
+            run_subprocess(one, env=dict(SUB_ENV, HOME=home))
 
         row("first bake in a new process, empty kernel cache", timed(cold, 1),
             "the same with a warm cache", timed(lambda: run_subprocess(one), reps),
