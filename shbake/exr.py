@@ -165,8 +165,14 @@ def _check_chunks(path: str) -> None:
             if off < table_end or off + 8 > size:
                 raise InputError(f"{bad}: chunk {k} of {n_chunks} is at offset {off}, outside "
                                  f"the file's {size} bytes)")
-            # 8 bytes each, unbuffered: a buffered seek + read filled 8 KiB per chunk
-            y, packed = struct.unpack("<ii", os.pread(fd, 8, off))
+            # 8 bytes each, unbuffered: a buffered seek + read filled 8 KiB per chunk (no
+            # os.pread on Windows: seek + read there)
+            if hasattr(os, "pread"):
+                leader = os.pread(fd, 8, off)
+            else:
+                fh.seek(off)
+                leader = fh.read(8)
+            y, packed = struct.unpack("<ii", leader)
             if y != y0 + k * lines or packed < 0 or off + 8 + packed > size:
                 raise InputError(f"{bad}: chunk {k} of {n_chunks} has a bad leader (line {y}, "
                                  f"{packed} bytes at offset {off} of {size}))")
