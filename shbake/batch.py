@@ -288,10 +288,39 @@ def dask_client(scheduler):
             client.close()
 
 
+def _host(address: str) -> str:
+    """The host of a Dask address: ``tcp://10.0.0.5:40123`` → ``10.0.0.5``."""
+    return address.rsplit("://", 1)[-1].rsplit(":", 1)[0]
+
+
+def task_threads(slots_by_host: dict, address: str, cpus: int | None = None) -> int:
+    """Kernel and decode threads for one Dask task on the worker at ``address``: its host's
+    cores shared among the tasks that host's workers run at once (``slots_by_host``: the sum of
+    their ``nthreads``), as ``jobs`` workers share this machine's cores.  A 2-worker, 1-thread
+    LocalCluster on 2 cores took 1.3x as long with every task on all cores."""
+    cpus = cpus or os.cpu_count() or 1
+    return max(1, cpus // max(1, slots_by_host.get(_host(address), 1)))
+
+
+def _bake_on_worker(path, output, options, settings, staged, slots_by_host) -> Outcome:
+    """:func:`bake_file` on a Dask worker; settings without a thread count get the worker's
+    share of its host (:func:`task_threads`)."""
+    if settings.threads is None:
+        from dataclasses import replace
+
+        from distributed import get_worker
+
+        settings = replace(settings, threads=task_threads(slots_by_host, get_worker().address))
+    return bake_file(path, output, options, settings, staged)
+
+
 def _on_dask(paths, outs, staged, options, scheduler, done, settings) -> list:
     with dask_client(scheduler) as (client, as_completed):
-        futures = client.map(bake_file, paths, outs, [options] * len(paths),
-                             [settings] * len(paths), staged, pure=False)
+        slots = {}
+        for address, worker in client.scheduler_info()["workers"].items():
+            slots[_host(address)] = slots.get(_host(address), 0) + int(worker.get("nthreads", 1))
+        futures = client.map(_bake_on_worker, paths, outs, [options] * len(paths),
+                             [settings] * len(paths), staged, [slots] * len(paths), pure=False)
         index = {f.key: k for k, f in enumerate(futures)}
         results = [None] * len(paths)
         for f in as_completed(futures):

@@ -113,6 +113,19 @@ def test_batch_usage_errors(maps, tmp_path):
     assert r.returncode == 2 and "same output name" in r.stderr
 
 
+def test_dask_tasks_share_their_hosts_cores():
+    """A Dask task without --threads gets its host's cores divided among the tasks that host
+    runs at once (as --jobs workers share this machine's); other hosts count apart."""
+    from shbake.batch import task_threads
+
+    slots = {"10.0.0.5": 4, "10.0.0.6": 1, "127.0.0.1": 2}
+    assert task_threads(slots, "tcp://10.0.0.5:40123", cpus=16) == 4
+    assert task_threads(slots, "tcp://10.0.0.6:1", cpus=16) == 16
+    assert task_threads(slots, "tcp://127.0.0.1:8786", cpus=2) == 1
+    assert task_threads(slots, "tcp://10.0.0.5:40123", cpus=2) == 1  # never 0
+    assert task_threads({}, "inproc://x/1/2", cpus=8) == 8  # unknown host: one slot
+
+
 def test_dask_local_cluster_identical(maps, tmp_path):
     distributed = pytest.importorskip("distributed", reason="the shbake[dask] extra is not installed")
     paths, bad = maps
@@ -121,6 +134,9 @@ def test_dask_local_cluster_identical(maps, tmp_path):
                                   dashboard_address=None) as cluster:
         with distributed.Client(cluster) as client:
             remote = bake_many(paths + [bad], tmp_path / "dask", scheduler=client)
+            # each task took its worker's share of the host: 2 one-thread workers, all cores
+            shares = client.run(lambda: shbake.settings.current().threads)
+            assert set(shares.values()) == {max(1, (os.cpu_count() or 1) // 2)}, shares
             # the command line's --scheduler path, to the same cluster
             r = run_cli("bake", *paths, "-o", tmp_path / "cli", "--scheduler", cluster.scheduler_address, "-q")
     assert [o.ok for o in remote] == [o.ok for o in local] == [True] * 5 + [False]
