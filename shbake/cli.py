@@ -437,50 +437,43 @@ def _common_args(sp) -> None:
 #: adds the arguments of the command being run only.
 _COMMANDS = (
     ("bake", "project an environment map (or the default sky) onto SH",
-        "Project an environment map onto real SH exactly, texel by "
-        "texel, in any layout (lat-long read as Mitsuba's envmap "
-        "reads it, cube maps, angular maps) from EXR or Radiance HDR "
-        "files. Without INPUT: the built-in default sky (Mitsuba's "
-        "sunsky).",
-        cmd_bake, _bake_args),
+     "Project an environment map onto real SH exactly, texel by texel, in any layout (lat-long "
+     "read as Mitsuba's envmap reads it, cube maps, angular maps) from EXR or Radiance HDR "
+     "files. Without INPUT: the built-in default sky (Mitsuba's sunsky).",
+     cmd_bake, _bake_args),
     ("rotate", "rotate a coefficient file (no re-projection)",
-        "Rotate shbake.sh/1 coefficients by R, giving the lighting "
-        "f'(w) = f(R^-1 w): the same as Mitsuba's envmap with "
-        "to_world = R.",
-        cmd_rotate, _rotate_args),
+     "Rotate shbake.sh/1 coefficients by R, giving the lighting f'(w) = f(R^-1 w): the same as "
+     "Mitsuba's envmap with to_world = R.",
+     cmd_rotate, _rotate_args),
     ("compare", "Mitsuba ground truth vs SH reconstruction, with a report",
-        "Render a diffuse convex object lit by the map (Mitsuba, direct "
-        "lighting only) and compare it with the SH irradiance shading "
-        "of the same pixels. Writes groundtruth.exr, sh.exr, error.exr, "
-        "sheet.png, metrics.json.",
-        cmd_compare, _compare_args),
+     "Render a diffuse convex object lit by the map (Mitsuba, direct lighting only) and compare "
+     "it with the SH irradiance shading of the same pixels. Writes groundtruth.exr, sh.exr, "
+     "error.exr, sheet.png, metrics.json.",
+     cmd_compare, _compare_args),
     ("diff", "image regression check: exit 0 pass, 1 fail",
-        "Compare IMAGE against REFERENCE on luminance. rel-rmse and "
-        "max-rel pass at or below --tol, psnr at or above.",
-        cmd_diff, _diff_args),
+     "Compare IMAGE against REFERENCE on luminance. rel-rmse and max-rel pass at or below "
+     "--tol, psnr at or above.",
+     cmd_diff, _diff_args),
     ("probe", "SH of the radiance Mitsuba renders at a point in a scene",
-        "Capture the incident radiance at a point through the "
-        "scene's integrator and project it exactly; the JSON has "
-        "std_error for every coefficient.",
-        cmd_probe, _probe_args),
+     "Capture the incident radiance at a point through the scene's integrator and project it "
+     "exactly; the JSON has std_error for every coefficient.",
+     cmd_probe, _probe_args),
     ("grid", "a regular 3D grid of probes, saved as .npz",
-        "Bake probes on a regular grid over a box (vectorized over "
-        "probes); probes inside geometry are flagged.",
-        cmd_grid, _grid_args),
+     "Bake probes on a regular grid over a box (vectorized over probes); probes inside geometry "
+     "are flagged.",
+     cmd_grid, _grid_args),
     ("convert", "convert an environment between layouts",
-        "Resample an environment into another layout (bilinear, "
-        "supersampled when shrinking); chromaticities, pixel type "
-        "and header attributes are kept; the output is atomic.",
-        cmd_convert, _convert_args),
+     "Resample an environment into another layout (bilinear, supersampled when shrinking); "
+     "chromaticities, pixel type and header attributes are kept; the output is atomic.",
+     cmd_convert, _convert_args),
     ("info", "conventions and diagnostics of a coefficient file or grid",
-        "Print a shbake.sh/1 file's conventions, l_max, minimum "
-        "irradiance, negative fraction, truncation error, window and "
-        "lights; or a probe grid's (.npz) layout and truncation.",
-        cmd_info, _info_args),
+     "Print a shbake.sh/1 file's conventions, l_max, minimum irradiance, negative fraction, "
+     "truncation error, window and lights; or a probe grid's (.npz) layout and truncation.",
+     cmd_info, _info_args),
     ("export", "write 9-term irradiance for an engine",
-        "Write the coefficients in a target's own convention "
-        "(see README: one table of targets, frames and units).",
-        cmd_export, _export_args),
+     "Write the coefficients in a target's own convention (see README: one table of targets, "
+     "frames and units).",
+     cmd_export, _export_args),
 )
 
 

@@ -256,8 +256,8 @@ def _refine(e_coeffs: np.ndarray, seeds: np.ndarray, steps: int, lights=()) -> t
     One thread per (channel, seed); a symbolic loop over ``steps`` × CAP_POINTS points
     (CAP_UNROLL an iteration): each step evaluates E at CAP_POINTS points of a cap (Fibonacci
     spiral, radius r) around the current centre, moves the centre to the lowest point (the
-    centre itself wins ties), and halves r.  ``seeds``: (C, S, 3) unit vectors; ``lights`` add E⊥ max(0, n·s) per channel.
-    Returns (values (C, S), directions (C, S, 3)).
+    centre itself wins ties), and halves r.  ``seeds``: (C, S, 3) unit vectors; ``lights`` add
+    E⊥ max(0, n·s) per channel.  Returns (values (C, S), directions (C, S, 3)).
     """
     t = backend.arrays()
     import drjit as dr
