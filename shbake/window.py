@@ -274,30 +274,34 @@ def _refine(e_coeffs: np.ndarray, seeds: np.ndarray, steps: int, lights=()) -> t
                                      for light in lights], np.float64).ravel())  # [light][channel]
     channel = tid // s_count
 
+    # each thread's coefficients and light powers, gathered once before the loop (loop-invariant)
+    coef = [dr.gather(F, table, base + k) for k in range(n)]
+    power = [dr.gather(F, powers, channel + k * c_count) for k in range(len(lights))]
+
     def energy(x, y, z):
         ys = sh_eval(x, y, z, l_max)
         acc = F(0.0)
-        for k, yk in enumerate(ys):
-            acc = dr.fma(yk, dr.gather(F, table, base + k), acc)
-        for k, light in enumerate(lights):
+        for yk, ck in zip(ys, coef):
+            acc = dr.fma(yk, ck, acc)
+        for light, pk in zip(lights, power):
             sx, sy, sz = (float(v) for v in light.direction)
             cos = dr.maximum(dr.fma(x, sx, dr.fma(y, sy, z * sz)), 0.0)
-            acc = dr.fma(cos, dr.gather(F, powers, channel + k * c_count), acc)
+            acc = dr.fma(cos, pk, acc)
         return acc
 
     flat = np.ascontiguousarray(seeds.reshape(-1, 3), np.float64)
     bx, by, bz = (F(flat[:, a]) for a in range(3))
     bv = energy(bx, by, bz)
-    golden = math.pi * (3.0 - math.sqrt(5.0))
+    angles = [F(a) for a in _cap_angles(steps)]
     i = t.UInt32(0)
-    state = (i, bx, by, bz, bv, bx, by, bz, bv, F(CAP_RADIUS))
+    state = (i, bx, by, bz, bv, bx, by, bz, bv)
 
     per = CAP_POINTS // CAP_UNROLL
 
     def cond(i, *rest):
         return i < steps * per
 
-    def body(i, bx, by, bz, bv, cx, cy, cz, cv, r):
+    def body(i, bx, by, bz, bv, cx, cy, cz, cv):
         q = i % per
         first = q == 0
         cx, cy, cz, cv = (dr.select(first, b, v) for b, v in ((bx, cx), (by, cy), (bz, cz), (bv, cv)))
@@ -309,10 +313,8 @@ def _refine(e_coeffs: np.ndarray, seeds: np.ndarray, steps: int, lights=()) -> t
         ux, uy, uz = ux * un, uy * un, uz * un
         vx, vy, vz = by * uz - bz * uy, bz * ux - bx * uz, bx * uy - by * ux  # centre × u
         for j in range(CAP_UNROLL):  # independent points: their evaluations overlap (ILP)
-            k = F(q * CAP_UNROLL + j) + 0.5
-            ang = r * dr.sqrt(k / CAP_POINTS)
-            sa, ca = dr.sincos(ang)
-            sp, cp = dr.sincos(golden * k)
+            at = i * CAP_UNROLL + j  # = step · CAP_POINTS + point
+            sa, ca, sp, cp = (dr.gather(F, tab, at) for tab in angles)
             dx = ca * bx + sa * (cp * ux + sp * vx)
             dy = ca * by + sa * (cp * uy + sp * vy)
             dz = ca * bz + sa * (cp * uz + sp * vz)
@@ -323,14 +325,26 @@ def _refine(e_coeffs: np.ndarray, seeds: np.ndarray, steps: int, lights=()) -> t
             cx, cy, cz, cv = (dr.select(better, d, o) for d, o in ((dx, cx), (dy, cy), (dz, cz), (val, cv)))
         last = q == per - 1  # the step ends: move the centre, halve the radius
         bx, by, bz, bv = (dr.select(last, d, o) for d, o in ((cx, bx), (cy, by), (cz, bz), (cv, bv)))
-        r = dr.select(last, r * 0.5, r)
-        return i + 1, bx, by, bz, bv, cx, cy, cz, cv, r
+        return i + 1, bx, by, bz, bv, cx, cy, cz, cv
 
     out = dr.while_loop(state, cond, body)
     _, bx, by, bz, bv = out[:5]
     dr.eval(bx, by, bz, bv)
     dirs = np.stack([np.asarray(v, np.float64) for v in (bx, by, bz)], -1)
     return np.asarray(bv, np.float64).reshape(c_count, s_count), dirs.reshape(c_count, s_count, 3)
+
+
+@functools.lru_cache(maxsize=4)
+def _cap_angles(steps: int) -> tuple:
+    """sin and cos of the cap points' angle from the centre, r·√(k/CAP_POINTS) with r =
+    CAP_RADIUS·2^-step, and of their spiral angle, golden·k (k = point + ½), for every step and
+    point of :func:`_refine`: four (steps · CAP_POINTS,) float64 tables in loop order.  A table
+    lookup costs the loop less than two float64 sincos per point."""
+    k = np.arange(CAP_POINTS) + 0.5
+    radius = CAP_RADIUS * 0.5 ** np.arange(steps)[:, None]  # exact: halving
+    ang = (radius * np.sqrt(k / CAP_POINTS)).ravel()
+    spiral = np.tile(math.pi * (3.0 - math.sqrt(5.0)) * k, steps)
+    return np.sin(ang), np.cos(ang), np.sin(spiral), np.cos(spiral)
 
 
 #: Up to this l_max the dense normals' basis is cached ((l+1)² × 16384 float64: 10 MB at 8,
