@@ -125,9 +125,9 @@ def _column_sums(image: np.ndarray, l_max: int) -> tuple:
 
     One Dr.Jit kernel over all pixels: :data:`_INTERLEAVE` threads per row, each a symbolic
     loop over every 16th column with float32 products and running sums (W/16 terms), its
-    cos/sin(mφ) by the angle-addition recurrence from cos/sin φ.  A second kernel
-    packs the 3(2·l_max+1) sums of every thread into one buffer and adds the 16 partial sums of
-    each row (``dr.block_sum``, fixed blocks: deterministic, no atomics); numpy gets one array.
+    cos/sin(mφ) by the angle-addition recurrence from cos/sin φ.  The same kernel packs the
+    3(2·l_max+1) sums of every thread into one buffer (``dr.ravel``); a block sum adds the 16
+    partial sums of each row (fixed blocks: deterministic, no atomics); numpy gets one array.
     ``image``: (H, W, 3) float32, C-contiguous (mapped, not copied).
     """
     t = backend.arrays()
@@ -175,10 +175,10 @@ def _column_sums(image: np.ndarray, l_max: int) -> tuple:
 
     out = dr.while_loop((col, t.UInt32(0), c0, s0, *acc), cond, body)
     neg, sums = out[1], out[4:]
-    dr.eval(neg, *sums)  # the loop kernel alone: scattering its results in it was ~10x slower
-    packed = dr.empty(t.Float, len(sums) * threads)
-    for k, v in enumerate(sums):  # an opaque offset: one compiled kernel for every k and size
-        dr.scatter(packed, v, tid + dr.opaque(t.UInt32, k * threads))
+    # packed [k][thread] by the loop's own kernel: ravel is one scatter of all the sums (separate
+    # scatters into one buffer ran as one kernel each, and after the loop, 51 more launches)
+    packed = dr.ravel(t.module.ArrayXf(sums), order="C")
+    dr.eval(neg, packed)
     rows = dr.block_sum(packed, chunks, mode="evaluated")  # [k][row]
     negatives = int(np.asarray(neg, dtype=np.int64).sum())  # int64: no overflow at any size
     return np.asarray(rows, dtype=np.float64).reshape(n_m, 3, h), negatives
