@@ -222,7 +222,9 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
     env = condition(env, nan, clamp, negatives=False)
     need_high = diagnostics or spec.name != "none" or want != 0
     order = win.diagnostic_order(l_max) if need_high else l_max
-    high, negatives = env.project_counting(order)  # one pass over the pixels for both
+    # one pass over the pixels for both; the bands above l_max feed only the luminance figures
+    # (truncation, window cost, the lights' scores), so they may be summed in luminance only
+    high, negatives = env.project_counting(order, luminance_above=l_max)
     env = negative_policy(env, negatives, clamp_negative)
     if negatives and clamp_negative:  # the map changed: project what is baked
         high = env.project(order)

@@ -41,6 +41,7 @@ import numpy as np
 
 from . import backend
 from .basis import legendre_q
+from .color import LUMA
 from .conventions import MIN_ROWS, NATIVE_FROM_WORLD, check_l_max, n_coeffs, sh_index
 from .errors import UsageError
 from .frames import apply, band_matrices
@@ -109,19 +110,23 @@ def lm_pairs(l_max: int) -> tuple:
     return tuple((l, m) for l in range(l_max + 1) for m in range(l + 1))
 
 
-def column_sums(image: np.ndarray, l_max: int) -> tuple:
+def column_sums(image: np.ndarray, l_max: int, luminance_above: int | None = None) -> tuple:
     """Row blocks of :func:`_column_sums` (fixed partition: deterministic, bounded memory):
     (S as (2·l_max+1, 3, H), the number of negative pixel values)."""
     h, w, _ = image.shape
     rows = max(1, _PIXELS_PER_LAUNCH // w)
-    parts = [_column_sums(image[r:r + rows], l_max) for r in range(0, h, rows)]
+    parts = [_column_sums(image[r:r + rows], l_max, luminance_above) for r in range(0, h, rows)]
     return np.concatenate([p[0] for p in parts], axis=-1), sum(p[1] for p in parts)
 
 
-def _column_sums(image: np.ndarray, l_max: int) -> tuple:
+def _column_sums(image: np.ndarray, l_max: int, luminance_above: int | None = None) -> tuple:
     """S[m + l_max, c, j] = Σ_i T[j, i, c] · {sin |m|φ_i (m<0), 1 (m=0), cos mφ_i (m>0)}, and
     the number of values T < 0 (counted in the same pass: bake's negative-pixel policy needs it,
     and a second pass over a 4096×2048 map cost about a third of the projection).
+
+    With ``luminance_above`` = c < l_max, the slots |m| > c sum the texels' Rec.709 luminance
+    instead (:data:`shbake.color.LUMA`, in every channel): one running sum where three were, for
+    callers that read those frequencies only through their luminance (bake's truncation figure).
 
     One Dr.Jit kernel over all pixels: :data:`_INTERLEAVE` threads per row, each a symbolic
     loop over every 16th column with float32 products and running sums (W/16 terms), its
@@ -143,7 +148,11 @@ def _column_sums(image: np.ndarray, l_max: int) -> tuple:
     col = tid - row * n_chunks
     dphi = 2.0 * math.pi / w
     n_m = 2 * l_max + 1
-    acc = [t.Float(0.0) for _ in range(3 * n_m)]
+    color = l_max if luminance_above is None else min(max(luminance_above, 0), l_max)
+    # running sums: 3 channels per slot |m| <= color ([m + color][c]), then luminance per slot
+    # above it (cos, sin of each m)
+    acc = [t.Float(0.0) for _ in range(3 * (2 * color + 1) + 2 * (l_max - color))]
+    luma = [float(v) for v in LUMA]
     # cos/sin φ of the thread's column, stepped by the exact rotation through chunks·Δφ in
     # float64 (drift ~1e-16 a step; one float32 sincos per pixel cost 10-20 % more)
     s0, c0 = dr.sincos((t.Float64(col) + 0.5) * dr.opaque(t.Float64, dphi))
@@ -160,15 +169,21 @@ def _column_sums(image: np.ndarray, l_max: int) -> tuple:
         rgb = [dr.gather(t.Float, pixels, base + c) for c in range(3)]
         for c in range(3):
             neg = dr.select(rgb[c] < 0, neg + 1, neg)
+        if color < l_max:
+            lum = dr.fma(rgb[0], luma[0], dr.fma(rgb[1], luma[1], rgb[2] * luma[2]))
         cm, sm = t.Float(1.0), t.Float(0.0)
         for m in range(l_max + 1):
             if m:
                 cm, sm = cm * c1 - sm * s1, sm * c1 + cm * s1
+            if m > color:
+                k = 3 * (2 * color + 1) + 2 * (m - color - 1)
+                acc[k], acc[k + 1] = dr.fma(lum, cm, acc[k]), dr.fma(lum, sm, acc[k + 1])
+                continue
             for c in range(3):
-                k = (l_max + m) * 3 + c
+                k = (color + m) * 3 + c
                 acc[k] = dr.fma(rgb[c], cm, acc[k])
                 if m:
-                    k = (l_max - m) * 3 + c
+                    k = (color - m) * 3 + c
                     acc[k] = dr.fma(rgb[c], sm, acc[k])
         c64, s64 = c64 * c_step - s64 * s_step, s64 * c_step + c64 * s_step
         return (col + n_chunks, neg, c64, s64, *acc)
@@ -179,9 +194,14 @@ def _column_sums(image: np.ndarray, l_max: int) -> tuple:
     # scatters into one buffer ran as one kernel each, and after the loop, 51 more launches)
     packed = dr.ravel(t.module.ArrayXf(sums), order="C")
     dr.eval(neg, packed)
-    rows = dr.block_sum(packed, chunks, mode="evaluated")  # [k][row]
+    rows = np.asarray(dr.block_sum(packed, chunks, mode="evaluated"), np.float64)  # [k][row]
     negatives = int(np.asarray(neg, dtype=np.int64).sum())  # int64: no overflow at any size
-    return np.asarray(rows, dtype=np.float64).reshape(n_m, 3, h), negatives
+    s = np.empty((n_m, 3, h))
+    s[l_max - color: l_max + color + 1] = rows[: 3 * (2 * color + 1) * h].reshape(-1, 3, h)
+    grey = rows[3 * (2 * color + 1) * h:].reshape(l_max - color, 2, 1, h)  # [m - color - 1][cos, sin]
+    s[l_max + color + 1:] = grey[:, 0]
+    s[: l_max - color] = grey[::-1, 1]  # slot m + l_max for m = -l_max .. -color - 1
+    return s, negatives
 
 
 @functools.lru_cache(maxsize=16)
@@ -198,14 +218,15 @@ def slot_weights(height: int, width: int, l_max: int) -> tuple:
     return tuple(out)
 
 
-def project_native(images: np.ndarray, l_max: int, negatives: list | None = None) -> np.ndarray:
+def project_native(images: np.ndarray, l_max: int, negatives: list | None = None,
+                   luminance_above: int | None = None) -> np.ndarray:
     """Coefficients (K, N, 3) float64 of K images (K, H, W, 3) in their native frame.
 
     Rows are independent in :func:`column_sums`, so K maps are one (K·H)-row kernel launch.
     ``negatives``, a list, receives the number of negative pixel values the kernel counted.
     """
     k, h, w, _ = images.shape
-    s, neg = column_sums(images.reshape(k * h, w, 3), l_max)
+    s, neg = column_sums(images.reshape(k * h, w, 3), l_max, luminance_above)
     s = s.reshape(2 * l_max + 1, 3, k, h)  # (slot, channel, map, row)
     if negatives is not None:
         negatives.append(neg)
@@ -236,7 +257,8 @@ def _world_from_native(l_max: int) -> np.ndarray:
 
 
 @backend.serialized
-def project_latlong(image: np.ndarray, l_max: int, negatives: list | None = None) -> np.ndarray:
+def project_latlong(image: np.ndarray, l_max: int, negatives: list | None = None,
+                    luminance_above: int | None = None) -> np.ndarray:
     """Exact world-frame radiance coefficients of lat-long maps (module docstring).
 
     Parameters
@@ -249,6 +271,12 @@ def project_latlong(image: np.ndarray, l_max: int, negatives: list | None = None
     negatives : list, optional
         Receives the number of negative pixel values (counted by the projection's own pass
         over the pixels, so a caller needs no second one).
+    luminance_above : int, optional
+        The caller reads bands above this one only through their Rec.709 luminance
+        (:func:`shbake.color.luminance_coeffs`), as bake's truncation figure does: their
+        coefficients then have the right luminance but not the right colour (the frequencies
+        |m| above it are summed once, in luminance, where three sums were: ~35 % of the
+        projection at l_max 8 above 2).
 
     Returns
     -------
@@ -269,13 +297,14 @@ def project_latlong(image: np.ndarray, l_max: int, negatives: list | None = None
         raise UsageError(f"project_latlong(): a lat-long map needs at least {MIN_ROWS} rows, "
                          f"got {img.shape[-3]}")
     maps = img.reshape((-1,) + img.shape[-3:])
-    native = project_native(maps, l_max, negatives)
+    native = project_native(maps, l_max, negatives, luminance_above)
     if not np.isfinite(native).all() and np.isfinite(maps).all():
         # finite pixels near float32's maximum overflow the float32 running sums: project the
         # map scaled by an exact power of two (peak → 2^64) and scale the float64 result back
         # (only texels below peak·2^-190 lose precision; they are far below its rounding)
         exp = math.frexp(float(np.abs(maps).max()))[1]
-        native = project_native(np.ldexp(maps, 64 - exp).astype(np.float32), l_max)
+        native = project_native(np.ldexp(maps, 64 - exp).astype(np.float32), l_max,
+                                luminance_above=luminance_above)
         native = np.ldexp(native, exp - 64)
     out = native_to_world(native, l_max)
     return out[0] if img.ndim == 3 else out

@@ -192,3 +192,24 @@ def test_projection_counts_negative_values_in_its_own_pass(rng, monkeypatch):
     clamped = shbake.bake(clean, clamp_negative=True)
     assert clamped.source["negative_clamped"] == sh.source["negative_pixels"]
     assert np.array_equal(clamped.radiance, shbake.bake(np.maximum(clean, 0)).radiance)
+
+
+def test_luminance_above_keeps_colour_below_and_luminance_above(rng):
+    """``luminance_above=2`` sums |m| > 2 in luminance only (bake's truncation figure reads no
+    more): the bands up to 2 are bit-identical to the full projection (the same running sums in
+    the same order), and every coefficient above has the luminance of the float64 reference
+    within 1e-6·|L00| (float32 running sums, as test_large_map_float32_accumulation)."""
+    from shbake.color import luminance_coeffs
+
+    img = rng.uniform(0, 1, (33, 64, 3)).astype(np.float32) * np.array([1.0, 0.5, 2.0], np.float32)
+    img[5, 9] = (40.0, 10.0, 1.0)  # a sun: strong high bands, in colour
+    full, part = project_latlong(img, 8), project_latlong(img, 8, luminance_above=2)
+    assert np.array_equal(part[:9], full[:9])
+    ref = luminance_coeffs(project_latlong_reference(img, 8))
+    scale = abs(ref[0])
+    assert np.abs(luminance_coeffs(part) - ref).max() < 1e-6 * scale
+    # and the colour above is not kept: the option really skips those sums
+    assert np.abs(part[9:] - full[9:]).max() > 1e-3 * scale
+    neg_full, neg_part = [], []
+    project_latlong(img - 0.5, 8, neg_full), project_latlong(img - 0.5, 8, neg_part, 2)
+    assert neg_full == neg_part and neg_full[0] > 0

@@ -98,7 +98,7 @@ class Environment:
         """
         raise NotImplementedError
 
-    def project_counting(self, l_max: int) -> tuple:
+    def project_counting(self, l_max: int, luminance_above: int | None = None) -> tuple:
         """:meth:`project`, and the number of negative pixel values (bake's policy needs it).
 
         Lat-long maps count them in the projection's own pass over the pixels; other models
@@ -108,6 +108,11 @@ class Environment:
         ----------
         l_max : int
             Highest band, in [0, 32].
+        luminance_above : int, optional
+            The caller reads bands above this one only through their luminance
+            (:func:`shbake.color.luminance_coeffs`): a model may then sum those in luminance
+            only (lat-long maps do, :func:`shbake.project.project_latlong`); the others return
+            them in full colour, whose luminance is the same.
 
         Returns
         -------

@@ -45,11 +45,11 @@ class LatLong(Environment):
 
         return project_latlong(self.image, l_max)
 
-    def project_counting(self, l_max: int) -> tuple:
+    def project_counting(self, l_max: int, luminance_above: int | None = None) -> tuple:
         from ..project import project_latlong
 
         negatives = []
-        coeffs = project_latlong(self.image, l_max, negatives)
+        coeffs = project_latlong(self.image, l_max, negatives, luminance_above)
         return coeffs, negatives[0]
 
     def row_solid_angles(self, rows=None) -> np.ndarray:
