@@ -340,23 +340,23 @@ def main(argv=None) -> int:
             run_subprocess([sys.executable, os.path.join(ROOT, "cli.py"), "bake", *maps, "-o", out,
                             "--jobs", str(jobs), "-q"])
 
-        t1s, t2s = [], []
-        batch(1), batch(2)  # warm-up
-        for _ in range(reps):  # alternated, so drift on a shared machine hits both alike
-            for f, ts in ((lambda: batch(1), t1s), (lambda: batch(2), t2s)):
-                t0 = time.perf_counter()
-                f()
-                ts.append(time.perf_counter() - t0)
-        t1, t2 = statistics.median(t1s), statistics.median(t2s)
-        row(f"`shbake bake` {n_maps} maps 1024x512, --jobs 2", t2, "--jobs 1", t1,
-            "ratio = speed-up of 2 processes on 2 cores; issue 8 asks >= 1.6x (50 maps)")
         halves = [maps[0::2], maps[1::2]]
         dec2 = [[sys.executable, "-c", "import sys, OpenEXR\nfor p in sys.argv[1:]: OpenEXR.File(p).channels()",
                  *h] for h in halves]
-        t_dec2 = timed(lambda: run_parallel(dec2), reps)
+        t1s, t2s, tds = [], [], []
+        batch(1), batch(2), run_parallel(dec2)  # warm-up
+        for _ in range(reps):  # alternated, so drift on a shared machine hits all three alike
+            for f, ts in ((lambda: batch(1), t1s), (lambda: batch(2), t2s),
+                          (lambda: run_parallel(dec2), tds)):
+                t0 = time.perf_counter()
+                f()
+                ts.append(time.perf_counter() - t0)
+        t1, t2, t_dec2 = statistics.median(t1s), statistics.median(t2s), statistics.median(tds)
+        row(f"`shbake bake` {n_maps} maps 1024x512, --jobs 2", t2, "--jobs 1", t1,
+            "ratio = speed-up of 2 processes on 2 cores; issue 8 asks >= 1.6x (50 maps)")
         mb = sum(os.path.getsize(m_) for m_ in maps) / 1e6
         row(f"`shbake bake` {n_maps} maps, --jobs 2 (throughput)", t2,
-            "2 decode-only processes, half the maps each", t_dec2,
+            "2 decode-only processes, half the maps each (alternated)", t_dec2,
             f"issue 16: >= 0.85; {n_maps / t2:.1f} maps/s, {mb / t2:.1f} MB/s against "
             f"{n_maps / t_dec2:.1f} maps/s, {mb / t_dec2:.1f} MB/s")
         try:
@@ -371,10 +371,12 @@ def main(argv=None) -> int:
                                           dashboard_address=None) as cluster, \
                     distributed.Client(cluster) as client:
                 outd = os.path.join(tmp, "dask")
-                t_dask = timed(lambda: bake_many(maps, outd, scheduler=client), reps)
+                t_dask, t_dec2d = paired(lambda: bake_many(maps, outd, scheduler=client),
+                                         lambda: run_parallel(dec2), reps)
             row(f"bake_many {n_maps} maps on a Dask LocalCluster (2 workers)", t_dask,
-                "2 decode-only processes, half the maps each", t_dec2,
-                f"issue 16: >= 0.85; {n_maps / t_dask:.1f} maps/s, {mb / t_dask:.1f} MB/s (warm cluster)")
+                "2 decode-only processes, half the maps each (alternated)", t_dec2d,
+                f"issue 16: >= 0.85; {n_maps / t_dask:.1f} maps/s, {mb / t_dask:.1f} MB/s (warm cluster) "
+                f"against {n_maps / t_dec2d:.1f} maps/s")
 
         one = [sys.executable, os.path.join(ROOT, "cli.py"), "bake", maps[0], "-q", "-o",
                os.path.join(tmp, "one.json")]
