@@ -1,2 +1,3 @@
-from shbake.cli import main
-raise SystemExit(main())
+from shbake.cli import run
+
+run()

@@ -1,5 +1,5 @@
 """``python -m shbake``: the command line (:mod:`shbake.cli`)."""
 
-from .cli import main
+from .cli import run
 
-raise SystemExit(main())
+run()

@@ -6,7 +6,8 @@ registries), report text from :mod:`shbake.formats`, signal handling from
 :func:`shbake.configure`.
 
 Exit status: 0 success; 1 a failed check (``diff``, ``compare --tol``, a batch with failed
-files) or an internal error (a bug: the traceback is printed with a request to report it);
+files), an internal error (a bug: the traceback is printed with a request to report it) or a
+closed output pipe (quietly: ``shbake info x | head -1``);
 2 bad usage or bad input (one line on stderr naming the file or option and the problem, no
 traceback unless ``--debug``, no output file left behind); 3 the backend cannot run here (e.g.
 an unsupported libLLVM); 130 interrupted.
@@ -531,6 +532,29 @@ def main(argv=None) -> int:
     return rc
 
 
+def run() -> None:
+    """The console script (``shbake``, ``python -m shbake``, ``cli.py``): :func:`main`, then
+    exit without interpreter teardown, as mypy's ``hard_exit`` does.
+
+    Every output is committed and closed when :func:`main` returns, so teardown only frees
+    memory the OS takes back anyway; tearing down Dr.Jit and LLVM took 75-125 ms at the end of
+    every ``shbake bake`` (a tenth of a 4096×2048 one).  Dr.Jit writes its kernel cache when it
+    compiles, not at exit.  In-process callers of :func:`main` (tests, scripts) are unaffected.
+    """
+    try:
+        rc = main()
+    except SystemExit as e:  # argparse: --help, --version, usage errors
+        rc = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+        if e.code is not None and not isinstance(e.code, int):
+            print(e.code, file=sys.stderr)
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except OSError:  # a closed pipe (``shbake info x | head -1``): what was read was read
+        rc = rc or EXIT_FAIL
+    os._exit(rc)
+
+
 def _main(argv=None) -> int:
     from .backend import BackendError
 
@@ -569,6 +593,10 @@ def _main(argv=None) -> int:
         os._exit(EXIT_BACKEND)
     except KeyboardInterrupt:
         return EXIT_INTERRUPT
+    except BrokenPipeError:  # the reader left (``shbake info x | head -1``): not a bug; quiet,
+        # as the tools it is piped into are, and stdout pointed away so no later flush fails
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_FAIL
     except Exception:  # a broken internal contract: a bug, never the user's input
         traceback.print_exc()
         print(f"shbake {args.command}: internal error: {BUG_REPORT}", file=sys.stderr)
@@ -576,4 +604,4 @@ def _main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

@@ -134,6 +134,23 @@ def test_console_script():
     assert r.returncode == 0 and r.stdout.strip() == f"shbake {shbake.__version__}"
 
 
+def test_console_script_exits_without_teardown_but_flushed(tmp_path):
+    """cli.run() leaves by os._exit once main() returns: the piped output must still be all
+    there (it is flushed first), the status main()'s, and a reader that closed its end of the
+    pipe gives exit 1 and no traceback (a normal exit printed 'Exception ignored ...')."""
+    out = tmp_path / "a.json"
+    assert run_cli("bake", "-o", out, "-q").returncode == 0
+    r = run_cli("info", out)
+    assert r.returncode == 0 and r.stdout.endswith("\n") and len(r.stdout.splitlines()) > 3
+    assert run_cli("info").returncode == 2
+    read, write = os.pipe()
+    os.close(read)  # nobody reads: the first flush gets EPIPE
+    p = subprocess.run([sys.executable, os.path.join(ROOT, "cli.py"), "info", str(out)],
+                       stdout=write, stderr=subprocess.PIPE, text=True, timeout=120)
+    os.close(write)
+    assert p.returncode == 1 and "Traceback" not in p.stderr and "Exception" not in p.stderr, p.stderr
+
+
 def test_each_command_parses_as_in_the_full_parser():
     """The parser adds only the command being run's arguments (so `bake` imports no export
     targets); each command's arguments, defaults and choices are those of the full parser."""
