@@ -1,3 +1,2 @@
 from shbake.cli import run
-
 run()
