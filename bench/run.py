@@ -4,7 +4,7 @@
     python bench/run.py --quick    # 1024×512 and 2048×1024, 3 repeats (< 1 min)
 
 Prints one table (work, shbake time, baseline, baseline time, ratio) and saves the raw numbers
-to ``bench/results/<date>.json``.  Times are the median of the repeats after one warm-up run
+to ``bench/results/<date>.json``; ``bench/readme_table.py`` makes the README's table from it.  Times are the median of the repeats after one warm-up run
 (which also fills Dr.Jit's kernel cache), so they measure steady-state work, not compilation;
 the rows with an issue-16 target time the work and its baseline alternately (:func:`paired`),
 so that the shared machine's drift hits both.

@@ -66,3 +66,17 @@ def test_readme_api_section_is_what_help_shows():
 
     readme = open(os.path.join(ROOT, "README.md"), encoding="utf-8").read()
     assert markdown() in readme, "README's API section is stale: paste `python -m shbake.apidoc`"
+
+
+def test_readme_benchmark_table_is_the_newest_saved_run():
+    """The Benchmarks table is generated from the newest bench/results/<date>.json
+    (``python bench/readme_table.py``), never typed: a bench run that is saved without the
+    README following it fails here."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("readme_table", os.path.join(ROOT, "bench", "readme_table.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    readme = open(os.path.join(ROOT, "README.md"), encoding="utf-8").read()
+    assert mod.markdown() in readme
+    assert os.path.basename(mod.newest())[:-len(".json")] in readme  # the run's date is named
