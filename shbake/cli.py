@@ -539,7 +539,9 @@ def run() -> None:
     Every output is committed and closed when :func:`main` returns, so teardown only frees
     memory the OS takes back anyway; tearing down Dr.Jit and LLVM took 75-125 ms at the end of
     every ``shbake bake`` (a tenth of a 4096×2048 one).  Dr.Jit writes its kernel cache when it
-    compiles, not at exit.  In-process callers of :func:`main` (tests, scripts) are unaffected.
+    compiles, not at exit.  In-process callers of :func:`main` (tests, scripts) are unaffected,
+    and under a profiler or tracer (``python -m cProfile``, coverage, a debugger) the process
+    exits normally, so that their output is written at exit.
     """
     try:
         rc = main()
@@ -552,6 +554,8 @@ def run() -> None:
         sys.stderr.flush()
     except OSError:  # a closed pipe (``shbake info x | head -1``): what was read was read
         rc = rc or EXIT_FAIL
+    if sys.gettrace() is not None or sys.getprofile() is not None:
+        sys.exit(rc)  # a profiler's or coverage's results are written at exit
     os._exit(rc)
 
 

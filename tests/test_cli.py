@@ -149,6 +149,11 @@ def test_console_script_exits_without_teardown_but_flushed(tmp_path):
                        stdout=write, stderr=subprocess.PIPE, text=True, timeout=120)
     os.close(write)
     assert p.returncode == 1 and "Traceback" not in p.stderr and "Exception" not in p.stderr, p.stderr
+    # under a profiler the exit is a normal one: cProfile writes its file at exit
+    prof = tmp_path / "run.prof"
+    r = subprocess.run([sys.executable, "-m", "cProfile", "-o", str(prof), os.path.join(ROOT, "cli.py"),
+                        "info", str(out)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and prof.stat().st_size > 0, r.stderr
 
 
 def test_each_command_parses_as_in_the_full_parser():
