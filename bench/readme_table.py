@@ -30,7 +30,8 @@ def _ms(s: float) -> str:
 
 def markdown(path: str | None = None) -> str:
     """The table (Markdown) of the run saved at ``path`` (default: :func:`newest`)."""
-    d = json.load(open(path or newest(), encoding="utf-8"))
+    with open(path or newest(), encoding="utf-8") as fh:
+        d = json.load(fh)
     rows = d["rows"]
     by = {r["work"]: r for r in rows}
 

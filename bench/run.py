@@ -4,10 +4,11 @@
     python bench/run.py --quick    # 1024×512 and 2048×1024, 3 repeats (< 1 min)
 
 Prints one table (work, shbake time, baseline, baseline time, ratio) and saves the raw numbers
-to ``bench/results/<date>.json``; ``bench/readme_table.py`` makes the README's table from it.  Times are the median of the repeats after one warm-up run
-(which also fills Dr.Jit's kernel cache), so they measure steady-state work, not compilation;
-the rows with an issue-16 target time the work and its baseline alternately (:func:`paired`),
-so that the shared machine's drift hits both.
+to ``bench/results/<date>.json``; ``bench/readme_table.py`` makes the README's table from it.
+Times are the median of the repeats after one warm-up run (which also fills Dr.Jit's kernel
+cache), so they measure steady-state work, not compilation; the rows with an issue-16 target
+time the work and its baselines alternately (:func:`alternated`), so that the shared machine's
+drift hits both.
 
 Test maps: ``../shared/hdri/forest.exr`` upsampled (with 2 % multiplicative noise so ZIP cannot
 exploit repeated pixels) where that file exists, otherwise a synthetic sky with noise; written
@@ -48,18 +49,24 @@ def timed(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
-def paired(fn, base, repeats: int) -> tuple:
-    """(median time of fn, median time of base), the two called alternately after one warm-up
-    each: on a shared machine, drift then hits the work and its baseline alike (the issue-16
-    rows, whose targets are ratios of the two)."""
-    fn(), base()
-    ours, theirs = [], []
+def alternated(fns, repeats: int) -> tuple:
+    """The median time of each of ``fns``, called in turn ``repeats`` times after one warm-up
+    each: on a shared machine, drift then hits the work and its baselines alike (the issue-16
+    rows, whose targets are ratios of them)."""
+    for f in fns:
+        f()
+    times = [[] for _ in fns]
     for _ in range(repeats):
-        for f, ts in ((fn, ours), (base, theirs)):
+        for f, ts in zip(fns, times):
             t0 = time.perf_counter()
             f()
             ts.append(time.perf_counter() - t0)
-    return statistics.median(ours), statistics.median(theirs)
+    return tuple(statistics.median(ts) for ts in times)
+
+
+def paired(fn, base, repeats: int) -> tuple:
+    """(median time of fn, median time of base), called alternately (:func:`alternated`)."""
+    return alternated((fn, base), repeats)
 
 
 def make_map(height: int, rng) -> np.ndarray:
@@ -343,15 +350,8 @@ def main(argv=None) -> int:
         halves = [maps[0::2], maps[1::2]]
         dec2 = [[sys.executable, "-c", "import sys, OpenEXR\nfor p in sys.argv[1:]: OpenEXR.File(p).channels()",
                  *h] for h in halves]
-        t1s, t2s, tds = [], [], []
-        batch(1), batch(2), run_parallel(dec2)  # warm-up
-        for _ in range(reps):  # alternated, so drift on a shared machine hits all three alike
-            for f, ts in ((lambda: batch(1), t1s), (lambda: batch(2), t2s),
-                          (lambda: run_parallel(dec2), tds)):
-                t0 = time.perf_counter()
-                f()
-                ts.append(time.perf_counter() - t0)
-        t1, t2, t_dec2 = statistics.median(t1s), statistics.median(t2s), statistics.median(tds)
+        t1, t2, t_dec2 = alternated((lambda: batch(1), lambda: batch(2), lambda: run_parallel(dec2)),
+                                    reps)
         row(f"`shbake bake` {n_maps} maps 1024x512, --jobs 2", t2, "--jobs 1", t1,
             "ratio = speed-up of 2 processes on 2 cores; issue 8 asks >= 1.6x (50 maps)")
         mb = sum(os.path.getsize(m_) for m_ in maps) / 1e6
