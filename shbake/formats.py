@@ -48,23 +48,29 @@ LIGHT_UNITS = ("directional lights taken out of the map: direction (unit, the co
 
 
 def to_dict(sh: SH) -> dict:
-    """The JSON-ready dict of a result (schema in the module docstring)."""
+    """The JSON-ready dict of a result (schema in the module docstring): every value is a plain
+    Python number, string, list or dict, and a non-finite number is None (:func:`jsonable`)."""
     return {
         "format": cv.FORMAT,
         "l_max": sh.l_max,
         "basis": sh.basis,
         "order": sh.order,
         "frame": sh.frame,
-        "radiance": [[float(v) for v in row] for row in sh.radiance],
-        "irradiance": [[float(v) for v in row] for row in sh.irradiance],
-        **({"std_error": [[float(v) for v in row] for row in sh.std_error]}
-           if sh.std_error is not None else {}),
-        **({"lights": [light.to_dict() for light in sh.lights]} if sh.lights else {}),
+        "radiance": _rows(sh.radiance),
+        "irradiance": _rows(sh.irradiance),
+        **({"std_error": _rows(sh.std_error)} if sh.std_error is not None else {}),
+        **({"lights": [jsonable(light.to_dict()) for light in sh.lights]} if sh.lights else {}),
         **({"diagnostics": jsonable(dict(sh.diagnostics))} if sh.diagnostics is not None else {}),
         "source": jsonable(dict(sh.source)),
         "units": dict(UNITS, **({"lights": LIGHT_UNITS} if sh.lights else {})),
         "shbake_version": __version__,
     }
+
+
+def _rows(a) -> list:
+    """Coefficient rows as lists of Python floats, non-finite values as None (:func:`jsonable`
+    of an array, without its per-value type dispatch)."""
+    return [[v if math.isfinite(v) else None for v in row] for row in np.asarray(a, np.float64).tolist()]
 
 
 def jsonable(obj):
@@ -90,7 +96,9 @@ def strict_dumps(obj, **kw) -> str:
 
 
 def dumps(sh: SH) -> str:
-    return strict_dumps(to_dict(sh), indent=1) + "\n"
+    """The text of :func:`write_json` (strict JSON; :func:`to_dict` is JSON-ready already, so it
+    is not passed through :func:`jsonable` a second time)."""
+    return json.dumps(to_dict(sh), allow_nan=False, indent=1) + "\n"
 
 
 def write_json(sh: SH, path) -> None:
