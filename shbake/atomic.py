@@ -154,3 +154,13 @@ def write_text(path, text: str) -> None:
     with atomic_path(path) as tmp:
         with open(tmp, "w", encoding="utf-8") as fh:
             fh.write(text)
+
+
+def fill(tmp: str, text: str, path) -> None:
+    """Write text into a file :func:`stage` made for ``path`` (its commit or discard is the
+    caller's: a batch commits its staged files as one set); OutputError names ``path``."""
+    try:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write(text)
+    except OSError as e:
+        raise OutputError(f"{os.fspath(path)}: cannot write ({e.strerror or e})") from None

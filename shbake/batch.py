@@ -98,8 +98,12 @@ def bake_file(path: str, output: str, options: dict, settings=None,
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # per-file warnings are recorded in the JSON
             sh = bake(path, **options)
-        # into the file the parent staged for it (it commits the batch's files as a set)
-        formats.write_json(sh, staged or output)
+        if staged:  # into the file the parent staged for it (it commits the batch as a set)
+            from .atomic import fill
+
+            fill(staged, formats.dumps(sh), output)
+        else:
+            formats.write_json(sh, output)
     except (InputError, OutputError, UsageError) as e:
         text = str(e).replace(staged, output) if staged else str(e)  # name the output, not its stage
         return Outcome(path=path, output=output, ok=False, error=text,

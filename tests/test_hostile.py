@@ -441,6 +441,36 @@ def test_a_batch_is_committed_as_a_set(tmp_path, monkeypatch):
     assert json.loads((out / "m2.json").read_text())["radiance"][0][0] == pytest.approx(3 * np.sqrt(4 * np.pi))
 
 
+def test_a_batch_write_that_fails_names_the_output_and_leaves_the_old_set(tmp_path):
+    """A full disk (simulated: files may not grow past 1 kB, a JSON is ~3 kB) while a batch
+    writes its staged JSON files: each map is a failed outcome naming its output (not the
+    temporary file), every old JSON stays byte for byte and no staged file is left."""
+    import os
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    maps = [write_exr(tmp_path / f"m{k}.exr", {"RGB": np.full((8, 16, 3), k + 1, np.float32)})
+            for k in range(2)]
+    out = tmp_path / "out"
+    out.mkdir()
+    for k in range(2):
+        (out / f"m{k}.json").write_text("old")
+    code = ("import sys; from shbake.batch import bake_many\n"
+            "for r in bake_many(sys.argv[2:], sys.argv[1]): print(r.ok, r.error)")
+    r = subprocess.run([sys.executable, "-c", code, str(out), *map(str, maps)], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120, preexec_fn=_limited(1024))
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert len(lines) == 2, r.stdout
+    for k, line in enumerate(lines):
+        assert line.startswith(f"False {out / f'm{k}.json'}: cannot write ("), line
+        assert ".tmp" not in line, line
+    assert sorted(os.listdir(out)) == ["m0.json", "m1.json"]
+    assert all((out / f"m{k}.json").read_text() == "old" for k in range(2))
+
+
 def test_decoding_damaged_exrs_prints_nothing_and_redirects_nothing(tmp_path, rng, capfd,
                                                                      monkeypatch):
     """The decoder used to swap the process's fds 1/2 for a temporary file while OpenEXR ran
