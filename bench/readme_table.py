@@ -61,6 +61,8 @@ def markdown(path: str | None = None) -> str:
     j = by["`shbake bake` 50 maps 1024x512, --jobs 2"]
     jt = by["`shbake bake` 50 maps, --jobs 2 (throughput)"]
     dk = by["bake_many 50 maps on a Dask LocalCluster (2 workers)"]
+    fk = by["floor: 50 maps decoded, one Dr.Jit start, a bake's two kernels"]
+    fs = by["floor: 50 maps decoded, one Dr.Jit start, no kernels"]
     cold = by["first bake in a new process, empty kernel cache"]
     ver = by["cold start: `shbake --version`"]
     n_maps = 50
@@ -87,7 +89,7 @@ def markdown(path: str | None = None) -> str:
 | `bake()` of a ZIP 4096×2048 EXR (with diagnostics), in process | {_ms(f4['shbake_s'])} | decoding it alone, alternated with it | {_ms(f4['baseline_s'])} | {x(f4):.2f}× |
 | `bake()` of a ZIP hcross EXR, 6×512² faces, in process | {_ms(hc['shbake_s'])} | decoding it alone | {_ms(hc['baseline_s'])} | {x(hc):.1f}× (texel table cached) |
 | `shbake bake` of the 4096×2048 file, new process | {_ms(np_['shbake_s'])} | `python -c` decoding it, alternated with it | {_ms(np_['baseline_s'])} | {x(np_):.2f}× (asks ≤ 1.25×) |
-| peak memory of that `bake()`, above the fixed JIT cost | {mem['shbake_s']:.0f} MiB | decoding alone | {mem['baseline_s']:.0f} MiB | **{memx}×** the decoded image (asks ≤ 1.3×); the fixed cost is 70 MiB |
+| peak memory of that `bake()`, above the fixed JIT cost | {mem['shbake_s'] / 2**20:.0f} MiB | decoding alone | {mem['baseline_s'] / 2**20:.0f} MiB | **{memx}×** the decoded image (asks ≤ 1.3×); the fixed cost is {mem['fixed_jit_bytes'] / 2**20:.0f} MiB |
 | rotate 10⁵ coefficient sets (l_max 2), one R | {_ms(r1['shbake_s'])} | re-project one 1024×512 map | {_ms(r1['baseline_s'])} | {r1['shbake_s'] / 1e5 * 1e9:.0f} ns a set |
 | rotate 10⁵ sets (l_max 2), 10⁵ different R | {_ms(r2['shbake_s'])} | re-project one 1024×512 map | {_ms(r2['baseline_s'])} | {r2['shbake_s'] / 1e5 * 1e6:.0f} µs a set |
 | rotate one set at l_max 16, a new R each time | {_ms(r3['shbake_s'])} | re-project one 1024×512 map at l_max 16 | {_ms(r3['baseline_s'])} | {r3['ratio']:.2f}× {'faster' if r3['ratio'] >= 1 else 'the cost'} |
@@ -97,6 +99,8 @@ def markdown(path: str | None = None) -> str:
 | `shbake bake` 50 maps 1024×512, `--jobs 2` | {j['shbake_s']:.2f} s | `--jobs 1` | {j['baseline_s']:.2f} s | {j['ratio']:.2f}× faster (median of 5 alternated runs) |
 | the same, as throughput | {rate(jt['shbake_s'])} | two decode-only processes, half the maps each, alternated with it | {rate(jt['baseline_s'])} | {jt['ratio']:.2f}× (asks ≥ 0.85×) |
 | `bake_many` of the 50 maps on a Dask `LocalCluster`, 2 workers | {rate(dk['shbake_s'])} | the same two decode-only processes, alternated with it | {rate(dk['baseline_s'])} | {dk['ratio']:.2f}× (asks ≥ 0.85×) |
+| floor under that target: the 50 maps decoded in 2 threads of one process, one Dr.Jit start, and a default bake's two kernels on each, nothing else (`bench/floor.py`) | {rate(fk['shbake_s'])} | the same two decode-only processes, alternated with it | {rate(fk['baseline_s'])} | **{fk['ratio']:.2f}×** |
+| the same floor without the kernels | {rate(fs['shbake_s'])} | the same two decode-only processes, alternated with it | {rate(fs['baseline_s'])} | {fs['ratio']:.2f}× |
 | first bake in a new process, empty kernel cache | {_ms(cold['shbake_s'])} | the same with a warm cache | {_ms(cold['baseline_s'])} | {f"compilation: ~{(1 - cold['ratio']) * 100:.0f}% of a cold start" if cold['ratio'] < 1 else "no difference above the noise"} |
 | cold start `shbake --version` | {_ms(ver['shbake_s'])} | `python -c pass` | {_ms(ver['baseline_s'])} | |
 """
