@@ -1,7 +1,7 @@
 """shbake benchmarks: every figure is a ratio against a baseline timed in the same run.
 
-    python bench/run.py            # full: 1024×512 and 4096×2048 maps, 5 repeats (~1-2 min)
-    python bench/run.py --quick    # 1024×512 and 2048×1024, 3 repeats (< 1 min)
+    python bench/run.py            # full: 1024×512 and 4096×2048 maps, 5 repeats (about 8 min on 2 cores)
+    python bench/run.py --quick    # 1024×512 and 2048×1024, 3 repeats (about 2 min)
 
 Prints one table (work, shbake time, baseline, baseline time, ratio) and saves the raw numbers
 to ``bench/results/<date>.json``; ``bench/readme_table.py`` makes the README's table from it.
@@ -350,8 +350,14 @@ def main(argv=None) -> int:
         halves = [maps[0::2], maps[1::2]]
         dec2 = [[sys.executable, "-c", "import sys, OpenEXR\nfor p in sys.argv[1:]: OpenEXR.File(p).channels()",
                  *h] for h in halves]
-        t1, t2, t_dec2 = alternated((lambda: batch(1), lambda: batch(2), lambda: run_parallel(dec2)),
-                                    reps)
+        # the floor under point 4 (bench/floor.py): the same maps decoded in one process with a
+        # single Dr.Jit start, with and without the default bake's two kernels, and nothing
+        # else; in the same alternation, so that all four share the decode-only pair's times
+        floor = [sys.executable, os.path.join(ROOT, "bench", "floor.py")]
+        t1, t2, t_dec2, t_fk, t_fs = alternated(
+            (lambda: batch(1), lambda: batch(2), lambda: run_parallel(dec2),
+             lambda: run_parallel([floor + ["--kernels", *maps]]), lambda: run_parallel([floor + maps])),
+            reps)
         row(f"`shbake bake` {n_maps} maps 1024x512, --jobs 2", t2, "--jobs 1", t1,
             "ratio = speed-up of 2 processes on 2 cores; issue 8 asks >= 1.6x (50 maps)")
         mb = sum(os.path.getsize(m_) for m_ in maps) / 1e6
@@ -359,6 +365,13 @@ def main(argv=None) -> int:
             "2 decode-only processes, half the maps each (alternated)", t_dec2,
             f"issue 16: >= 0.85; {n_maps / t2:.1f} maps/s, {mb / t2:.1f} MB/s against "
             f"{n_maps / t_dec2:.1f} maps/s, {mb / t_dec2:.1f} MB/s")
+        row(f"floor: {n_maps} maps decoded, one Dr.Jit start, a bake's two kernels", t_fk,
+            "2 decode-only processes, half the maps each (alternated)", t_dec2,
+            "issue 16 point 4: a batch that bakes is slower than this (no header checks, "
+            "diagnostics or JSON)")
+        row(f"floor: {n_maps} maps decoded, one Dr.Jit start, no kernels", t_fs,
+            "2 decode-only processes, half the maps each (alternated)", t_dec2,
+            "decoding in 2 threads of one process, plus starting shbake and Dr.Jit")
         try:
             import distributed
         except ImportError:
