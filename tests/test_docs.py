@@ -80,3 +80,16 @@ def test_readme_benchmark_table_is_the_newest_saved_run():
     readme = open(os.path.join(ROOT, "README.md"), encoding="utf-8").read()
     assert mod.markdown() in readme
     assert os.path.basename(mod.newest())[:-len(".json")] in readme  # the run's date is named
+
+
+def test_readme_names_the_console_script_pyproject_installs():
+    """The README once named ``shbake.cli:main`` after the console script had become
+    ``shbake.cli:run``: the entry it names is read from pyproject.toml here."""
+    import tomllib
+
+    with open(os.path.join(ROOT, "pyproject.toml"), "rb") as fh:
+        entry = tomllib.load(fh)["project"]["scripts"]["shbake"]
+    readme = open(os.path.join(ROOT, "README.md"), encoding="utf-8").read()
+    assert f"the console script is `{entry}`" in readme
+    module, _, func = entry.partition(":")
+    assert callable(getattr(__import__(module, fromlist=[func]), func))
