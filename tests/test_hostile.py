@@ -404,18 +404,25 @@ def test_messages_name_the_option(tmp_path, case):
     assert not (tmp_path / "r.json").exists()
 
 
+def _batch_with_old_outputs(tmp_path, n: int) -> tuple:
+    """n flat maps m0..m{n-1} (map k has the value k + 1) and an output folder that already
+    holds an old JSON ("old") for each: (the maps, the folder)."""
+    maps = [write_exr(tmp_path / f"m{k}.exr", {"RGB": np.full((8, 16, 3), k + 1, np.float32)})
+            for k in range(n)]
+    out = tmp_path / "out"
+    out.mkdir()
+    for k in range(n):
+        (out / f"m{k}.json").write_text("old")
+    return maps, out
+
+
 def test_a_batch_is_committed_as_a_set(tmp_path, monkeypatch):
     """An interrupt in the middle of a batch (after the first map was baked) leaves every old
     JSON as it was and no staged file; a batch that completes replaces the baked ones and
     leaves a failed map's old JSON alone."""
     from shbake import baking, batch
 
-    maps = [write_exr(tmp_path / f"m{k}.exr", {"RGB": np.full((8, 16, 3), k + 1, np.float32)})
-            for k in range(3)]
-    out = tmp_path / "out"
-    out.mkdir()
-    for k in range(3):
-        (out / f"m{k}.json").write_text("old")
+    maps, out = _batch_with_old_outputs(tmp_path, 3)
     real, calls = baking.bake, []
 
     def interrupted(path, **kw):
@@ -451,12 +458,7 @@ def test_a_batch_write_that_fails_names_the_output_and_leaves_the_old_set(tmp_pa
 
     from tests.conftest import ROOT
 
-    maps = [write_exr(tmp_path / f"m{k}.exr", {"RGB": np.full((8, 16, 3), k + 1, np.float32)})
-            for k in range(2)]
-    out = tmp_path / "out"
-    out.mkdir()
-    for k in range(2):
-        (out / f"m{k}.json").write_text("old")
+    maps, out = _batch_with_old_outputs(tmp_path, 2)
     code = ("import sys; from shbake.batch import bake_many\n"
             "for r in bake_many(sys.argv[2:], sys.argv[1]): print(r.ok, r.error)")
     r = subprocess.run([sys.executable, "-c", code, str(out), *map(str, maps)], cwd=ROOT,
