@@ -50,6 +50,7 @@ def markdown(path: str | None = None) -> str:
     f1 = by["default bake() of a ZIP 1024x512 EXR, in process"]
     f4 = by["bake() of a ZIP 4096x2048 EXR, in process"]
     hc = by["bake() of a ZIP hcross EXR, 6x512^2 faces, in process"]
+    hc1 = by["first bake() of that hcross file (builds the 512^2 texel table)"]
     np_ = by["`shbake bake` of the same file, new process"]
     mem = [r for r in rows if r["work"].startswith("peak memory")][0]
     r1 = by["rotate 1e5 coefficient sets (l_max 2), one R"]
@@ -88,6 +89,7 @@ def markdown(path: str | None = None) -> str:
 | default `bake()` of a ZIP 1024×512 EXR, in process | {_ms(f1['shbake_s'])} | decoding it alone, alternated with it | {_ms(f1['baseline_s'])} | {x(f1):.2f}× (asks ≤ 1.3×) |
 | `bake()` of a ZIP 4096×2048 EXR (with diagnostics), in process | {_ms(f4['shbake_s'])} | decoding it alone, alternated with it | {_ms(f4['baseline_s'])} | {x(f4):.2f}× |
 | `bake()` of a ZIP hcross EXR, 6×512² faces, in process | {_ms(hc['shbake_s'])} | decoding it alone | {_ms(hc['baseline_s'])} | {x(hc):.1f}× (texel table cached) |
+| the first `bake()` of that file in a process (it builds the texel table for 512² faces) | {_ms(hc1['shbake_s'])} | the later bakes of it | {_ms(hc1['baseline_s'])} | {x(hc1):.1f}× a later bake |
 | `shbake bake` of the 4096×2048 file, new process | {_ms(np_['shbake_s'])} | `python -c` decoding it, alternated with it | {_ms(np_['baseline_s'])} | {x(np_):.2f}× (asks ≤ 1.25×) |
 | peak memory of that `bake()`, above the fixed JIT cost | {mem['shbake_s'] / 2**20:.0f} MiB | decoding alone | {mem['baseline_s'] / 2**20:.0f} MiB | **{memx}×** the decoded image (asks ≤ 1.3×); the fixed cost is {mem['fixed_jit_bytes'] / 2**20:.0f} MiB |
 | rotate 10⁵ coefficient sets (l_max 2), one R | {_ms(r1['shbake_s'])} | re-project one 1024×512 map | {_ms(r1['baseline_s'])} | {r1['shbake_s'] / 1e5 * 1e9:.0f} ns a set |

@@ -241,10 +241,15 @@ def main(argv=None) -> int:
         small = make_map(512, rng)  # upsampled (1 sample a texel): quick to make
         cross = layouts.resample(layouts.from_image(small, "latlong"), "hcross", n_face)
         cpath = write_zip(os.path.join(tmp, "cross.exr"), cross)
+        t0 = time.perf_counter()
+        shbake.bake(cpath, l_max=2)  # the first bake at this face size builds its texel table
+        t_cube_first = time.perf_counter() - t0
         t_cube = timed(lambda: shbake.bake(cpath, l_max=2), reps)
         row(f"bake() of a ZIP hcross EXR, 6x{n_face}^2 faces, in process", t_cube,
             "decoding it alone", timed(lambda: decode_only(cpath), reps),
             "exact per-texel projection to l_high 8 (the texel table is cached after the warm-up)")
+        row(f"first bake() of that hcross file (builds the {n_face}^2 texel table)", t_cube_first,
+            "the later bakes of it", t_cube, "ratio < 1: the first bake at a face size costs 1/ratio times a later one")
 
         cli = [sys.executable, os.path.join(ROOT, "cli.py"), "bake", path, "-q",
                "-o", os.path.join(tmp, "out.json")]
