@@ -269,10 +269,10 @@ def _refine(e_coeffs: np.ndarray, seeds: np.ndarray, steps: int, lights=()) -> t
     F = t.Float64
     table = F(np.ascontiguousarray(np.asarray(e_coeffs, np.float64).T).ravel())  # [channel][k]
     tid = dr.arange(t.UInt32, c_count * s_count)
-    base = (tid // s_count) * n
+    channel = tid // s_count
+    base = channel * n
     powers = F(np.ascontiguousarray([[light.irradiance[c] for c in range(c_count)]
                                      for light in lights], np.float64).ravel())  # [light][channel]
-    channel = tid // s_count
 
     # each thread's coefficients and light powers, gathered once before the loop (loop-invariant)
     coef = [dr.gather(F, table, base + k) for k in range(n)]
