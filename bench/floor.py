@@ -10,14 +10,15 @@ the two threads keep both cores busy, as two processes do), starts Dr.Jit once (
 processes start it twice) and, with ``--kernels``, runs on every decoded map the two Dr.Jit
 kernels a default ``bake()`` runs (:func:`shbake.project.column_sums` to l_high =
 ``diagnostic_order(2)`` with the bands above 2 in luminance, and :func:`shbake.window._refine`
-of 8 seeds per channel, 30 steps) and nothing else: no header checks, no diagnostics in
-numpy, no JSON.  A batch that bakes can only be slower than this.
+with the seeds per channel and the steps of :func:`shbake.window.minimum`'s defaults) and
+nothing else: no header checks, no diagnostics in numpy, no JSON.  A batch that bakes can only be slower than this.
 """
 
 from __future__ import annotations
 
 import collections
 import concurrent.futures as cf
+import inspect
 import os
 import sys
 
@@ -44,11 +45,13 @@ def main(argv) -> None:
 
         from shbake.backend import arrays, configure
         from shbake.project import column_sums
-        from shbake.window import _dense, _refine, diagnostic_order
+        from shbake.window import _dense, _refine, diagnostic_order, minimum
 
         configure(threads=1)  # the two decoding threads take the two cores
         arrays()
-        seeds = np.ascontiguousarray(_dense()[:24].reshape(3, 8, 3))
+        defaults = inspect.signature(minimum).parameters  # what a default bake refines
+        n_seeds, steps = defaults["seeds"].default, defaults["steps"].default
+        seeds = np.ascontiguousarray(_dense()[:3 * n_seeds].reshape(3, n_seeds, 3))
         coeffs = np.ones((9, 3))
         while pending:
             image = pending.popleft().result()
@@ -57,7 +60,7 @@ def main(argv) -> None:
                 pending.append(pool.submit(decode, path))
             if kernels:
                 column_sums(np.ascontiguousarray(image, np.float32), diagnostic_order(2), 2)
-                _refine(coeffs, seeds, 30)
+                _refine(coeffs, seeds, steps)
     sys.stdout.flush()
     os._exit(0)  # as shbake's command line leaves: no interpreter teardown
 
