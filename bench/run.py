@@ -194,7 +194,7 @@ def main(argv=None) -> int:
             size = f"{2 * h}x{h}"
             t_dr = timed(lambda: project_latlong(img, 2), reps)
             t_np = timed(lambda: project_latlong_reference(img, 2), max(1, reps // 2))
-            t_sum = timed(lambda: img.sum(dtype=np.float64), reps)
+            t_sum = timed(lambda: img.sum(), reps)
             row(f"exact projection {size}, l_max 2", t_dr, "numpy float64, same exact projection",
                 t_np, "ratio = speed-up; issue 2 asks >= 20x at 4096x2048")
             row(f"exact projection {size}, l_max 2", t_dr, "np.sum over the array (memory floor)",
@@ -205,7 +205,7 @@ def main(argv=None) -> int:
 
         for l in (2, 8):
             t_bake, t_sum = paired(lambda: shbake.bake(img, l_max=l),
-                                   lambda: img.sum(dtype=np.float64), 2 * reps)
+                                   lambda: img.sum(), 2 * reps)
             row(f"default bake(array) {2 * big}x{big}, l_max {l} (diagnostics on)", t_bake,
                 "np.sum over the array (alternated with it)", t_sum,
                 "issue 16: <= 3x (l_max 2), <= 4x (l_max 8) one np.sum pass")
