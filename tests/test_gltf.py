@@ -26,7 +26,8 @@ import pytest
 
 import shbake
 from shbake import conventions as cv
-from shbake import export, specular
+from shbake import export
+from shbake.export import specular
 from tests.conftest import ROOT, run_cli, sun_map
 
 ENGINES = os.path.join(ROOT, "tests", "engines")

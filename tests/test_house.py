@@ -11,7 +11,7 @@
   traceback and a request for a bug report, never a line that looks like bad input.
 * Settings are explicit: ``--variant`` reaches ``--jobs`` workers and Dask workers even when
   their environment says otherwise; every JSON records the variant that baked it.
-* No import cycle among shbake's modules (function-level imports included).
+* No import cycle among shbake's modules, subpackages' included (function-level imports too).
 """
 
 import ast
@@ -240,12 +240,18 @@ def test_no_import_cycles():
             if isinstance(node, ast.ImportFrom):
                 stem = ".".join((base[:len(base) - node.level + 1] if node.level else [])
                                 + ([node.module] if node.module else []))
-                for cand in [stem] + [f"{stem}.{a.name}" for a in node.names]:
-                    if cand in mods and cand != m:
-                        graph[m].add(cand)
+                for a in node.names:
+                    sub = f"{stem}.{a.name}"
+                    if sub in mods and sub != m:
+                        graph[m].add(sub)
+                        if m.startswith(f"{stem}."):  # `from . import sibling`: the package
+                            continue  # m lives in is already importing; only the sibling runs
+                    if stem in mods and stem != m:
+                        graph[m].add(stem)
             elif isinstance(node, ast.Import):
                 graph[m] |= {a.name for a in node.names if a.name in mods and a.name != m}
     assert graph["shbake.sheet"] and graph["shbake.baking"]  # the parser sees imports
+    assert "shbake.export.specular" in graph["shbake.export.core"]  # and subpackages' modules
 
     state, cycle = {}, []
 

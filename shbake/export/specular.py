@@ -39,8 +39,8 @@ import math
 
 import numpy as np
 
-from . import backend
-from .errors import UsageError
+from .. import backend
+from ..errors import UsageError
 
 #: The smallest mip the extension wants (about 16×16, for roughness 1).
 LOWEST_MIP = 16
@@ -69,7 +69,7 @@ def mip_alphas(size: int) -> list:
 
 def face_directions(n: int) -> np.ndarray:
     """(6, n, n, 3) unit directions of the texel centres of an n×n cube (OpenGL face table)."""
-    from . import conventions as cv
+    from .. import conventions as cv
 
     c = cv.cube_texel_centres(n)
     face, tc, sc = np.meshgrid(np.arange(6), c, c, indexing="ij")  # [face, row (t), column (s)]
@@ -126,7 +126,7 @@ def _box_mip(emitter, n: int, k: int, to_source: np.ndarray) -> np.ndarray:
     mi = backend.mitsuba()
     import drjit as dr
 
-    from . import conventions as cv
+    from .. import conventions as cv
 
     per = k * k
     mats = np.stack([to_source @ cv.cube_face_matrix(f) for f in range(6)]).reshape(6, 9)
@@ -185,7 +185,7 @@ def prefilter(env, size: int, matrix: np.ndarray, to_file: np.ndarray | None = N
     UsageError
         A bad size.
     """
-    from .layouts.core import resample
+    from ..layouts.core import resample
 
     size = check_size(size)
     to_file = np.eye(3) if to_file is None else np.asarray(to_file, np.float64)

@@ -53,10 +53,10 @@ import warnings
 
 import numpy as np
 
-from .frames import FRAMES, frame_matrix, transform
-from .irradiance import a_hat, irradiance_coeffs
-from .formats import strict_dumps
-from .result import SH
+from ..frames import FRAMES, frame_matrix, transform
+from ..irradiance import a_hat, irradiance_coeffs
+from ..formats import strict_dumps
+from ..result import SH
 
 NAMES = ["L00", "L1-1", "L10", "L11", "L2-2", "L2-1", "L20", "L21", "L22"]
 _S = math.sqrt
@@ -165,7 +165,7 @@ def _gltf(rad, note, ctx, lights=()):
     import base64
 
     from . import specular
-    from ._version import __version__
+    from .._version import __version__
 
     env = ctx.load_map()
     mips = specular.prefilter(env, ctx.specular_size, ctx.matrix, ctx.to_file)
@@ -484,7 +484,7 @@ class Target:
 
     def factors(self, l_max: int = 2) -> np.ndarray:
         """Per-index factors of the engine's value relative to E (ones by default)."""
-        from .conventions import band_of_index
+        from ..conventions import band_of_index
 
         f = self.band_factors or (lambda l: 1.0)
         return np.array([f(int(l)) for l in band_of_index(l_max)])
@@ -560,7 +560,7 @@ DEFAULT_FRAME = {name: t.frame for name, t in TARGETS.items()}
 
 def target(name: str) -> Target:
     """The registered :class:`Target` ``name`` (UsageError lists the targets)."""
-    from .errors import UsageError
+    from ..errors import UsageError
 
     if name not in TARGETS:
         raise UsageError(f"export target must be one of {', '.join(TARGETS)}, got {name!r}")
@@ -582,7 +582,7 @@ def source_model(sh: SH) -> str | None:
     layout = dict(sh.source).get("layout")
     if not layout:
         return None
-    from . import layouts
+    from .. import layouts
 
     return getattr(layouts.get(layout), "model", None) if layout in layouts.names() else None
 
@@ -629,7 +629,7 @@ def placement(sh: SH, to: str, frame: str | None = None, mirror: str | None = No
         m = frame_matrix(frame)
         what = f"world axes, frame {frame}{why}"
     if mirror:
-        from .frames import mirror_matrix
+        from ..frames import mirror_matrix
 
         m, what = mirror_matrix(mirror) @ m, f"{what}, mirrored in {mirror}"
     return m, what
@@ -642,8 +642,8 @@ def _context(sh: SH, matrix, map_path=None, specular_size=None, layout="auto"):
     import types
 
     from . import specular
-    from .errors import UsageError
-    from .frames import mirror_matrix
+    from ..errors import UsageError
+    from ..frames import mirror_matrix
 
     src = dict(sh.source)
     path = map_path or src.get("faces") or src.get("path")
@@ -655,7 +655,7 @@ def _context(sh: SH, matrix, map_path=None, specular_size=None, layout="auto"):
             to_file = mirror_matrix(src["mirror"]) @ to_file
 
     def load_map():
-        from .baking import load
+        from ..baking import load
 
         if not path:
             raise UsageError("export --to gltf needs the map for its specular images: these "
@@ -733,7 +733,7 @@ def write(sh: SH, to: str, path, frame: str | None = None, mirror: str | None = 
     OutputError
         The file cannot be written.
     """
-    from .atomic import write_text
+    from ..atomic import write_text
 
     write_text(path, export(sh, to, frame, mirror, map_path, specular_size))
 
