@@ -17,7 +17,7 @@ cube texels         face f is the canonical face under the signed permutation M_
                     ``c = Σ_f B(M_f) c_f`` (``texels.py``)
 mirrors             a file made mirrored in one axis: ``B`` of that reflection, a diagonal of
                     ±1 (:func:`mirror_signs`)
-export frames       a target engine's axes M (:data:`FRAMES`): ``c' = B(M) c`` (``export.py``)
+export frames       a target engine's axes M (:data:`FRAMES`): ``c' = B(M) c`` (:mod:`shbake.export`)
 ==================  ===========================================================================
 
 Method: the integrand of ``B_l`` is a polynomial of degree 2l on the sphere, so the product rule

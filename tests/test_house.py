@@ -251,7 +251,7 @@ def test_no_import_cycles():
             elif isinstance(node, ast.Import):
                 graph[m] |= {a.name for a in node.names if a.name in mods and a.name != m}
     assert graph["shbake.sheet"] and graph["shbake.baking"]  # the parser sees imports
-    assert "shbake.export.specular" in graph["shbake.export.core"]  # and subpackages' modules
+    assert "shbake.export.specular" in graph["shbake.export.gltf"]  # and subpackages' modules
 
     state, cycle = {}, []
 

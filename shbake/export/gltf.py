@@ -1,0 +1,195 @@
+"""glTF 2.0: a complete file whose ``EXT_lights_image_based`` light carries the irradiance and a
+prefiltered specular cube, and whose ``KHR_lights_punctual`` lights carry the directional ones.
+
+=========  ========  ==========================================================================
+target     frame     what is written
+=========  ========  ==========================================================================
+gltf       y-up      ``EXT_lights_image_based`` light with ``irradianceCoefficients`` (9×3): E_lm
+                     in shbake's basis (E(n) = Σ c_k Y_k(n), Condon–Shortley; diffuse = albedo·E/π);
+                     the extension leaves the normalization open, so the file says so
+=========  ========  ==========================================================================
+
+The extension [1] leaves the SH normalization open; its reference implementation, Babylon.js's
+glTF loader, reads ``irradianceCoefficients`` straight into its SphericalHarmonics, i.e. as E_lm
+in shbake's own basis, and that is what is written (the file's ``extras`` say so).  The
+specular cube is :mod:`shbake.export.specular` (GGX split sum, Karis 2013) of the source map,
+mip i at the roughness Babylon's lod mapping reads there, faces RGBD PNGs as data URIs.
+
+Babylon's loader hangs the file under a root with rotation (0, 1, 0, 0) and scaling (1, 1, -1)
+(GLTFLoader._createRootNode, left-handed scenes): world = diag(-1, 1, 1) · file.  Its
+EXT_lights_image_based reads the coefficients straight into world axes, so a light beside them
+[2] is written at diag(-1, 1, 1) · s in the file (measured in tests/test_engines.py).
+
+The map (:func:`prepare`): ``map_path``, else the file the coefficients were baked from, read
+as the bake read it (layout, flip), with the bake's mirror and rotation composed in; the
+specular size, unless given, about the map's own face size (a power of two, 32 to 256).
+
+References
+----------
+[1] Khronos. EXT_lights_image_based (glTF 2.0 extension).
+[2] Khronos. KHR_lights_punctual (glTF 2.0 extension).
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import os
+import types
+
+import numpy as np
+
+from . import specular
+from .._version import __version__
+from ..baking import load
+from ..errors import UsageError
+from ..formats import strict_dumps
+from ..frames import mirror_matrix
+from ..irradiance import irradiance_coeffs
+from .core import MIRROR_X, A, Placement, Target, _lights_eval, _polys, _split, _vec, register
+
+# Babylon's glTF root: the file's x is mirrored in its world (see the module docstring).
+_BABYLON_GLTF_ROOT = np.diag([-1.0, 1.0, 1.0])
+
+
+def _quat_z_to(u) -> list:
+    """The unit quaternion [x, y, z, w] that turns +Z onto the unit vector ``u``."""
+    z = np.array([0.0, 0.0, 1.0])
+    u = np.asarray(u, np.float64)
+    c = float(z @ u)
+    if c < -1 + 1e-12:  # opposite: half a turn about x
+        return [1.0, 0.0, 0.0, 0.0]
+    axis = np.cross(z, u)
+    q = np.array([*axis, 1.0 + c])
+    return [float(v) for v in q / np.linalg.norm(q)]
+
+
+def _quat_matrix(q) -> np.ndarray:
+    """The rotation matrix of a unit quaternion [x, y, z, w] (glTF's order)."""
+    x, y, z, w = (float(v) for v in q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def prepare(sh, matrix, map_path=None, specular_size=None, layout="auto"):
+    """What the writer needs beyond the 9 coefficients: the placement, and the source map
+    (loaded on demand: ``map_path``, else the file the coefficients were baked from), read as
+    the bake read it (layout, flip), with the bake's mirror and rotation composed in, and the
+    specular size (checked, or chosen from the map's pixel count)."""
+    src = dict(sh.source)
+    path = map_path or src.get("faces") or src.get("path")
+    to_file = np.eye(3)
+    if map_path is None:
+        if src.get("rotation") is not None:
+            to_file = np.asarray(src["rotation"], np.float64).T @ to_file  # L(R⁻¹ω)
+        if src.get("mirror"):
+            to_file = mirror_matrix(src["mirror"]) @ to_file
+
+    def load_map():
+        if not path:
+            raise UsageError("export --to gltf needs the map for its specular images: these "
+                             "coefficients name no source file; give --map ENV.exr")
+        if map_path is not None:
+            return load(map_path, layout=layout)
+        if isinstance(path, str) and not os.path.exists(path):
+            raise UsageError(f"export --to gltf needs the map for its specular images: the "
+                             f"source {path} is not there; give --map ENV.exr")
+        return load(path, layout=src.get("layout", "auto"), flip=bool(src.get("flip")))
+
+    size = specular.check_size(specular_size) if specular_size is not None else None
+    ctx = types.SimpleNamespace(sh=sh, matrix=matrix, to_file=to_file, load_map=load_map,
+                                map_name=str(path) if path else None)
+    if size is None:
+        px = src.get("width", 0) * src.get("height", 0)
+        natural = int(math.sqrt(px / 6)) if px else 128
+        size = max(2 * specular.LOWEST_MIP, min(256, 1 << max(0, natural.bit_length() - 1)))
+    ctx.specular_size = size
+    return ctx
+
+
+def write(rad, note, ctx, lights=()):
+    """A complete glTF 2.0 file: asset, extensionsUsed, a scene that references the light,
+    and the light with irradiance and a prefiltered specular cube (images as data URIs)."""
+    env = ctx.load_map()
+    mips = specular.prefilter(env, ctx.specular_size, ctx.matrix, ctx.to_file)
+    images, faces = [], []
+    for mip in mips:
+        faces.append([])
+        for face in mip:
+            data = base64.b64encode(specular.png_bytes(specular.rgbd(face))).decode("ascii")
+            faces[-1].append(len(images))
+            images.append({"uri": f"data:image/png;base64,{data}", "mimeType": "image/png"})
+    e = irradiance_coeffs(rad)
+    light = {"name": "shbake", "intensity": 1.0, "rotation": [0.0, 0.0, 0.0, 1.0],
+             "irradianceCoefficients": [_vec(r) for r in e],
+             "specularImageSize": int(ctx.specular_size), "specularImages": faces,
+             "extras": dict(note, normalization=(
+                 "irradianceCoefficients are irradiance E_lm = A_l L_lm in the real "
+                 "orthonormal SH basis with the Condon-Shortley phase (Y_1,-1 = "
+                 "-0.488603 y), order L00, L1-1, L10, L11, L2-2, L2-1, L20, L21, L22: "
+                 "E(n) = sum c_k Y_k(n), as Babylon's loader reads them"),
+                 specular=(f"{len(mips)} mips, GGX split sum (Karis 2013); mip i has alpha "
+                           f"{', '.join(f'{a:.4g}' for a in specular.mip_alphas(ctx.specular_size))}"
+                           f" (Babylon's lod = log2(N alpha) (mips-1)/log2 N); RGBD PNG faces "
+                           f"+X -X +Y -Y +Z -Z"),
+                 map=ctx.map_name)}
+    doc = {"asset": {"version": "2.0", "generator": f"shbake {__version__}"},
+           "extensionsUsed": ["EXT_lights_image_based"],
+           "scene": 0,
+           "scenes": [{"name": "shbake", "extensions": {"EXT_lights_image_based": {"light": 0}}}],
+           "extensions": {"EXT_lights_image_based": {"lights": [light]}},
+           "images": images}
+    if lights:
+        punctual = []
+        for k, (s, e) in enumerate(lights):
+            colour, i = _split(e)
+            punctual.append({"name": f"shbake light {k}", "type": "directional",
+                             "color": _vec(colour), "intensity": i,
+                             "extras": {"units": "intensity in lux: color * intensity = E_perp, "
+                                                 "the irradiance on a surface facing the light",
+                                        "towards_light_world": _vec(s)}})
+        doc["extensionsUsed"].append("KHR_lights_punctual")
+        doc["extensions"]["KHR_lights_punctual"] = {"lights": punctual}
+        doc["nodes"] = [{"name": f"shbake light {k}",
+                         "rotation": _quat_z_to(_BABYLON_GLTF_ROOT @ s),
+                         "extensions": {"KHR_lights_punctual": {"light": k}}}
+                        for k, (s, _) in enumerate(lights)]
+        doc["scenes"][0]["nodes"] = list(range(len(lights)))
+    return strict_dumps(doc, indent=1) + "\n"
+
+
+def _lights(d) -> list:
+    """(s, colour, I) of the file's KHR_lights_punctual nodes: +Z of the node's rotation, back
+    in the SH's axes (:data:`_BABYLON_GLTF_ROOT`)."""
+    lights = d.get("extensions", {}).get("KHR_lights_punctual", {}).get("lights", [])
+    rows = []
+    for node in d.get("nodes", []):
+        k = node.get("extensions", {}).get("KHR_lights_punctual", {}).get("light")
+        if k is not None:
+            z = _quat_matrix(node["rotation"]) @ np.array([0.0, 0.0, 1.0])
+            rows.append((_BABYLON_GLTF_ROOT @ z, lights[k]["color"], lights[k]["intensity"]))
+    return rows
+
+
+def evaluate(text, n):
+    """E(n) from irradianceCoefficients in shbake's (and Babylon's) basis."""
+    d = json.loads(text)
+    c = np.array(d["extensions"]["EXT_lights_image_based"]["lights"][0]["irradianceCoefficients"])
+    return (_polys(n) * A) @ c + _lights_eval(_lights(d), n)
+
+
+TARGET = register(Target(
+    "gltf", "y-up", ".gltf", "a complete glTF 2.0 file: `asset`, `extensionsUsed`, a "
+    "scene that references an `EXT_lights_image_based` light: `irradianceCoefficients` "
+    "9×3 = E_lm in shbake's (and Babylon's) basis, and `specularImages`: a GGX-prefiltered "
+    "cube mip chain (RGBD PNGs, `--specular-size`, mips down to 16²) from the same map",
+    write, evaluate,
+    placements={"latlong": Placement(MIRROR_X, "Babylon.js's glTF loader (the extension's "
+                                     "reference implementation) as EXRCubeTexture",
+                                     "tests/test_gltf.py"),
+                "cube": Placement(np.eye(3), "Babylon.js's glTF loader as CubeTexture",
+                                  "tests/test_gltf.py")},
+    prepare=prepare,
+    lights="`KHR_lights_punctual` `directional` light on a node whose −Z points away from the light (placed as Babylon's loader, the reference, puts it beside the SH); `color` · `intensity` (lux) = E⊥"))
