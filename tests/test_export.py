@@ -3,6 +3,7 @@ or shader source (constants as the target prints them), evaluated at random norm
 target's frame and compared with shbake's E(n).  Tolerance 1e-5 relative: the targets' printed
 6-digit constants (three.js) and the 9-digit text of sh.txt / shaders."""
 
+import dataclasses
 import json
 import math
 import re
@@ -202,3 +203,55 @@ def test_every_target_carries_the_lights(normals, tmp_path):
     plain = shbake.bake(interior(32), l_max=2)
     assert "directionalLights" not in export.export(plain, "unity")
     assert "children" not in json.loads(export.export(plain, "threejs"))["object"]
+
+
+def _plain_write(rad, note, ctx, lights=()):
+    """A throw-away target's writer: the 9 pre-scaled F_k, then what its prepare hook gave."""
+    return "".join(" ".join(repr(float(c)) for c in v) + "\n" for v in export.prescaled(rad)) + f"# {ctx}\n"
+
+
+def _plain_evaluate(text, n):
+    f = np.array([[float(v) for v in ln.split()] for ln in text.splitlines() if ln[0] != "#"])
+    x, y, z = n.T
+    return np.stack([np.ones_like(x), y, z, x, x * y, y * z, 3 * z * z - 1, x * z, x * x - y * y], -1) @ f
+
+
+def test_a_new_target_is_one_registration(sh, normals, capsys):
+    """A Target registered from outside the package is an ``export --to`` choice, in ``shbake
+    export --help``, a row of the README table and a name export() writes (its prepare hook
+    given the map and size); unregistered, it is gone from all of them."""
+    import argparse
+
+    from shbake import frames
+    from shbake.cli import build_parser
+
+    def to_choices():
+        sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+        return next(a for a in sub.choices["export"]._actions if "--to" in a.option_strings).choices
+
+    t = export.Target("throwaway", "z-up", ".txt", "a throw-away test target: the 9 F_k",
+                      _plain_write, _plain_evaluate, lights="none",
+                      prepare=lambda sh, m, map_path, size: {"map": map_path, "size": size})
+    with export.registered(t):
+        assert list(export.TARGETS)[-1] == "throwaway" and export.DEFAULT_FRAME["throwaway"] == "z-up"
+        assert "throwaway" in to_choices()
+        with pytest.raises(SystemExit):
+            build_parser().parse_args(["export", "--help"])
+        assert "throwaway" in capsys.readouterr().out
+        assert "| `throwaway` | `z-up` | a throw-away test target: the 9 F_k | none |" in export.table()
+        text = export.export(sh, "throwaway", map_path="m.exr", specular_size=64)
+        assert text.endswith("# {'map': 'm.exr', 'size': 64}\n")
+        m, what = export.placement(sh, "throwaway")  # no placements: world axes, its own frame
+        assert np.array_equal(m, frames.frame_matrix("z-up")) and "frame z-up" in what
+        assert close(t.evaluate(text, normals @ m.T), sh.irradiance_at(normals), rel=1e-12)
+        with pytest.raises(shbake.UsageError, match="name must be a new non-empty string"):
+            export.register(t)
+    assert "throwaway" not in export.TARGETS and "throwaway" not in export.DEFAULT_FRAME
+    assert "throwaway" not in to_choices() and "throwaway" not in export.table()
+    with pytest.raises(shbake.UsageError, match="export target must be one of gltf, threejs"):
+        export.export(sh, "throwaway")
+    with pytest.raises(shbake.UsageError, match="frame must be one of"):
+        export.register(dataclasses.replace(t, frame="x-up"))
+    with pytest.raises(shbake.UsageError, match="writer must be callable"):
+        export.register(dataclasses.replace(t, writer="text"))
+    assert "throwaway" not in export.TARGETS
