@@ -5,7 +5,8 @@
   each loads its kernels once, then bakes many maps; Dr.Jit's kernels take the map size as a parameter, so
   maps of any size share them), or on the workers of a Dask cluster (``scheduler``: an address
   such as ``tcp://host:8786``, or a ``distributed.Client``; needs the ``shbake[dask]`` extra on
-  the client and the workers).
+  the client and the workers).  Every worker gets this process's settings by
+  :mod:`shbake.parallel`'s one route.
 * A file that fails, in any way, is reported and the rest still bake: every outcome, failed or
   not, comes back in input order.  Outputs are identical whatever runs them (same code, no
   atomics).
@@ -16,10 +17,11 @@
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import os
 import time
+
+from . import parallel
 
 
 @dataclasses.dataclass(frozen=True)
@@ -88,11 +90,7 @@ def bake_file(path: str, output: str, options: dict, settings=None,
     from .errors import InputError, OutputError, UsageError
 
     if settings is not None:
-        from .backend import configure
-        from .settings import current
-
-        if current() != settings:
-            configure(settings)
+        parallel.in_force(settings)
     t0 = time.perf_counter()
     try:
         with warnings.catch_warnings():
@@ -117,20 +115,6 @@ def bake_file(path: str, output: str, options: dict, settings=None,
                    truncation_rel_rmse=d.get("truncation_rel_rmse"),
                    seconds=time.perf_counter() - t0, layout=dict(sh.source).get("layout", ""),
                    lights=len(sh.lights))
-
-
-def _init_worker(settings) -> None:
-    """Put the parent's settings in force in a worker (each of ``jobs`` workers on ``jobs``
-    cores uses its share of the threads, so workers do not fight over cores).  A forked worker
-    drops the parent's signal handlers (the command line's defer interrupts): a worker stops
-    at once, like a spawned one."""
-    import signal
-
-    from .backend import configure
-
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    configure(settings)
 
 
 #: What a worker imports to bake a file: pure Python and numpy, never Dr.Jit (a forked
@@ -233,7 +217,6 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
 
 def _bake_all(paths, outs, staged, options, jobs, scheduler, done, settings) -> list:
     """The outcomes of every file, baked into its staged file (in input order)."""
-    from dataclasses import replace
     if scheduler is not None:
         return _on_dask(paths, outs, staged, options, scheduler, done, settings)
     if jobs == 1:
@@ -252,9 +235,8 @@ def _bake_all(paths, outs, staged, options, jobs, scheduler, done, settings) -> 
     for stream in (sys.stdout, sys.stderr):  # a forked child would write buffered text again
         stream.flush()
     results = [None] * len(paths)
-    threads = settings.threads or max(1, (os.cpu_count() or 1) // jobs)
-    worker = replace(settings, threads=threads)
-    with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
+    worker = parallel.share(settings, jobs)  # each of jobs workers on its share of the cores
+    with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=parallel.init_worker,
                                 initargs=(worker,)) as pool:
         futures = {pool.submit(bake_file, p, o, options, worker, t): k
                    for k, (p, o, t) in enumerate(zip(paths, outs, staged))}
@@ -274,57 +256,13 @@ def _bake_all(paths, outs, staged, options, jobs, scheduler, done, settings) -> 
     return results
 
 
-@contextlib.contextmanager
-def dask_client(scheduler):
-    """(client, as_completed) for a Dask address or an existing ``distributed.Client``; a
-    client made here is closed on leaving."""
-    try:
-        from distributed import Client, as_completed
-    except ImportError:
-        from .errors import UsageError
-
-        raise UsageError("--scheduler needs Dask: pip install 'shbake[dask]'") from None
-    client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
-    try:
-        yield client, as_completed
-    finally:
-        if client is not scheduler:
-            client.close()
-
-
-def _host(address: str) -> str:
-    """The host of a Dask address: ``tcp://10.0.0.5:40123`` → ``10.0.0.5``."""
-    return address.rsplit("://", 1)[-1].rsplit(":", 1)[0]
-
-
-def task_threads(slots_by_host: dict, address: str, cpus: int | None = None) -> int:
-    """Kernel and decode threads for one Dask task on the worker at ``address``: its host's
-    cores shared among the tasks that host's workers run at once (``slots_by_host``: the sum of
-    their ``nthreads``), as ``jobs`` workers share this machine's cores.  A 2-worker, 1-thread
-    LocalCluster on 2 cores took 1.3x as long with every task on all cores."""
-    cpus = cpus or os.cpu_count() or 1
-    return max(1, cpus // max(1, slots_by_host.get(_host(address), 1)))
-
-
-def _bake_on_worker(path, output, options, settings, staged, slots_by_host) -> Outcome:
-    """:func:`bake_file` on a Dask worker; settings without a thread count get the worker's
-    share of its host (:func:`task_threads`)."""
-    if settings.threads is None:
-        from dataclasses import replace
-
-        from distributed import get_worker
-
-        settings = replace(settings, threads=task_threads(slots_by_host, get_worker().address))
-    return bake_file(path, output, options, settings, staged)
-
-
 def _on_dask(paths, outs, staged, options, scheduler, done, settings) -> list:
-    with dask_client(scheduler) as (client, as_completed):
-        slots = {}
-        for address, worker in client.scheduler_info()["workers"].items():
-            slots[_host(address)] = slots.get(_host(address), 0) + int(worker.get("nthreads", 1))
-        futures = client.map(_bake_on_worker, paths, outs, [options] * len(paths),
-                             [settings] * len(paths), staged, [slots] * len(paths), pure=False)
+    n = len(paths)
+    with parallel.dask_client(scheduler) as (client, as_completed):
+        slots = parallel.host_slots(client)
+        # settings=None: parallel.dask_task has put them in force, with the worker's share
+        futures = client.map(parallel.dask_task, [settings] * n, [slots] * n, [bake_file] * n,
+                             paths, outs, [options] * n, [None] * n, staged, pure=False)
         index = {f.key: k for k, f in enumerate(futures)}
         results = [None] * len(paths)
         for f in as_completed(futures):

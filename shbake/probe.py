@@ -32,7 +32,7 @@ import os
 
 import numpy as np
 
-from . import backend
+from . import backend, parallel
 from . import conventions as cv
 from .errors import InputError, UsageError
 from .project import project_latlong
@@ -210,23 +210,13 @@ def _worker_scene(path: str):
         return _SCENES[key]
 
 
-def _in_force(settings) -> None:
-    """A Dask task's first step: the client's settings (variant, threads, pixel limit)."""
-    from .backend import configure
-    from .settings import current
-
-    if current() != settings:
-        configure(settings)
-
-
-def _remote_chunk(path, positions, spp, height, batches, seed, l_max, first, count, settings):
-    _in_force(settings)
+def _remote_chunk(path, positions, spp, height, batches, seed, l_max, first, count):
+    """:func:`_chunk_coefficients` on a Dask worker (run by :func:`shbake.parallel.dask_task`)."""
     return _chunk_coefficients(_worker_scene(path), positions, spp, height, batches, seed,
                                l_max, first, count)
 
 
-def _remote_backface(path, positions, settings):
-    _in_force(settings)
+def _remote_backface(path, positions):
     return backface_fractions(_worker_scene(path), positions)
 
 
@@ -245,16 +235,14 @@ def _coefficients(scene, positions, spp, height, batches, seed, l_max, scheduler
             done(count * rays_per_map)
         back = backface_fractions(scene, positions)
     else:
-        from .batch import dask_client
+        from .settings import current
 
-        with dask_client(scheduler) as (client, as_completed):
-            from .settings import current
-
-            settings = current()
-            futures = {client.submit(_remote_chunk, scene, positions, spp, height, batches, seed, l_max,
-                                     first, count, settings, pure=False): (first, count)
+        with parallel.dask_client(scheduler) as (client, as_completed):
+            task = (parallel.dask_task, current(), parallel.host_slots(client))
+            futures = {client.submit(*task, _remote_chunk, scene, positions, spp, height, batches,
+                                     seed, l_max, first, count, pure=False): (first, count)
                        for first, count in chunks}
-            back_f = client.submit(_remote_backface, scene, positions, settings, pure=False)
+            back_f = client.submit(*task, _remote_backface, scene, positions, pure=False)
             for f in as_completed(list(futures)):
                 first, count = futures[f]
                 out[first:first + count] = f.result()

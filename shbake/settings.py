@@ -4,8 +4,8 @@ One :class:`Settings` value is in force per process (:func:`current`).  It start
 environment (``SHBAKE_VARIANT``, ``SHBAKE_THREADS``, ``SHBAKE_MAX_PIXELS``) and is changed with
 :func:`shbake.configure` (:func:`shbake.backend.configure`; the command line's ``--variant``,
 ``--threads``, ``--max-pixels``).  Batch
-workers never read the environment for these: the parent passes its settings to every local
-worker process and Dask task (:mod:`shbake.batch`), which apply them before baking, so
+and grid workers never read the environment for these: the parent passes its settings to every
+local worker process and Dask task (:mod:`shbake.parallel`), which apply them before baking, so
 ``--variant`` reaches them; every JSON records the variant that baked it (``source.variant``).
 """
 

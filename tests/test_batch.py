@@ -116,7 +116,7 @@ def test_batch_usage_errors(maps, tmp_path):
 def test_dask_tasks_share_their_hosts_cores():
     """A Dask task without --threads gets its host's cores divided among the tasks that host
     runs at once (as --jobs workers share this machine's); other hosts count apart."""
-    from shbake.batch import task_threads
+    from shbake.parallel import task_threads
 
     slots = {"10.0.0.5": 4, "10.0.0.6": 1, "127.0.0.1": 2}
     assert task_threads(slots, "tcp://10.0.0.5:40123", cpus=16) == 4
