@@ -31,7 +31,7 @@ _HOMES = {
     "LatLong": "layouts", "CubeMap": "layouts", "AngularMap": "layouts", "convert": "layouts",
     "resample": "layouts",
     "Probe": "probe", "ProbeGrid": "probe", "bake_grid": "probe", "bake_probe": "probe",
-    "load_grid": "probe", "measure_irradiance": "probe", "save_grid": "probe",
+    "load_grid": "probe", "measure_irradiance": "render", "save_grid": "probe",
     "project_latlong": "project", "project_angular": "texels", "project_cube": "texels",
     "SH": "result", "Light": "lights",
     "axis_angle": "frames", "band_matrices": "frames", "euler_zyz_to_matrix": "frames",

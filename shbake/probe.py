@@ -36,6 +36,7 @@ from . import backend, parallel
 from . import conventions as cv
 from .errors import InputError, UsageError
 from .project import project_latlong
+from .render import load_once, load_traced
 from .result import SH
 
 #: Default capture map height (width = 2 × height): see the module docstring for its bias.
@@ -121,25 +122,6 @@ class Probe:
         return per.std(axis=0, ddof=1) / math.sqrt(len(self.batches))
 
 
-def _load(scene):
-    """(mi.Scene, its name) from a path or an already loaded scene, which must have an
-    integrator (probes trace the scene's own)."""
-    if isinstance(scene, (str, os.PathLike)):
-        from .render import load_file
-
-        sc, name = load_file(scene), os.fspath(scene)
-    else:
-        sc, name = scene, getattr(scene, "id", lambda: "scene")()
-    return _with_integrator(sc, name), name
-
-
-def _with_integrator(sc, name: str):
-    if sc.integrator() is None:
-        raise InputError(f"{name}: the scene has no <integrator> element; probes trace the "
-                         f"scene's own integrator (add e.g. <integrator type=\"path\"/>)")
-    return sc
-
-
 def _chunks(n_maps: int, rays_per_map: int) -> list:
     """(first, count) runs of whole maps, at most CHUNK_RAYS rays each (one map if it is larger).
 
@@ -194,30 +176,14 @@ def _chunk_coefficients(scene, positions, spp, height, batches, seed, l_max, fir
     return project_latlong(caps.astype(np.float32), l_max)
 
 
-_SCENES: dict = {}
-
-
-def _worker_scene(path: str):
-    """A scene file loaded once per worker process (and again if the file changes)."""
-    st = os.stat(path) if os.path.exists(path) else None
-    key = (os.path.realpath(path), st and (st.st_mtime_ns, st.st_size))
-    with backend.LOCK:
-        if key not in _SCENES:
-            from .render import load_file
-
-            _SCENES.clear()
-            _SCENES[key] = _with_integrator(load_file(path), path)
-        return _SCENES[key]
-
-
 def _remote_chunk(path, positions, spp, height, batches, seed, l_max, first, count):
     """:func:`_chunk_coefficients` on a Dask worker (run by :func:`shbake.parallel.dask_task`)."""
-    return _chunk_coefficients(_worker_scene(path), positions, spp, height, batches, seed,
+    return _chunk_coefficients(load_once(path), positions, spp, height, batches, seed,
                                l_max, first, count)
 
 
 def _remote_backface(path, positions):
-    return backface_fractions(_worker_scene(path), positions)
+    return backface_fractions(load_once(path), positions)
 
 
 def _coefficients(scene, positions, spp, height, batches, seed, l_max, scheduler=None,
@@ -351,7 +317,7 @@ def bake_probe(scene, position, spp: int = 256, l_max: int = 2, height: int = CA
     """
     l_max = cv.check_l_max(l_max, "bake_probe()")
     _check(spp, batches, height, "bake_probe()")
-    sc, name = _load(scene)
+    sc, name = load_traced(scene)
     pos = np.asarray(position, dtype=np.float64).reshape(1, 3)
     coeffs, back = _coefficients(sc, pos, spp, height, batches, seed, _l_high(l_max))
     meta = {"scene": name, "spp": spp, "capture": [2 * height, height], "batches": batches,
@@ -364,61 +330,6 @@ def _l_high(l_max: int) -> int:
     from .window import diagnostic_order
 
     return diagnostic_order(l_max)
-
-
-@backend.serialized
-def measure_irradiance(scene, point, normals, spp: int = 1 << 16, seed: int = 7):
-    """Mitsuba's own estimate of E(x, n) = ∫ L(x, ω) max(0, n·ω) dω, with no SH.
-
-    ``spp`` cosine-weighted rays per normal through the scene's integrator (E = π · mean L): the
-    independent reference for probes.
-
-    Parameters
-    ----------
-    scene : str, os.PathLike or mitsuba.Scene
-        A scene file or loaded scene.
-    point : array_like
-        The point (3,).
-    normals : array_like
-        Unit normals (M, 3) (normalized here).
-    spp : int
-        Rays per normal.
-    seed : int
-        Sampler seed.
-
-    Returns
-    -------
-    tuple of numpy.ndarray
-        (E, standard error), each (M, 3).
-
-    Raises
-    ------
-    InputError
-        Zero or non-finite normals, or a scene Mitsuba cannot load.
-    """
-    mi = backend.mitsuba()
-    import drjit as dr
-
-    from .reconstruct import as_directions
-
-    sc, _ = _load(scene)
-    ns = as_directions(normals, "measure_irradiance()").reshape(-1, 3)
-    k = len(ns)
-    n = k * spp
-    idx = dr.arange(mi.UInt32, n)
-    which = idx // spp
-    nx, ny, nz = (mi.Float(np.ascontiguousarray(ns[:, a].astype(np.float32))) for a in range(3))
-    normal = mi.Vector3f(dr.gather(mi.Float, nx, which), dr.gather(mi.Float, ny, which),
-                         dr.gather(mi.Float, nz, which))
-    sampler = mi.load_dict({"type": "independent"})
-    sampler.seed(seed, n)
-    local = mi.warp.square_to_cosine_hemisphere(sampler.next_2d())
-    d = mi.Frame3f(normal).to_world(local)
-    o = mi.Point3f(*(float(v) for v in np.asarray(point, float).ravel()))
-    radiance, _, _ = sc.integrator().sample(sc, sampler, mi.RayDifferential3f(o, d))
-    dr.eval(radiance)
-    lum = np.stack([np.asarray(radiance[c], dtype=np.float64) for c in range(3)], -1).reshape(k, spp, 3)
-    return math.pi * lum.mean(axis=1), math.pi * lum.std(axis=1, ddof=1) / math.sqrt(spp)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -631,7 +542,7 @@ def bake_grid(scene, bbox, res=(4, 4, 4), spp: int = 64, l_max: int = 2,
                  f"{n_high} coefficients (to l {_l_high(l_max)}, for the truncation figure)",
                  unit="RGB values")
     if scheduler is None:
-        sc, name = _load(scene)
+        sc, name = load_traced(scene)
     elif isinstance(scene, (str, os.PathLike)):
         name, sc = os.fspath(scene), os.path.abspath(os.fspath(scene))  # the workers load sc
         if not os.path.isfile(sc):

@@ -1,6 +1,8 @@
 """Mitsuba renders for the ground truth: scene loading with the envmap substituted, the beauty
 render in independent passes (so its noise can be measured), and per-pixel normals and albedo
-from Mitsuba's own ``aov`` integrator.
+from Mitsuba's own ``aov`` integrator.  For probes (:mod:`shbake.probes`): scenes loaded with
+their own integrator (once per worker process, :func:`load_once`), and Mitsuba's own estimate of
+irradiance, the probes' independent reference (:func:`measure_irradiance`).
 
 The map a scene is lit by is the array shbake decoded (and projected).  It reaches Mitsuba as
 an uncompressed float32 EXR in a temporary folder, which Mitsuba reads back bit for bit
@@ -10,6 +12,7 @@ files Mitsuba could not read itself (ZSTD).
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 import tempfile
@@ -18,6 +21,7 @@ import numpy as np
 
 from . import backend
 from .errors import InputError, InternalError, UsageError
+from .reconstruct import as_directions
 
 def scenes_dir() -> str:
     """The folder of shbake's scenes: ``shbake/scenes`` in an installed wheel (package data),
@@ -60,6 +64,39 @@ def load_file(path, **params):
         return mi.load_file(path, **params)
     except Exception as e:  # Mitsuba raises RuntimeError with a multi-line report
         raise InputError(f"{path}: Mitsuba could not load the scene ({_short(e)})") from None
+
+
+def with_integrator(sc, name: str):
+    """``sc``, which must have an integrator: probes trace the scene's own."""
+    if sc.integrator() is None:
+        raise InputError(f"{name}: the scene has no <integrator> element; probes trace the "
+                         f"scene's own integrator (add e.g. <integrator type=\"path\"/>)")
+    return sc
+
+
+def load_traced(scene):
+    """(mi.Scene, its name) from a path or an already loaded scene, which must have an
+    integrator (:func:`with_integrator`)."""
+    if isinstance(scene, (str, os.PathLike)):
+        sc, name = load_file(scene), os.fspath(scene)
+    else:
+        sc, name = scene, getattr(scene, "id", lambda: "scene")()
+    return with_integrator(sc, name), name
+
+
+_LOADED: dict = {}
+
+
+def load_once(path: str):
+    """A scene file (with its integrator) loaded once per process, and again if the file
+    changes: what a Dask worker traces many chunks of rays in."""
+    st = os.stat(path) if os.path.exists(path) else None
+    key = (os.path.realpath(path), st and (st.st_mtime_ns, st.st_size))
+    with backend.LOCK:
+        if key not in _LOADED:
+            _LOADED.clear()
+            _LOADED[key] = with_integrator(load_file(path), path)
+        return _LOADED[key]
 
 
 @backend.serialized
@@ -115,3 +152,56 @@ def render_aov(scene, spp: int = 16, seed: int = 1 << 20):
     integrator = mi.load_dict({"type": "aov", "aovs": "nn:sh_normal,al:albedo"})
     img = np.array(mi.render(scene, integrator=integrator, spp=spp, seed=seed), dtype=np.float64)
     return img[..., 0:3], img[..., 3:6]
+
+
+@backend.serialized
+def measure_irradiance(scene, point, normals, spp: int = 1 << 16, seed: int = 7):
+    """Mitsuba's own estimate of E(x, n) = ∫ L(x, ω) max(0, n·ω) dω, with no SH.
+
+    ``spp`` cosine-weighted rays per normal through the scene's integrator (E = π · mean L): the
+    independent reference for probes.
+
+    Parameters
+    ----------
+    scene : str, os.PathLike or mitsuba.Scene
+        A scene file or loaded scene.
+    point : array_like
+        The point (3,).
+    normals : array_like
+        Unit normals (M, 3) (normalized here).
+    spp : int
+        Rays per normal.
+    seed : int
+        Sampler seed.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        (E, standard error), each (M, 3).
+
+    Raises
+    ------
+    InputError
+        Zero or non-finite normals, or a scene Mitsuba cannot load.
+    """
+    mi = backend.mitsuba()
+    import drjit as dr
+
+    sc, _ = load_traced(scene)
+    ns = as_directions(normals, "measure_irradiance()").reshape(-1, 3)
+    k = len(ns)
+    n = k * spp
+    idx = dr.arange(mi.UInt32, n)
+    which = idx // spp
+    nx, ny, nz = (mi.Float(np.ascontiguousarray(ns[:, a].astype(np.float32))) for a in range(3))
+    normal = mi.Vector3f(dr.gather(mi.Float, nx, which), dr.gather(mi.Float, ny, which),
+                         dr.gather(mi.Float, nz, which))
+    sampler = mi.load_dict({"type": "independent"})
+    sampler.seed(seed, n)
+    local = mi.warp.square_to_cosine_hemisphere(sampler.next_2d())
+    d = mi.Frame3f(normal).to_world(local)
+    o = mi.Point3f(*(float(v) for v in np.asarray(point, float).ravel()))
+    radiance, _, _ = sc.integrator().sample(sc, sampler, mi.RayDifferential3f(o, d))
+    dr.eval(radiance)
+    lum = np.stack([np.asarray(radiance[c], dtype=np.float64) for c in range(3)], -1).reshape(k, spp, 3)
+    return math.pi * lum.mean(axis=1), math.pi * lum.std(axis=1, ddof=1) / math.sqrt(spp)

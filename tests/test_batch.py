@@ -165,7 +165,7 @@ def test_dask_probe_grid_identical_to_local(tmp_path):
         with distributed.Client(cluster) as client:
             remote = bake_grid(cbox, scheduler=client, **kw)
             with pytest.raises(ValueError, match="with a scheduler, scene must be a path"):
-                bake_grid(shbake.probe._load(cbox)[0], scheduler=client, **kw)
+                bake_grid(shbake.render.load_traced(cbox)[0], scheduler=client, **kw)
             r = run_cli("grid", cbox, "--bbox", "-0.5,-0.5,-0.3,0.5,0.5,0.3", "--res", "2,2,3",
                         "--spp", "48", "--batches", "3", "-o", tmp_path / "g.npz", "-q",
                         "--scheduler", cluster.scheduler_address)

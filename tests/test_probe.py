@@ -13,9 +13,8 @@ import numpy as np
 import pytest
 
 import shbake
-from shbake.probe import (backface_fractions, bake_grid, bake_probe, load_grid, measure_irradiance,
-                          save_grid)
-from shbake.render import SCENES
+from shbake.probe import backface_fractions, bake_grid, bake_probe, load_grid, save_grid
+from shbake.render import SCENES, measure_irradiance
 from tests.conftest import run_cli, sun_map, write_exr
 
 CBOX = os.path.join(SCENES, "cbox.xml")
