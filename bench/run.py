@@ -318,7 +318,7 @@ def main(argv=None) -> int:
             t_render, "issue 16: compare <= 1.25x the render (ratio >= 0.8); split: "
             + ", ".join(f"{k[:-2]} {v * 1e3:.0f} ms" for k, v in split.items()))
 
-        from shbake.probe import bake_grid, bake_probe
+        from shbake.probes import bake_grid, bake_probe
 
         mi = shbake.backend.mitsuba()
         cbox = os.path.join(ROOT, "scenes", "cbox.xml")

@@ -192,7 +192,7 @@ def cmd_diff(args) -> int:
 
 def cmd_probe(args) -> int:
     from . import formats
-    from .probe import bake_probe
+    from .probes import bake_probe
 
     _check_output(args.output, inputs=[args.scene])
     p = bake_probe(args.scene, args.at, spp=args.spp, l_max=args.lmax, height=args.height,
@@ -208,7 +208,7 @@ def cmd_probe(args) -> int:
 
 def cmd_grid(args) -> int:
     from . import formats
-    from .probe import bake_grid, save_grid
+    from .probes import bake_grid, save_grid
 
     _check_output(args.output, inputs=[args.scene])
     g = bake_grid(args.scene, args.bbox, res=tuple(int(v) for v in args.res), spp=args.spp,
@@ -240,7 +240,7 @@ def cmd_info(args) -> int:
     from . import formats
 
     if str(args.input).lower().endswith(".npz"):  # a probe grid (shbake grid)
-        from .probe import load_grid
+        from .probes import load_grid
 
         sys.stdout.write(formats.grid_info_text(load_grid(args.input), args.input))
     else:

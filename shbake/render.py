@@ -114,7 +114,7 @@ def load_scene(path, image: np.ndarray, spp: int, size: int):
     return scene
 
 
-def _bar(total: int, desc: str, quiet: bool):
+def progress_bar(total: int, desc: str, quiet: bool):
     """A tqdm progress bar on a terminal; nothing when quiet or when stderr is not a TTY."""
     if quiet or not sys.stderr.isatty():
         return None
@@ -134,7 +134,7 @@ def render_passes(scene, spp: int, passes: int, seed: int = 0, quiet: bool = Tru
     if passes < 2 or spp % passes:
         raise UsageError(f"render_passes(): spp ({spp}) must be a multiple of passes ({passes}) >= 2")
     per = spp // passes
-    bar = _bar(spp, "render", quiet)
+    bar = progress_bar(spp, "render", quiet)
     out = []
     for k in range(passes):
         out.append(np.array(mi.render(scene, spp=per, seed=seed + k), dtype=np.float32))

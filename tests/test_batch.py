@@ -153,12 +153,13 @@ def test_dask_probe_grid_identical_to_local(tmp_path):
     the grid needs two of them: what makes results identical is that the chunks (and their
     seeds) depend on the capture settings only."""
     distributed = pytest.importorskip("distributed", reason="the shbake[dask] extra is not installed")
-    from shbake.probe import _chunks, bake_grid, load_grid
+    from shbake.probes import bake_grid, load_grid
+    from shbake.probes.distribute import chunks
     from shbake.render import SCENES
 
     cbox = os.path.join(SCENES, "cbox.xml")
     kw = dict(bbox=(-0.5, -0.5, -0.3, 0.5, 0.5, 0.3), res=(2, 2, 3), spp=48, batches=3, l_max=2)
-    assert _chunks(12 * 3, 2 * 64 * 64 * 16) == [(0, 32), (32, 4)]
+    assert chunks(12 * 3, 2 * 64 * 64 * 16) == [(0, 32), (32, 4)]
     local = bake_grid(cbox, **kw)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:

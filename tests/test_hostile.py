@@ -246,9 +246,9 @@ LIMITS = {
     "compare --size": (["compare", "-o", "{out}/rep", "--size", "100000"],
                        "--size 100000, --passes 8: 8 renders of 100000x100000"),
     "grid --res": (["grid", "{scene}", "--bbox", "0,0,0,1,1,1", "--res", "1000,1000,1000", "-o",
-                    "{out}/g.npz"], "--res 1000,1000,1000: 1,000,000,000 probes"),
+                    "{out}/g.npz"], "res=1000,1000,1000: 1,000,000,000 probes"),
     "probe --height": (["probe", "{scene}", "--at", "0,0,0", "--height", "100000", "-o", "{out}/p.json"],
-                       "--height 100000, --spp 256, --batches 16: one capture map of 200000x100000"),
+                       "height=100000, spp=256, batches=16: one capture map of 200000x100000"),
 }
 
 

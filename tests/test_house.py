@@ -246,6 +246,8 @@ def test_no_import_cycles():
             elif isinstance(node, ast.Import):
                 graph[m] |= {a.name for a in node.names if a.name in mods and a.name != m}
     assert graph["shbake.sheet"] and graph["shbake.baking"]  # the parser sees imports
+    # ... in subpackages too, relative to the subpackage (.capture) and to shbake (..render)
+    assert {"shbake.probes.capture", "shbake.render"} <= graph["shbake.probes.grid"]
 
     state, cycle = {}, []
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import shbake
-from shbake.probe import backface_fractions, bake_grid, bake_probe, load_grid, save_grid
+from shbake.probes import backface_fractions, bake_grid, bake_probe, load_grid, save_grid
 from shbake.render import SCENES, measure_irradiance
 from tests.conftest import run_cli, sun_map, write_exr
 
@@ -146,13 +146,13 @@ def test_grid_save_load_and_interpolation(grid, tmp_path):
     both = (g.probe(0, 0, 0).irradiance_at(n[:1]) + g.probe(1, 0, 0).irradiance_at(n[:1])) / 2
     assert np.allclose(mid, both[0], rtol=1e-12)
     # a flagged probe is skipped: the midpoint then takes the other one alone
-    flagged = shbake.probe.ProbeGrid(g.bbox, g.res, g.radiance, g.std_error,
+    flagged = shbake.ProbeGrid(g.bbox, g.res, g.radiance, g.std_error,
                                      g.inside | (np.arange(27).reshape(3, 3, 3) == 0), g.meta)
     assert np.allclose(flagged.irradiance(((pos[0, 0, 0] + pos[1, 0, 0]) / 2)[None], n[:1])[0],
                        g.probe(1, 0, 0).irradiance_at(n[:1])[0], rtol=1e-12)
     assert np.isnan(g.irradiance([[5.0, 0, 0]], [[0, 1, 0]])).all()  # outside the bbox
     # info of a grid whose only figures belong to probes inside geometry: none to rank
-    inside = shbake.probe.ProbeGrid(g.bbox, g.res, g.radiance, g.std_error,
+    inside = shbake.ProbeGrid(g.bbox, g.res, g.radiance, g.std_error,
                                     np.arange(27).reshape(3, 3, 3) < 5, g.meta,
                                     truncation=np.where(np.arange(27).reshape(3, 3, 3) < 5, 0.1, np.nan),
                                     truncation_noise=np.zeros((3, 3, 3)))

@@ -1,0 +1,262 @@
+"""Probe grids: probes on a regular grid over a box (:func:`bake_grid`, :func:`grid_positions`),
+traced in large batches of rays (:mod:`shbake.probes.distribute`), and E between them:
+trilinear in space, SH in direction, probes inside geometry skipped (:class:`ProbeGrid`).
+Saved and read by :mod:`shbake.probes.gridio`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+
+import numpy as np
+
+from .. import conventions as cv
+from ..errors import InputError, UsageError
+from ..irradiance import irradiance_coeffs
+from ..reconstruct import as_directions, basis_matrix
+from ..render import load_traced, progress_bar
+from ..result import SH
+from ..settings import check_pixels
+from ..window import diagnose, noisy_truncation
+from .capture import CAPTURE_HEIGHT, capture_meta, check_capture, l_high
+from .distribute import coefficients
+from .probe import probes_from_coefficients
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ProbeGrid:
+    """Probes on a regular grid over a box.
+
+    Parameters
+    ----------
+    bbox : tuple
+        (x0, y0, z0, x1, y1, z1).
+    res : tuple
+        (nx, ny, nz).
+    radiance : numpy.ndarray
+        (nx, ny, nz, N, 3) radiance coefficients.
+    std_error : numpy.ndarray
+        Their standard errors, same shape.
+    inside : numpy.ndarray
+        (nx, ny, nz) bool: probes inside geometry (skipped by :meth:`irradiance`).
+    meta : dict
+        Capture settings and provenance (saved as JSON by :func:`shbake.probes.gridio.save_grid`; ``l_high``: the
+        order the truncation figures come from).
+    truncation : numpy.ndarray, optional
+        (nx, ny, nz) each probe's truncation error of E (RMS over the sphere / mean E, bands
+        l_max+1..l_high, noise taken out: :func:`shbake.window.noisy_truncation`); NaN where
+        no light reaches a probe; None for grids saved without it.
+    truncation_noise : numpy.ndarray, optional
+        (nx, ny, nz) the noise's share of the plain figure, same bands.
+    """
+
+    bbox: tuple
+    res: tuple
+    radiance: np.ndarray
+    std_error: np.ndarray
+    inside: np.ndarray
+    meta: dict
+    truncation: np.ndarray | None = None
+    truncation_noise: np.ndarray | None = None
+
+    @property
+    def l_max(self) -> int:
+        return math.isqrt(self.radiance.shape[-2]) - 1
+
+    def positions(self) -> np.ndarray:
+        """The probe positions: the bbox corners and evenly spaced points between.
+
+        Returns
+        -------
+        numpy.ndarray
+            (nx, ny, nz, 3).
+
+        Raises
+        ------
+        None
+            Computed from bbox and res.
+        """
+        return grid_positions(self.bbox, self.res)
+
+    def irradiance(self, points, normals) -> np.ndarray:
+        """E at points for normals: trilinear in space between the probes, SH in direction.
+
+        Probes flagged inside geometry are skipped and the weights renormalized.
+
+        Parameters
+        ----------
+        points : array_like
+            (M, 3) points.
+        normals : array_like
+            (M, 3) normals (normalized here).
+
+        Returns
+        -------
+        numpy.ndarray
+            (M, 3); NaN where all 8 surrounding probes are flagged or the point is outside the bbox.
+
+        Raises
+        ------
+        InputError
+            Zero or non-finite normals.
+        UsageError
+            Points and normals of different shapes.
+        """
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        n = as_directions(normals, "ProbeGrid.irradiance()").reshape(-1, 3)
+        if p.shape != n.shape:
+            raise UsageError(f"ProbeGrid.irradiance(): points and normals must have the same "
+                             f"shape, got {p.shape} and {n.shape}")
+        lo, hi = np.array(self.bbox[:3]), np.array(self.bbox[3:])
+        res = np.array(self.res)
+        f = (p - lo) / np.where(hi > lo, hi - lo, 1.0) * np.maximum(res - 1, 1)
+        outside = np.any((f < -1e-9) | (f > np.maximum(res - 1, 0) + 1e-9), axis=1)
+        f = np.clip(f, 0, np.maximum(res - 1, 0))
+        i0 = np.minimum(np.floor(f).astype(int), np.maximum(res - 2, 0))
+        t = f - i0
+        coeffs = np.zeros((len(p),) + self.radiance.shape[-2:])
+        wsum = np.zeros(len(p))
+        valid = ~self.inside
+        for corner in range(8):
+            off = np.array([(corner >> a) & 1 for a in range(3)])
+            idx = np.minimum(i0 + off, res - 1)
+            w = np.prod(np.where(off, t, 1 - t), axis=1) * valid[idx[:, 0], idx[:, 1], idx[:, 2]]
+            coeffs += w[:, None, None] * self.radiance[idx[:, 0], idx[:, 1], idx[:, 2]]
+            wsum += w
+        with np.errstate(invalid="ignore", divide="ignore"):
+            coeffs /= wsum[:, None, None]
+        e_coeffs = irradiance_coeffs(np.moveaxis(coeffs, 0, 1))  # (N, M, 3)
+        y = basis_matrix(n, self.l_max)  # (M, N)
+        e = np.einsum("mk,kmc->mc", y, e_coeffs)
+        e[(wsum <= 0) | outside] = np.nan
+        return e
+
+    def probe(self, ix: int, iy: int, iz: int) -> SH:
+        """The SH of one probe of the grid.
+
+        Parameters
+        ----------
+        ix, iy, iz : int
+            Its indices.
+
+        Returns
+        -------
+        SH
+            Its coefficients with ``std_error``, its position in ``source`` and its
+            diagnostics (the grid's truncation figure of this probe).
+
+        Raises
+        ------
+        IndexError
+            Indices outside the grid.
+        """
+        diag = diagnose(self.radiance[ix, iy, iz], self.l_max)
+        if self.truncation is not None:
+            t, noise = (float(a[ix, iy, iz]) for a in (self.truncation, self.truncation_noise))
+            diag.update(truncation_rel_rmse=None if math.isnan(t) else t,
+                        truncation_noise_rel_rmse=None if math.isnan(noise) else noise,
+                        l_high=self.meta.get("l_high"))
+        return SH(radiance=self.radiance[ix, iy, iz], std_error=self.std_error[ix, iy, iz],
+                  source=dict(self.meta, position=self.positions()[ix, iy, iz].tolist()),
+                  diagnostics=diag)
+
+
+def grid_positions(bbox, res) -> np.ndarray:
+    """(nx, ny, nz, 3) probe positions: the bbox corners and evenly spaced points between."""
+    lo, hi = np.asarray(bbox[:3], float), np.asarray(bbox[3:], float)
+    axes = [np.linspace(lo[a], hi[a], res[a]) if res[a] > 1 else np.array([(lo[a] + hi[a]) / 2])
+            for a in range(3)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), -1)
+
+
+def bake_grid(scene, bbox, res=(4, 4, 4), spp: int = 64, l_max: int = 2,
+              height: int = CAPTURE_HEIGHT, batches: int = 16, seed: int = 0,
+              quiet: bool = True, scheduler=None) -> ProbeGrid:
+    """Probes on a regular grid over a box, traced in large vectorized batches of rays.
+
+    Parameters
+    ----------
+    scene : str, os.PathLike or mitsuba.Scene
+        A scene file or loaded scene (a path the workers can read, with ``scheduler``).
+    bbox : sequence of float
+        (x0, y0, z0, x1, y1, z1).
+    res : sequence of int
+        Probes per axis (nx, ny, nz).
+    spp : int
+        Rays per capture texel, a multiple of ``batches``.
+    l_max : int
+        Highest band.
+    height : int
+        Capture map height.
+    batches : int
+        Independent batches per probe.
+    seed : int
+        Sampler seed.
+    quiet : bool
+        No progress bar.
+    scheduler : str or distributed.Client, optional
+        Trace the chunks of rays on a Dask cluster: identical to a local run (same chunks and
+        seeds); the workers get this process's settings.
+
+    Returns
+    -------
+    ProbeGrid
+        Radiance, standard errors and inside flags of every probe.
+
+    Raises
+    ------
+    InputError
+        A missing or unloadable scene.
+    UsageError
+        A bad bbox, res, spp, batches, height or l_max, or a loaded scene with a scheduler.
+    """
+    l_max = cv.check_l_max(l_max, "bake_grid()")
+    check_capture(spp, batches, height, "bake_grid()")
+    bbox = tuple(float(v) for v in bbox)
+    res = tuple(int(v) for v in res)
+    if len(bbox) != 6 or any(bbox[a + 3] < bbox[a] for a in range(3)):
+        raise UsageError(f"bake_grid(): bbox must be x0,y0,z0,x1,y1,z1 with x0<=x1 etc., got {bbox}")
+    if len(res) != 3 or min(res) < 1:
+        raise UsageError(f"bake_grid(): res must be 3 positive integers, got {res}")
+    n_probes = res[0] * res[1] * res[2]
+    # the (probes, batches, N, 3) coefficient sets are held until the standard errors
+    n_high = cv.n_coeffs(l_high(l_max))
+    check_pixels(n_probes * batches * n_high,
+                 f"res={','.join(map(str, res))}: {n_probes:,} probes x {batches} batches x "
+                 f"{n_high} coefficients (to l {l_high(l_max)}, for the truncation figure)",
+                 unit="RGB values")
+    if scheduler is None:
+        sc, name = load_traced(scene)
+    elif isinstance(scene, (str, os.PathLike)):
+        name, sc = os.fspath(scene), os.path.abspath(os.fspath(scene))  # the workers load sc
+        if not os.path.isfile(sc):
+            raise InputError(f"{os.fspath(scene)}: no such scene file")
+    else:
+        raise UsageError(f"bake_grid(): with a scheduler, scene must be a path the workers can "
+                         f"read, got {type(scene).__name__}")
+    pos = grid_positions(bbox, res).reshape(-1, 3)
+    total = len(pos) * 2 * height * height * spp
+    bar = progress_bar(total, "probes", quiet)
+    coeffs, back = coefficients(sc, pos, spp, height, batches, seed, l_high(l_max),
+                                scheduler=scheduler,
+                                progress=(lambda k: bar.update(k)) if bar is not None else None)
+    if bar is not None:
+        bar.close()
+    meta = capture_meta(name, spp, height, batches, seed)
+    probes = probes_from_coefficients(coeffs, pos, back, meta, l_max, diagnostics=False)
+    shape = res + (cv.n_coeffs(l_max), 3)
+    figures = np.full((len(coeffs), 2), np.nan)  # (P, 2): truncation, its noise (NaN: none)
+    if l_high(l_max) > l_max:
+        for p, c in enumerate(coeffs):
+            figures[p] = [np.nan if v is None else v for v in noisy_truncation(c.astype(np.float64), l_max)]
+
+    return ProbeGrid(bbox=bbox, res=res,
+                     radiance=np.stack([p.sh.radiance for p in probes]).reshape(shape),
+                     std_error=np.stack([p.sh.std_error for p in probes]).reshape(shape),
+                     inside=np.array([p.inside for p in probes]).reshape(res),
+                     meta=dict(meta, backface_fraction=back.reshape(res).tolist(),
+                               l_high=l_high(l_max)),
+                     truncation=figures[:, 0].reshape(res),
+                     truncation_noise=figures[:, 1].reshape(res))
