@@ -17,11 +17,20 @@
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import dataclasses
+import importlib
+import multiprocessing
 import os
+import sys
+import threading
 import time
+import warnings
 
-from . import parallel
+from . import baking, formats, parallel
+from .atomic import commit, discard, fill, make_folder, stage
+from .errors import InputError, OutputError, UsageError
+from .settings import current
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,8 +56,6 @@ def _internal(path: str, e: BaseException) -> str:
 
 def output_paths(paths, out_dir) -> list:
     """``out_dir/<stem>.json`` for each input; two inputs with one stem are refused."""
-    from .errors import InputError
-
     outs, seen = [], {}
     for p in paths:
         stem = os.path.splitext(os.path.basename(os.fspath(p)))[0]
@@ -83,22 +90,14 @@ def bake_file(path: str, output: str, options: dict, settings=None,
     Outcome
         What happened to this file.
     """
-    import warnings
-
-    from . import formats
-    from .baking import bake
-    from .errors import InputError, OutputError, UsageError
-
     if settings is not None:
         parallel.in_force(settings)
     t0 = time.perf_counter()
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # per-file warnings are recorded in the JSON
-            sh = bake(path, **options)
+            sh = baking.bake(path, **options)
         if staged:  # into the file the parent staged for it (it commits the batch as a set)
-            from .atomic import fill
-
             fill(staged, formats.dumps(sh), output)
         else:
             formats.write_json(sh, output)
@@ -125,11 +124,9 @@ WORKER_MODULES = ("baking", "formats", "images", "exr", "project", "texels", "wi
 
 
 def _preload() -> None:
-    import importlib
-
     for name in WORKER_MODULES:
         importlib.import_module(f"{__package__}.{name}")
-    assert "drjit" not in __import__("sys").modules, "preloading must not load Dr.Jit"
+    assert "drjit" not in sys.modules, "preloading must not load Dr.Jit"
 
 
 def start_method() -> str:
@@ -142,9 +139,6 @@ def start_method() -> str:
     Dr.Jit when workers bake.  Anywhere else (an API caller that has baked already, other
     threads, not Linux) workers are spawned: slower to start, same results.
     """
-    import sys
-    import threading
-
     if sys.platform.startswith("linux") and "drjit" not in sys.modules \
             and threading.active_count() == 1:
         return "fork"
@@ -186,10 +180,6 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
     OutputError
         The output folder cannot be created.
     """
-    from .atomic import commit, discard, make_folder, stage
-    from .errors import UsageError
-    from .settings import current
-
     options = dict(options or {})
     settings = settings or current()
     paths = [os.fspath(p) for p in paths]
@@ -225,10 +215,6 @@ def _bake_all(paths, outs, staged, options, jobs, scheduler, done, settings) -> 
             results.append(bake_file(p, o, options, settings, t))
             done(results[-1])
         return results
-    import concurrent.futures as cf
-    import multiprocessing
-    import sys
-
     ctx = multiprocessing.get_context(start_method())
     if ctx.get_start_method() == "fork":
         _preload()  # forked workers inherit these imports instead of each importing them

@@ -21,6 +21,7 @@ import numpy as np
 
 from . import backend
 from .errors import InputError, InternalError, UsageError
+from .exr import write_exr
 from .reconstruct import as_directions
 
 def scenes_dir() -> str:
@@ -102,8 +103,6 @@ def load_once(path: str):
 @backend.serialized
 def load_scene(path, image: np.ndarray, spp: int, size: int):
     """Load a scene XML with ``$envmap`` = ``image`` (H, W, 3), ``$spp`` and ``$size``."""
-    from .exr import write_exr
-
     path = os.fspath(path)
     with tempfile.TemporaryDirectory(prefix="shbake-") as tmp:
         env = os.path.join(tmp, "envmap.exr")
