@@ -116,7 +116,7 @@ def test_batch_usage_errors(maps, tmp_path):
 def test_dask_tasks_share_their_hosts_cores():
     """A Dask task without --threads gets its host's cores divided among the tasks that host
     runs at once (as --jobs workers share this machine's); other hosts count apart."""
-    from shbake.batch import task_threads
+    from shbake.parallel import task_threads
 
     slots = {"10.0.0.5": 4, "10.0.0.6": 1, "127.0.0.1": 2}
     assert task_threads(slots, "tcp://10.0.0.5:40123", cpus=16) == 4
@@ -153,19 +153,20 @@ def test_dask_probe_grid_identical_to_local(tmp_path):
     the grid needs two of them: what makes results identical is that the chunks (and their
     seeds) depend on the capture settings only."""
     distributed = pytest.importorskip("distributed", reason="the shbake[dask] extra is not installed")
-    from shbake.probe import _chunks, bake_grid, load_grid
+    from shbake.probes import bake_grid, load_grid
+    from shbake.probes.distribute import chunks
     from shbake.render import SCENES
 
     cbox = os.path.join(SCENES, "cbox.xml")
     kw = dict(bbox=(-0.5, -0.5, -0.3, 0.5, 0.5, 0.3), res=(2, 2, 3), spp=48, batches=3, l_max=2)
-    assert _chunks(12 * 3, 2 * 64 * 64 * 16) == [(0, 32), (32, 4)]
+    assert chunks(12 * 3, 2 * 64 * 64 * 16) == [(0, 32), (32, 4)]
     local = bake_grid(cbox, **kw)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:
         with distributed.Client(cluster) as client:
             remote = bake_grid(cbox, scheduler=client, **kw)
             with pytest.raises(ValueError, match="with a scheduler, scene must be a path"):
-                bake_grid(shbake.probe._load(cbox)[0], scheduler=client, **kw)
+                bake_grid(shbake.render.load_traced(cbox)[0], scheduler=client, **kw)
             r = run_cli("grid", cbox, "--bbox", "-0.5,-0.5,-0.3,0.5,0.5,0.3", "--res", "2,2,3",
                         "--spp", "48", "--batches", "3", "-o", tmp_path / "g.npz", "-q",
                         "--scheduler", cluster.scheduler_address)

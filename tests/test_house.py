@@ -252,6 +252,8 @@ def test_no_import_cycles():
                 graph[m] |= {a.name for a in node.names if a.name in mods and a.name != m}
     assert graph["shbake.sheet"] and graph["shbake.baking"]  # the parser sees imports
     assert "shbake.export.specular" in graph["shbake.export.gltf"]  # and subpackages' modules
+    # ... in subpackages too, relative to the subpackage (.capture) and to shbake (..render)
+    assert {"shbake.probes.capture", "shbake.render"} <= graph["shbake.probes.grid"]
 
     state, cycle = {}, []
 
