@@ -13,7 +13,7 @@ import pytest
 
 import shbake
 from shbake import conventions as cv
-from tests.conftest import ROOT, run_cli, write_exr
+from tests.conftest import ROOT, run_cli, run_process, write_exr
 
 
 @pytest.fixture
@@ -110,7 +110,7 @@ def _libllvm(versions: str):
 def test_old_libllvm_gives_a_message_not_an_abort(tmp_path):
     """Dr.Jit loads libLLVM 15/16 and reports its version; with them its kernels abort the
     process.  shbake asks drjit.detail.llvm_version() first and stops with a message."""
-    r = run_cli("bake", env={"DRJIT_LIBLLVM_PATH": _libllvm("1[56]")})
+    r = run_process("bake", env={"DRJIT_LIBLLVM_PATH": _libllvm("1[56]")})
     assert r.returncode == 3, (r.returncode, r.stderr)  # an abort would be -6 / 134
     assert "found libLLVM 1" in r.stderr and "libllvm19" in r.stderr
     assert "DRJIT_LIBLLVM_PATH" in r.stderr and "LLVM ERROR" not in r.stderr
@@ -119,12 +119,12 @@ def test_old_libllvm_gives_a_message_not_an_abort(tmp_path):
 def test_libllvm_named_older_than_15_refused_before_loading(tmp_path):
     fake = tmp_path / "libLLVM-14.so.1"  # never loaded: the name is enough
     fake.write_bytes(b"")
-    r = run_cli("bake", env={"DRJIT_LIBLLVM_PATH": str(fake)})
+    r = run_process("bake", env={"DRJIT_LIBLLVM_PATH": str(fake)})
     assert r.returncode == 3 and "is libLLVM 14" in r.stderr and r.stderr.count("\n") == 1
 
 
 def test_missing_libllvm_gives_a_message(tmp_path):
-    r = run_cli("bake", env={"DRJIT_LIBLLVM_PATH": str(tmp_path / "libLLVM-none.so")})
+    r = run_process("bake", env={"DRJIT_LIBLLVM_PATH": str(tmp_path / "libLLVM-none.so")})
     assert r.returncode == 3 and "could not load libLLVM" in r.stderr
 
 
@@ -214,8 +214,8 @@ def test_a_file_bake_still_names_a_missing_libllvm(env_exr, tmp_path):
     """With the backend started beside the decode, a libLLVM Dr.Jit cannot load is still one
     message and exit status 3 (raised where the projection needs the backend)."""
     path, _ = env_exr
-    r = run_cli("bake", path, "-o", tmp_path / "o.json",
-                env={"DRJIT_LIBLLVM_PATH": str(tmp_path / "libLLVM-none.so")})
+    r = run_process("bake", path, "-o", tmp_path / "o.json",
+                    env={"DRJIT_LIBLLVM_PATH": str(tmp_path / "libLLVM-none.so")})
     assert r.returncode == 3 and "could not load libLLVM" in r.stderr, r.stderr
     assert not (tmp_path / "o.json").exists()
 

@@ -1,0 +1,124 @@
+"""Shared test helpers and oracles: input files made on the fly, the command line run in this
+process or in a fresh one, and Mitsuba's own emitter as the reference for a map's radiance.
+
+Test modules import from here (never from one another).  The command line runs in-process
+(:func:`run_cli`: ``shbake.cli.main``, with its settings, signal handlers, working folder and
+environment restored afterwards), which is what most tests need; :func:`run_process` starts a
+fresh interpreter for what only a process shows: signals, the console script's exit, fork,
+a backend that cannot load, the environment read at start-up.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import io
+import os
+import signal
+import subprocess
+import sys
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+#: A generous bound for a child process, so that a hung one fails the test instead of the run;
+#: far above what any passing run takes on a loaded 2-core machine.
+PROCESS_TIMEOUT = 1800
+
+
+def write_exr(path, channels: dict, header: dict | None = None):
+    """Write an EXR with the OpenEXR binding (contiguous arrays; ZIP unless told otherwise)."""
+    import OpenEXR
+
+    h = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    h.update(header or {})
+    chans = {k: np.ascontiguousarray(v) for k, v in channels.items()}
+    with OpenEXR.File(h, chans) as f:
+        f.write(str(path))
+    return str(path)
+
+
+def sun_map(height: int, sun=(0.45, 0.62, -0.64), sigma: float = 0.25, power: float = 40.0):
+    """A synthetic sky: a soft gradient (brighter up) plus a Gaussian "sun" lobe of angular
+    width ``sigma`` (radians) towards ``sun``; (H, 2H, 3) float32 in shbake's lat-long mapping."""
+    from shbake.conventions import latlong_directions
+
+    d = latlong_directions(2 * height, height)
+    s = np.asarray(sun, float) / np.linalg.norm(sun)
+    sky = (0.3 + 0.25 * d[..., 1:2]) * np.array([0.6, 0.8, 1.0])
+    lobe = power * np.exp((d @ s - 1.0) / sigma ** 2)[..., None] * np.array([1.0, 0.9, 0.75])
+    return np.ascontiguousarray(sky + lobe, dtype=np.float32)
+
+
+@dataclasses.dataclass
+class Result:
+    """What a command-line run gave: as :class:`subprocess.CompletedProcess`."""
+
+    args: list
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+@contextlib.contextmanager
+def _environment(env: dict | None, cwd):
+    """``os.environ`` updated with ``env`` and the working folder ``cwd``, restored after."""
+    old_env, old_cwd = dict(os.environ), os.getcwd()
+    try:
+        os.environ.update({k: str(v) for k, v in (env or {}).items()})
+        if cwd is not None:
+            os.chdir(cwd)
+        yield
+    finally:
+        os.chdir(old_cwd)
+        os.environ.clear()
+        os.environ.update(old_env)
+
+
+def run_cli(*args, env=None, cwd=None) -> Result:
+    """Run ``shbake ARGS`` in this process (``shbake.cli.main``) and return its exit status and
+    output.  The process settings (variant, threads, pixel limit) are read afresh from the
+    (updated) environment, as a new process would, and put back afterwards; so are the signal
+    handlers main() installs."""
+    from shbake import settings
+    from shbake.cli import main
+
+    argv = [str(a) for a in args]
+    out, err = io.StringIO(), io.StringIO()
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    before = settings.current()
+    with _environment(env, cwd):
+        settings.put(settings.from_environment())
+        try:
+            with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+                try:
+                    rc = main(argv)
+                except SystemExit as e:  # argparse: --help, --version, usage errors
+                    rc = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+                    if e.code is not None and not isinstance(e.code, int):
+                        print(e.code, file=sys.stderr)
+        finally:
+            settings.put(before)
+            for s, h in handlers.items():
+                signal.signal(s, h)
+    return Result(argv, rc, out.getvalue(), err.getvalue())
+
+
+def run_process(*args, env=None, cwd=None, timeout=PROCESS_TIMEOUT, **kw):
+    """Run the command line (``cli.py``) in a fresh process; returns CompletedProcess."""
+    e = dict(os.environ)
+    e.update(env or {})
+    return subprocess.run([sys.executable, os.path.join(ROOT, "cli.py"), *map(str, args)],
+                          capture_output=True, text=True, env=e, cwd=cwd, timeout=timeout, **kw)
+
+
+def emitter_eval(mi, image, dirs):
+    """Radiance of Mitsuba's own envmap emitter (to_world = identity) at unit directions (n, 3)."""
+    import drjit as dr
+
+    em = mi.load_dict({"type": "envmap", "bitmap": mi.Bitmap(np.ascontiguousarray(image, np.float32))})
+    d = np.asarray(dirs, np.float32)
+    si = dr.zeros(mi.SurfaceInteraction3f, d.shape[0])
+    si.wi = mi.Vector3f(-d[:, 0], -d[:, 1], -d[:, 2])  # eval() looks along -wi
+    return np.asarray(em.eval(si)).T.astype(np.float64)
