@@ -9,8 +9,8 @@ baseline decodes them (``OpenEXR.File(p).channels()``; the decoder runs without 
 the two threads keep both cores busy, as two processes do), starts Dr.Jit once (two worker
 processes start it twice) and, with ``--kernels``, runs on every decoded map the two Dr.Jit
 kernels a default ``bake()`` runs (:func:`shbake.project.column_sums` to l_high =
-``diagnostic_order(2)`` with the bands above 2 in luminance, and :func:`shbake.window._refine`
-with the seeds per channel and the steps of :func:`shbake.window.minimum`'s defaults) and
+``diagnostic_order(2)`` with the bands above 2 in luminance, and :func:`shbake.diagnostics._refine`
+with the seeds per channel and the steps of :func:`shbake.diagnostics.minimum`'s defaults) and
 nothing else: no header checks, no diagnostics in numpy, no JSON.  A batch that bakes can only be slower than this.
 """
 
@@ -45,7 +45,7 @@ def main(argv) -> None:
 
         from shbake.backend import arrays, configure
         from shbake.project import column_sums
-        from shbake.window import _dense, _refine, diagnostic_order, minimum
+        from shbake.diagnostics import _dense, _refine, diagnostic_order, minimum
 
         configure(threads=1)  # the two decoding threads take the two cores
         arrays()

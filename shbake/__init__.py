@@ -39,8 +39,8 @@ _HOMES = {
     "Rotation": "frames",
 }
 #: Submodules reachable as attributes of the package face.
-_MODULES = ("formats", "layouts", "frames", "export", "window", "conventions", "images", "settings",
-            "lights")
+_MODULES = ("formats", "layouts", "frames", "export", "windows", "diagnostics", "conventions", "images",
+            "settings", "lights")
 
 __all__ = ["__version__", *_HOMES, *_MODULES]
 

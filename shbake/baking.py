@@ -10,6 +10,8 @@ import warnings
 import numpy as np
 
 from . import conventions as cv
+from . import diagnostics as dg
+from . import windows
 from .errors import InputError, UsageError
 from .frames import MIRROR_AXES, mirror_matrix, mirror_signs
 from .irradiance import a_hat_per_index
@@ -157,7 +159,7 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
     Every layout's model integrates its own radiance function exactly (lat-long:
     :mod:`shbake.project`; cube and angular maps: :mod:`shbake.texels`).  With ``diagnostics``
     the map is projected once to l_high = max(8, 2·l_max + 4) and the result is its exact
-    prefix, so the truncation error is predicted with no second pass (:mod:`shbake.window`).
+    prefix, so the truncation error is predicted with no second pass (:mod:`shbake.diagnostics`).
 
     Parameters
     ----------
@@ -168,7 +170,7 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
     l_max : int
         Highest band, in [0, 32] (default 2: 9 coefficients).
     window : str
-        Deringing: a name in :data:`shbake.window.WINDOWS` ("none", "hann", "lanczos",
+        Deringing: a name in :data:`shbake.windows.WINDOWS` ("none", "hann", "lanczos",
         "sloan:<lambda>", "auto").
     layer : str, optional
         An EXR layer ("diffuse" for diffuse.R/G/B).
@@ -209,11 +211,10 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
         The Dr.Jit backend cannot run here.
     """
     from . import lights as lt
-    from . import window as win
     from .backend import start_while_decoding, variant
 
     l_max = cv.check_l_max(l_max, "bake()")
-    spec = win.parse(window, l_max)  # validated before any work
+    spec = windows.parse(window, l_max)  # validated before any work
     want = lt.parse_count(lights)
     if mirror is not None and mirror not in MIRROR_AXES:
         raise UsageError(f"bake(): mirror must be one of {', '.join(MIRROR_AXES)}, got {mirror!r}")
@@ -221,7 +222,7 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
         env = load(source, layer, max_pixels, layout, flip)
     env = condition(env, nan, clamp, negatives=False)
     need_high = diagnostics or spec.name != "none" or want != 0
-    order = win.diagnostic_order(l_max) if need_high else l_max
+    order = dg.diagnostic_order(l_max) if need_high else l_max
     # one pass over the pixels for both; the bands above l_max feed only the luminance figures
     # (truncation, window cost, the lights' scores), so they may be summed in luminance only
     high, negatives = env.project_counting(order, luminance_above=l_max)
@@ -242,14 +243,14 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
     coeffs = rest[: cv.n_coeffs(l_max)]
     diag, info = None, None
     if spec.name != "none":
-        info = win.apply(spec, coeffs, rest)
-        coeffs = coeffs * win.per_index(np.array(info["weights"]))[:, None]
+        info = windows.apply(spec, coeffs, rest)
+        coeffs = coeffs * cv.per_index(np.array(info["weights"]))[:, None]
     if diagnostics:
-        diag = win.diagnose(high, l_max, None if info is None else np.array(info["weights"]),
-                            taken=taken, lights=kept)
+        diag = dg.diagnose(high, l_max, None if info is None else np.array(info["weights"]),
+                           taken=taken, lights=kept)
         if info is not None:
             raw_e = rest[: cv.n_coeffs(l_max)] * a_hat_per_index(l_max)[:, None]
-            info["unwindowed_min_irradiance"] = win.minimum(raw_e, lights=kept)[0]
+            info["unwindowed_min_irradiance"] = dg.minimum(raw_e, lights=kept)[0]
     if found is not None and diag is not None:
         diag["lights"] = {"requested": want, "kept": len(kept), "tried": found.tried,
                           "rule": lt.RULE}

@@ -47,7 +47,7 @@ from .baking import bake, load
 from .color import luminance
 from .errors import InputError
 from .render import default_scene, load_scene, render_aov, render_passes
-from .window import high_order, window_cost
+from .diagnostics import high_order, window_cost
 
 NORMAL_COHERENCE = 0.9985  # |mean normal| >= this: normals spread < ~3° within the pixel
 FACING = math.cos(math.radians(10.0))  # a light is marked on the pixel facing it within 10°

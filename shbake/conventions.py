@@ -202,6 +202,13 @@ def band_of_index(l_max: int) -> np.ndarray:
     return np.repeat(np.arange(l_max + 1), 2 * np.arange(l_max + 1) + 1)
 
 
+def per_index(weights) -> np.ndarray:
+    """Per-band values w_l (l = 0..L) spread to every flat index k < (L+1)²: w_l repeated
+    2l + 1 times, as a band window or Â_l scales a coefficient set."""
+    weights = np.asarray(weights)
+    return weights[band_of_index(len(weights) - 1)]
+
+
 def check_l_max(l_max, where: str = "bake()") -> int:
     """Validate l_max at an API boundary; the message echoes the input and the allowed range."""
     if isinstance(l_max, bool) or not isinstance(l_max, (int, np.integer)):

@@ -248,7 +248,7 @@ def _check_depth(data, where: str) -> None:
 
 
 def _check_diagnostics(diag, where: str) -> None:
-    """The diagnostics fields ``info``, ``rotate`` and batch reports read (window.diagnose)."""
+    """The diagnostics fields ``info``, ``rotate`` and batch reports read (diagnostics.diagnose)."""
     if not isinstance(diag, dict):
         raise InputError(f"{where}: 'diagnostics' must be an object, got {_kind(diag)}")
     for key in ("min_irradiance", "min_direction", "negative_fraction"):
@@ -387,7 +387,7 @@ def write_bake_outputs(sh: SH, output: str | None, irradiance_map: str | None,
 def info_text(sh: SH, where: str) -> str:
     """``shbake info``: conventions and diagnostics of a coefficient file."""
     from .irradiance import a_hat_per_index
-    from .window import minimum
+    from .diagnostics import minimum
 
     d = dict(sh.diagnostics) if sh.diagnostics is not None else None
     if d is None:  # e.g. written by another tool: what the coefficients alone can tell

@@ -15,7 +15,7 @@ instead takes the light out of the map itself, exactly, and projects the rest:
    of ΔL's projection).  Its irradiance is E⊥ max(0, n·s), whose SH are Â_l E⊥ Y_lm(s).
 4. **The predicted error** of E = (SH of the residual to l_max) + (the lights) against the
    map's E, from bands to l_high as the diagnostics do (Parseval,
-   :func:`shbake.window.split_error`):
+   :func:`shbake.diagnostics.split_error`):
    ``err_lm = Â_l (L_lm - [l <= l_max] L^res_lm - Σ_k E⊥_k Y_lm(s_k))``, RMS over the sphere
    relative to mean E, in luminance.  Each cap is scored with ΔL's projection by the texel
    rule (centres × solid angles), the kept one with its exact projection.
@@ -224,7 +224,7 @@ def _candidates(env, work: np.ndarray, high: np.ndarray, light_coeffs: np.ndarra
     texels' flat indices, the fill) or None when the map has no positive peak."""
     from .color import luminance
     from .reconstruct import basis_matrix
-    from .window import split_error
+    from .diagnostics import split_error
 
     flat = work.reshape(-1, 3)
     lum = luminance(flat)
@@ -293,7 +293,7 @@ def extract(env, high: np.ndarray, l_max: int, count) -> Extraction:
     UsageError
         A bad count.
     """
-    from .window import split_error
+    from .diagnostics import split_error
 
     count = parse_count(count)
     limit = MAX_LIGHTS if count == "auto" else count

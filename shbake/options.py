@@ -68,7 +68,7 @@ def variants() -> tuple:
 
 
 def window_help() -> str:
-    from .window import help_text
+    from .windows import help_text
 
     return help_text()
 
@@ -153,8 +153,8 @@ def lights_help() -> str:
 
 
 def window(text: str) -> str:
-    """``--window``: a registered window (validated by :func:`shbake.window.parse`)."""
-    from .window import parse
+    """``--window``: a registered window (validated by :func:`shbake.windows.parse`)."""
+    from .windows import parse
 
     parse(text)
     return text

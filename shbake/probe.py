@@ -269,7 +269,7 @@ def backface_fractions(scene, positions: np.ndarray) -> np.ndarray:
     mi = backend.mitsuba()
     import drjit as dr
 
-    from .window import fibonacci_sphere
+    from .diagnostics import fibonacci_sphere
 
     dirs = fibonacci_sphere(INSIDE_RAYS)
     p = np.repeat(np.asarray(positions, np.float64), INSIDE_RAYS, axis=0)
@@ -298,11 +298,11 @@ def _check(spp: int, batches: int, height: int, where: str) -> None:
 def _probes_from_coefficients(coeffs, positions, back, meta, l_max: int,
                               diagnostics: bool = True) -> list:
     """Probes to ``l_max`` from the (P, B, N_high, 3) coefficient sets of their independent
-    batches, projected to l_high = :func:`shbake.window.diagnostic_order` as ``bake()`` does.
+    batches, projected to l_high = :func:`shbake.diagnostics.diagnostic_order` as ``bake()`` does.
     With ``diagnostics`` each probe gets bake()'s diagnostics, its truncation figure with the
-    batches' noise taken out (:func:`shbake.window.noisy_truncation`); a grid, which keeps only
+    batches' noise taken out (:func:`shbake.diagnostics.noisy_truncation`); a grid, which keeps only
     that figure, asks for none."""
-    from . import window
+    from . import diagnostics as dg
 
     n = cv.n_coeffs(l_max)
     out = []
@@ -311,12 +311,12 @@ def _probes_from_coefficients(coeffs, positions, back, meta, l_max: int,
         per = per_high[:, :n]
         mean = per.mean(axis=0)
         se = per.std(axis=0, ddof=1) / math.sqrt(per.shape[0])
-        diag = window.diagnose(per_high.mean(axis=0), l_max) if diagnostics else None
+        diag = dg.diagnose(per_high.mean(axis=0), l_max) if diagnostics else None
         if diag is not None and diag["l_high"] > l_max:
-            trunc, noise = window.noisy_truncation(per_high, l_max)
+            trunc, noise = dg.noisy_truncation(per_high, l_max)
             diag.update(truncation_rel_rmse=trunc, truncation_noise_rel_rmse=noise,
                         truncation_estimator="bands l_max+1..l_high of the batches' mean, their "
-                                             "variance taken out (shbake.window.noisy_truncation)")
+                                             "variance taken out (shbake.diagnostics.noisy_truncation)")
         src = dict(meta, position=[float(v) for v in positions[p]],
                    backface_fraction=float(back[p]), inside=bool(back[p] > INSIDE_FRACTION))
         out.append(Probe(sh=SH(radiance=mean, std_error=se, source=src, diagnostics=diag),
@@ -373,7 +373,7 @@ def bake_probe(scene, position, spp: int = 256, l_max: int = 2, height: int = CA
 
 def _l_high(l_max: int) -> int:
     """The order probes are projected to for their truncation figure (as ``bake()``)."""
-    from .window import diagnostic_order
+    from .diagnostics import diagnostic_order
 
     return diagnostic_order(l_max)
 
@@ -454,7 +454,7 @@ class ProbeGrid:
         order the truncation figures come from).
     truncation : numpy.ndarray, optional
         (nx, ny, nz) each probe's truncation error of E (RMS over the sphere / mean E, bands
-        l_max+1..l_high, noise taken out: :func:`shbake.window.noisy_truncation`); NaN where
+        l_max+1..l_high, noise taken out: :func:`shbake.diagnostics.noisy_truncation`); NaN where
         no light reaches a probe; None for grids saved without it.
     truncation_noise : numpy.ndarray, optional
         (nx, ny, nz) the noise's share of the plain figure, same bands.
@@ -563,7 +563,7 @@ class ProbeGrid:
         IndexError
             Indices outside the grid.
         """
-        from .window import diagnose
+        from .diagnostics import diagnose
 
         diag = diagnose(self.radiance[ix, iy, iz], self.l_max)
         if self.truncation is not None:
@@ -664,7 +664,7 @@ def bake_grid(scene, bbox, res=(4, 4, 4), spp: int = 64, l_max: int = 2,
             "seed": seed, "projection": "exact-bilinear", "variant": backend.variant()}
     probes = _probes_from_coefficients(coeffs, pos, back, meta, l_max, diagnostics=False)
     shape = res + (cv.n_coeffs(l_max), 3)
-    from .window import noisy_truncation
+    from .diagnostics import noisy_truncation
 
     figures = np.full((len(coeffs), 2), np.nan)  # (P, 2): truncation, its noise (NaN: none)
     if _l_high(l_max) > l_max:

@@ -65,7 +65,7 @@ class SH:
     std_error : array_like, optional
         For Monte-Carlo estimates (probes): the standard error of every coefficient.
     diagnostics : dict, optional
-        What :func:`shbake.bake` recorded (:mod:`shbake.window`).
+        What :func:`shbake.bake` recorded (:mod:`shbake.diagnostics`).
     lights : tuple of shbake.lights.Light
         Directional lights taken out of the map (``bake(lights=...)``, :mod:`shbake.lights`):
         the SH then hold the rest, and irradiance is the SH term plus Σ E⊥ max(0, n·s).
@@ -83,7 +83,7 @@ class SH:
     order: str = cv.ORDER
     source: types.MappingProxyType = dataclasses.field(default_factory=dict)
     std_error: np.ndarray | None = None
-    diagnostics: types.MappingProxyType | None = None  # see shbake.window; recorded by bake()
+    diagnostics: types.MappingProxyType | None = None  # see shbake.diagnostics; recorded by bake()
     lights: tuple = ()
 
     def __post_init__(self):

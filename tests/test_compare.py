@@ -10,7 +10,7 @@ import pytest
 
 import shbake
 from shbake.compare import compare
-from shbake.window import high_order, window_cost
+from shbake.diagnostics import high_order, window_cost
 from shbake.render import SCENES
 from tests.conftest import ROOT, run_cli, sun_map, write_exr
 

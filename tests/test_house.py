@@ -25,7 +25,7 @@ import pytest
 
 import shbake
 from shbake import export, frames, layouts
-from shbake import window as win
+from shbake import windows
 from tests.conftest import ROOT, run_cli, sun_map, write_exr
 
 
@@ -49,7 +49,7 @@ def test_cli_choices_are_the_registries():
     text = " ".join(r.stdout.split())
     for name in layouts.names():
         assert name in text
-    for spec in win.names():
+    for spec in windows.names():
         assert spec in text
 
 
@@ -150,9 +150,9 @@ def test_every_window_is_registered_and_bakes():
     for spec in ("none", "hann", "lanczos", "sloan:0.05", "auto"):
         sh = shbake.bake(img, window=spec)
         assert sh.diagnostics["window"]["type"] == spec.split(":")[0]
-    assert win.parse("sloan:0.5").text == "sloan:0.5"
+    assert windows.parse("sloan:0.5").text == "sloan:0.5"
     with pytest.raises(shbake.UsageError, match="takes no parameter"):
-        win.parse("hann:2")
+        windows.parse("hann:2")
 
 
 def test_user_errors_exit_2_and_internal_errors_exit_1_with_a_traceback(monkeypatch, capsys):

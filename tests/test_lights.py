@@ -13,7 +13,7 @@ import shbake
 from shbake import lights as lt
 from shbake.conventions import latlong_directions, latlong_lookup, angles_to_dir
 from shbake.project import project_latlong_reference
-from shbake.window import fibonacci_sphere
+from shbake.diagnostics import fibonacci_sphere
 from tests.conftest import run_cli
 
 LUM = np.array([0.2126, 0.7152, 0.0722])

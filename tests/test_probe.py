@@ -58,7 +58,7 @@ def test_probe_reports_its_truncation(probes, tmp_path):
     RMS over the sphere / mean E within 10 % (measured within 1.2 %: the bands 9..16 or 21..16
     the reported figure leaves out, and the 1500-point average); the near-light probe's
     figures are the README's (7.4 % at l_max 2, 0.21 % at 8; the far one 6.0 % and 0.75 %)."""
-    from shbake.window import fibonacci_sphere
+    from shbake.diagnostics import fibonacci_sphere
 
     lum = np.array([0.2126, 0.7152, 0.0722])
     n = fibonacci_sphere(1500)

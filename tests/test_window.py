@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 import shbake
-from shbake import window as win
+from shbake import diagnostics, windows
+from shbake.conventions import per_index
 from tests.conftest import run_cli, sun_map
 
 
@@ -62,7 +63,7 @@ def test_truncation_and_window_cost_against_brute_force(sunny):
     """The reported RMS (over the sphere, relative to mean E, luminance) of E_{<=l_max} and of
     the windowed E against the map's exact irradiance from brute-force cosine integration at
     400 evenly spread normals (their sphere average is good to a few %)."""
-    n = win.fibonacci_sphere(400)
+    n = diagnostics.fibonacci_sphere(400)
     exact = brute_force_e(sunny, n) @ np.array([0.2126, 0.7152, 0.0722])
     for window in ("none", "hann", "auto"):
         sh = shbake.bake(sunny, l_max=2, window=window)
@@ -75,25 +76,25 @@ def test_truncation_and_window_cost_against_brute_force(sunny):
 
 def test_window_definitions():
     l = np.arange(5)
-    assert np.allclose(win.window_weights("hann", 4), 0.5 * (1 + np.cos(np.pi * l / 5)))
-    assert np.allclose(win.window_weights("lanczos", 4)[1:], np.sin(np.pi * l[1:] / 5) / (np.pi * l[1:] / 5))
-    assert np.allclose(win.window_weights("sloan:0.5", 4), 1 / (1 + 0.5 * l ** 2 * (l + 1) ** 2))
-    assert np.array_equal(win.window_weights("none", 4), np.ones(5))
+    assert np.allclose(windows.window_weights("hann", 4), 0.5 * (1 + np.cos(np.pi * l / 5)))
+    assert np.allclose(windows.window_weights("lanczos", 4)[1:], np.sin(np.pi * l[1:] / 5) / (np.pi * l[1:] / 5))
+    assert np.allclose(windows.window_weights("sloan:0.5", 4), 1 / (1 + 0.5 * l ** 2 * (l + 1) ** 2))
+    assert np.array_equal(windows.window_weights("none", 4), np.ones(5))
     for bad in ("sloan:-1", "sloan:x", "gauss"):
         with pytest.raises(ValueError, match="window"):
-            win.window_weights(bad, 2)
+            windows.window_weights(bad, 2)
 
 
 def test_window_is_per_band_and_commutes_with_rotation(sunny):
     """Windows scale whole bands, so windowing and rotating commute."""
     raw = shbake.bake(sunny, l_max=4, diagnostics=False)
-    w = win.per_index(win.window_weights("lanczos", 4))[:, None]
+    w = per_index(windows.window_weights("lanczos", 4))[:, None]
     r = shbake.axis_angle([0.3, 1, 0.2], 71)
     a = shbake.SH(radiance=raw.radiance * w).rotated(r).radiance
     b = raw.rotated(r).radiance * w
     assert np.allclose(a, b, atol=1e-12)
     hann = shbake.bake(sunny, l_max=4, window="hann")
-    assert np.allclose(hann.radiance, raw.radiance * win.per_index(win.window_weights("hann", 4))[:, None])
+    assert np.allclose(hann.radiance, raw.radiance * per_index(windows.window_weights("hann", 4))[:, None])
 
 
 def test_diagnostics_in_json_and_info(tmp_path, sunny):
