@@ -21,10 +21,10 @@ import sys
 import traceback
 import warnings
 
-from . import options as opt
-from . import signals
-from ._version import __version__
-from .errors import BUG_REPORT, InputError, OutputError, UsageError
+from .. import options as opt
+from .. import signals
+from .._version import __version__
+from ..errors import BUG_REPORT, InputError, OutputError, UsageError
 
 EXIT_FAIL = 1
 EXIT_USAGE = 2
@@ -61,7 +61,7 @@ def _rotation(args, required: bool):
 
 def _files_per_map(layout: str) -> int:
     """How many input files one map of ``layout`` takes (the registry's ``files``)."""
-    from . import layouts
+    from .. import layouts
 
     return 1 if layout == "auto" else layouts.get(layout).files
 
@@ -69,7 +69,7 @@ def _files_per_map(layout: str) -> int:
 def _check_output(*paths, inputs=(), names=None) -> None:
     """Fail before any work if an output cannot be written (missing folder, no permission, not
     a regular file), is also an input, or shares its path with another output."""
-    from .atomic import check_distinct, check_writable
+    from ..atomic import check_distinct, check_writable
 
     names = names or ["-o", "--irradiance-map", "--diff-image"][:len(paths)]
     check_distinct(dict(zip(names, paths)), inputs)
@@ -89,7 +89,7 @@ def _bake_options(args) -> dict:
 
 
 def cmd_bake_many(args) -> int:
-    from . import batch, formats
+    from .. import batch, formats
 
     if args.irradiance_map:
         raise UsageError("--irradiance-map takes one input")
@@ -117,8 +117,8 @@ def cmd_bake_many(args) -> int:
 
 
 def cmd_bake(args) -> int:
-    from . import formats
-    from .baking import bake
+    from .. import formats
+    from ..baking import bake
 
     files = _files_per_map(args.layout)
     if files > 1 and len(args.input) != files:
@@ -133,7 +133,7 @@ def cmd_bake(args) -> int:
     rot = _rotation(args, required=False)
     _check_output(args.output, args.irradiance_map, inputs=args.input)
     if args.irradiance_map:
-        from .settings import check_pixels
+        from ..settings import check_pixels
 
         check_pixels(args.size[0] * args.size[1], f"--size {args.size[0]}x{args.size[1]}: an "
                                                   f"irradiance map")
@@ -149,7 +149,7 @@ def cmd_bake(args) -> int:
 
 
 def cmd_rotate(args) -> int:
-    from . import formats
+    from .. import formats
 
     rot = _rotation(args, required=True)
     _check_output(args.output, inputs=[args.input])
@@ -160,8 +160,8 @@ def cmd_rotate(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    from . import formats
-    from .compare import compare, write_report
+    from .. import formats
+    from ..compare import compare, write_report
 
     rep = compare(args.input, scene=args.scene, l_max=args.lmax, spp=args.spp, size=args.size,
                   passes=args.passes, seed=args.seed, quiet=args.quiet, lights=args.lights)
@@ -177,8 +177,8 @@ def cmd_compare(args) -> int:
 
 
 def cmd_diff(args) -> int:
-    from . import formats
-    from .imagediff import DEFAULT_TOL, diff_files, passes
+    from .. import formats
+    from ..imagediff import DEFAULT_TOL, diff_files, passes
 
     tol = DEFAULT_TOL[args.metric] if args.tol is None else args.tol
     if args.metric != "psnr" and tol < 0:  # before any file is read
@@ -191,8 +191,8 @@ def cmd_diff(args) -> int:
 
 
 def cmd_probe(args) -> int:
-    from . import formats
-    from .probe import bake_probe
+    from .. import formats
+    from ..probe import bake_probe
 
     _check_output(args.output, inputs=[args.scene])
     p = bake_probe(args.scene, args.at, spp=args.spp, l_max=args.lmax, height=args.height,
@@ -207,8 +207,8 @@ def cmd_probe(args) -> int:
 
 
 def cmd_grid(args) -> int:
-    from . import formats
-    from .probe import bake_grid, save_grid
+    from .. import formats
+    from ..probe import bake_grid, save_grid
 
     _check_output(args.output, inputs=[args.scene])
     g = bake_grid(args.scene, args.bbox, res=tuple(int(v) for v in args.res), spp=args.spp,
@@ -220,7 +220,7 @@ def cmd_grid(args) -> int:
 
 
 def cmd_convert(args) -> int:
-    from . import formats, layouts
+    from .. import formats, layouts
 
     files = _files_per_map(args.layout)
     if len(args.input) != files:
@@ -237,10 +237,10 @@ def cmd_convert(args) -> int:
 
 
 def cmd_info(args) -> int:
-    from . import formats
+    from .. import formats
 
     if str(args.input).lower().endswith(".npz"):  # a probe grid (shbake grid)
-        from .probe import load_grid
+        from ..probe import load_grid
 
         sys.stdout.write(formats.grid_info_text(load_grid(args.input), args.input))
     else:
@@ -249,7 +249,7 @@ def cmd_info(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from . import export, formats
+    from .. import export, formats
 
     _check_output(args.output, inputs=[args.input, args.map])
     sh = formats.read_json(args.input)
@@ -503,7 +503,7 @@ NEEDS_MITSUBA = {"compare", "probe", "grid"}
 
 def _load_extensions(args) -> None:
     """Load what the command will need while signals are deferred, then let them through."""
-    from . import backend
+    from .. import backend
 
     workers = getattr(args, "scheduler", None) or getattr(args, "jobs", 1) != 1
     if args.command in NEEDS_DRJIT and not workers:  # with workers, only they bake
@@ -560,14 +560,14 @@ def run() -> None:
 
 
 def _main(argv=None) -> int:
-    from .backend import BackendError
+    from ..backend import BackendError
 
     argv = opt.join_negative_values(list(sys.argv[1:] if argv is None else argv))
     names = {c[0] for c in _COMMANDS}
     parser = build_parser(argv[0] if argv and argv[0] in names else None)
     args = parser.parse_args(argv)
     try:
-        from .backend import configure
+        from ..backend import configure
 
         configure(variant=args.variant, threads=args.threads, max_pixels=args.max_pixels)
         if getattr(args, "max_pixels", None) is not None:
