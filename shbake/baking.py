@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
@@ -12,7 +13,10 @@ import numpy as np
 from . import conventions as cv
 from . import diagnostics as dg
 from . import windows
+from .atomic import atomic_path
 from .errors import InputError, UsageError
+from .exr import write_exr
+from .formats import dumps
 from .frames import MIRROR_AXES, mirror_matrix, mirror_signs
 from .irradiance import a_hat_per_index
 from .result import SH
@@ -258,3 +262,18 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
     src.update(projection=kind, variant=variant())
     return SH(radiance=coeffs, source=src, lights=tuple(kept),
               diagnostics=None if diag is None else dict(diag, window=info or {"type": "none"}))
+
+
+def write_outputs(sh: SH, output: str | None, irradiance_map: str | None,
+                  size: tuple = (256, 128)) -> None:
+    """Write a bake's JSON (``output``) and irradiance map (``irradiance_map``, E(n) as a
+    ``size`` lat-long EXR) as one set: both are staged in temporary files and renamed together
+    at the end, so an interrupt leaves both new files or neither."""
+    with contextlib.ExitStack() as stage:
+        if irradiance_map:
+            tmp = stage.enter_context(atomic_path(irradiance_map, suffix=".exr"))
+            write_exr(tmp, sh.irradiance_map(*size))
+        if output:
+            tmp = stage.enter_context(atomic_path(output))
+            with open(tmp, "w", encoding="utf-8") as fh:
+                fh.write(dumps(sh))

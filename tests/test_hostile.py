@@ -11,6 +11,7 @@ from hypothesis import given, settings, strategies as st
 
 import shbake
 from shbake import images
+from shbake.cli import report
 from tests.conftest import run_cli, write_exr
 
 # ---------------------------------------------------------------- EXR variants vs mi.Bitmap
@@ -201,7 +202,7 @@ def test_fuzzed_coefficient_json_reads_or_raises_input_error(field, value, sub):
         return
     back = shbake.formats.from_dict(json.loads(shbake.formats.dumps(got)), "again")
     np.testing.assert_array_equal(back.radiance, got.radiance)
-    shbake.formats.info_text(got, "fuzz.json")
+    report.info_text(got, "fuzz.json")
     got.rotated(np.eye(3))
 
 

@@ -15,6 +15,7 @@ import pytest
 import shbake
 from shbake.probe import (backface_fractions, bake_grid, bake_probe, load_grid, measure_irradiance,
                           save_grid)
+from shbake.cli import report
 from shbake.render import SCENES
 from tests.conftest import run_cli, sun_map, write_exr
 
@@ -157,7 +158,7 @@ def test_grid_save_load_and_interpolation(grid, tmp_path):
                                     np.arange(27).reshape(3, 3, 3) < 5, g.meta,
                                     truncation=np.where(np.arange(27).reshape(3, 3, 3) < 5, 0.1, np.nan),
                                     truncation_noise=np.zeros((3, 3, 3)))
-    text = shbake.formats.grid_info_text(inside, "g.npz")
+    text = report.grid_info_text(inside, "g.npz")
     assert "undefined (no lit probe outside geometry)" in text and "worst probe" not in text
 
 

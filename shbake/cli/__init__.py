@@ -1,7 +1,7 @@
 """The ``shbake`` command line: parsing and printing only, over the :mod:`shbake` API.
 
 Choices and validators come from the library (:mod:`shbake.options`, which reads the
-registries), report text from :mod:`shbake.formats`, signal handling from
+registries), report text from :mod:`shbake.cli.report`, signal handling from
 :mod:`shbake.signals`, and explicit settings (variant, threads, pixel limit) go to
 :func:`shbake.configure`.
 
@@ -89,7 +89,8 @@ def _bake_options(args) -> dict:
 
 
 def cmd_bake_many(args) -> int:
-    from .. import batch, formats
+    from .. import batch
+    from . import report
 
     if args.irradiance_map:
         raise UsageError("--irradiance-map takes one input")
@@ -109,7 +110,7 @@ def cmd_bake_many(args) -> int:
     if bar is not None:
         bar.close()
     if not args.quiet:
-        sys.stdout.write(formats.batch_summary(results))
+        sys.stdout.write(report.batch_summary(results))
     failed = [r for r in results if not r.ok]
     for r in failed:
         print(f"shbake bake: error: {r.error}", file=sys.stderr)
@@ -117,8 +118,8 @@ def cmd_bake_many(args) -> int:
 
 
 def cmd_bake(args) -> int:
-    from .. import formats
-    from ..baking import bake
+    from ..baking import bake, write_outputs
+    from . import report
 
     files = _files_per_map(args.layout)
     if files > 1 and len(args.input) != files:
@@ -140,36 +141,37 @@ def cmd_bake(args) -> int:
     sh = bake(source, **_bake_options(args))
     if rot is not None:
         sh = sh.rotated(rot)
-    formats.write_bake_outputs(sh, args.output, args.irradiance_map, args.size)
+    write_outputs(sh, args.output, args.irradiance_map, args.size)
     signals.commit()
-    _say(args, formats.bake_message(sh, args.output))
+    _say(args, report.bake_message(sh, args.output))
     if not args.output:
-        sys.stdout.write(formats.table(sh))
+        sys.stdout.write(report.table(sh))
     return 0
 
 
 def cmd_rotate(args) -> int:
     from .. import formats
+    from . import report
 
     rot = _rotation(args, required=True)
     _check_output(args.output, inputs=[args.input])
     sh = formats.read_json(args.input).rotated(rot)
     formats.write_json(sh, args.output)
-    _say(args, formats.rotate_message(sh, args.output))
+    _say(args, report.rotate_message(sh, args.output))
     return 0
 
 
 def cmd_compare(args) -> int:
-    from .. import formats
     from ..compare import compare, write_report
+    from . import report
 
     rep = compare(args.input, scene=args.scene, l_max=args.lmax, spp=args.spp, size=args.size,
                   passes=args.passes, seed=args.seed, quiet=args.quiet, lights=args.lights)
     write_report(rep, args.output)
     if not args.quiet:
-        sys.stdout.write(formats.compare_summary(rep.metrics))
-    _say(args, formats.compare_written(args.output, rep.files()))
-    fail = None if args.tol is None else formats.compare_failure(rep.metrics, args.tol)
+        sys.stdout.write(report.compare_summary(rep.metrics))
+    _say(args, report.compare_written(args.output, rep.files()))
+    fail = None if args.tol is None else report.compare_failure(rep.metrics, args.tol)
     if fail:
         print(fail, file=sys.stderr)
         return EXIT_FAIL
@@ -177,8 +179,8 @@ def cmd_compare(args) -> int:
 
 
 def cmd_diff(args) -> int:
-    from .. import formats
     from ..imagediff import DEFAULT_TOL, diff_files, passes
+    from . import report
 
     tol = DEFAULT_TOL[args.metric] if args.tol is None else args.tol
     if args.metric != "psnr" and tol < 0:  # before any file is read
@@ -186,41 +188,43 @@ def cmd_diff(args) -> int:
                          f"negative), got {tol:g}")
     value, _ = diff_files(args.image, args.reference, args.metric, args.mask, args.diff_image)
     ok = passes(value, args.metric, tol)
-    print(formats.diff_line(args.metric, value, tol, ok))
+    print(report.diff_line(args.metric, value, tol, ok))
     return 0 if ok else EXIT_FAIL
 
 
 def cmd_probe(args) -> int:
     from .. import formats
     from ..probe import bake_probe
+    from . import report
 
     _check_output(args.output, inputs=[args.scene])
     p = bake_probe(args.scene, args.at, spp=args.spp, l_max=args.lmax, height=args.height,
                    batches=args.batches, seed=args.seed)
     if args.output:
         formats.write_json(p.sh, args.output)
-    for line in formats.probe_messages(p, args.at, args.output):
+    for line in report.probe_messages(p, args.at, args.output):
         print(line, file=sys.stderr) if "warning" in line else _say(args, line)
     if not args.output:
-        sys.stdout.write(formats.table(p.sh))
+        sys.stdout.write(report.table(p.sh))
     return 0
 
 
 def cmd_grid(args) -> int:
-    from .. import formats
     from ..probe import bake_grid, save_grid
+    from . import report
 
     _check_output(args.output, inputs=[args.scene])
     g = bake_grid(args.scene, args.bbox, res=tuple(int(v) for v in args.res), spp=args.spp,
                   l_max=args.lmax, height=args.height, batches=args.batches, seed=args.seed,
                   quiet=args.quiet, scheduler=args.scheduler)
     save_grid(g, args.output)
-    _say(args, formats.grid_message(g, args.output))
+    _say(args, report.grid_message(g, args.output))
     return 0
 
 
 def cmd_convert(args) -> int:
-    from .. import formats, layouts
+    from .. import layouts
+    from . import report
 
     files = _files_per_map(args.layout)
     if len(args.input) != files:
@@ -232,30 +236,32 @@ def cmd_convert(args) -> int:
                            args.output, size=args.size, layout=args.layout, layer=args.layer,
                            flip=args.flip)
     signals.commit()
-    _say(args, formats.convert_message(info, args.output))
+    _say(args, report.convert_message(info, args.output))
     return 0
 
 
 def cmd_info(args) -> int:
     from .. import formats
+    from . import report
 
     if str(args.input).lower().endswith(".npz"):  # a probe grid (shbake grid)
         from ..probe import load_grid
 
-        sys.stdout.write(formats.grid_info_text(load_grid(args.input), args.input))
+        sys.stdout.write(report.grid_info_text(load_grid(args.input), args.input))
     else:
-        sys.stdout.write(formats.info_text(formats.read_json(args.input), args.input))
+        sys.stdout.write(report.info_text(formats.read_json(args.input), args.input))
     return 0
 
 
 def cmd_export(args) -> int:
     from .. import export, formats
+    from . import report
 
     _check_output(args.output, inputs=[args.input, args.map])
     sh = formats.read_json(args.input)
     export.write(sh, args.to, args.output, frame=args.frame, mirror=args.mirror,
                  map_path=args.map, specular_size=args.specular_size)
-    _say(args, formats.export_message(args.to, export.placement(sh, args.to, args.frame,
+    _say(args, report.export_message(args.to, export.placement(sh, args.to, args.frame,
                                                                 args.mirror)[1], args.output,
                                               len(sh.lights)))
     return 0

@@ -1,0 +1,227 @@
+"""Every line the command line prints besides errors: tables, reports and messages.
+
+The commands in :mod:`shbake.cli` parse, call the library and print what these functions
+return; none of them writes a file.  The coefficient files themselves are
+:mod:`shbake.jsonio`'s.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import conventions as cv
+from ..diagnostics import minimum
+from ..formats import strict_dumps
+from ..irradiance import a_hat_per_index
+from ..result import SH
+
+
+def table(sh: SH, quantity: str = cv.IRRADIANCE) -> str:
+    """A readable table of one quantity's coefficients."""
+    coeffs = sh.irradiance if quantity == cv.IRRADIANCE else sh.radiance
+    src = dict(sh.source)
+    what = src.get("path") or src.get("name") or src.get("array") or (
+        f"probe at {tuple(src['position'])} in {src.get('scene')}" if "position" in src else "lighting")
+    lines = [f"{what}: l_max {sh.l_max}, {cv.n_coeffs(sh.l_max)} coefficients, frame {sh.frame}, "
+             f"basis {sh.basis}, order k = {sh.order}",
+             f"{quantity} coefficients" + (" E_lm = A_l L_lm (E(n) = sum E_lm Y_lm(n))"
+                                            if quantity == cv.IRRADIANCE else " L_lm"),
+             f"{'k':>4} {'l':>3} {'m':>4} {'R':>14} {'G':>14} {'B':>14}"]
+    for k, row in enumerate(coeffs):
+        l, m = cv.sh_lm(k)
+        lines.append(f"{k:>4} {l:>3} {m:>4} " + " ".join(f"{v:>14.6g}" for v in row))
+    return "\n".join(lines) + "\n"
+
+
+def bake_message(sh: SH, output: str | None) -> str:
+    """The stderr line after a bake: what was written (or which layout auto chose)."""
+    src = dict(sh.source)
+    by = " from the envmap attribute" if src.get("layout_by") == "envmap attribute" else ""
+    chose = f", layout {src['layout']} (auto{by})" if src.get("layout_chosen") == "auto" else ""
+    if output:
+        n = len(sh.lights)
+        lights = f", {_lights_phrase(n)}" if sh.lights or (
+            sh.diagnostics and "lights" in sh.diagnostics) else ""
+        return (f"shbake: wrote {output} (l_max {sh.l_max}, {cv.n_coeffs(sh.l_max)} RGB "
+                f"coefficients{lights}{chose})")
+    return f"shbake: {chose[2:]}" if chose else ""
+
+
+def info_text(sh: SH, where: str) -> str:
+    """``shbake info``: conventions and diagnostics of a coefficient file."""
+    d = dict(sh.diagnostics) if sh.diagnostics is not None else None
+    if d is None:  # e.g. written by another tool: what the coefficients alone can tell
+        mins, dirs, neg = minimum(sh.radiance * a_hat_per_index(sh.l_max)[:, None])
+        d = {"min_irradiance": mins, "min_direction": dirs, "negative_fraction": neg,
+             "truncation_rel_rmse": None, "window": {"type": "unknown"}}
+    w = d.get("window") or {}
+    src = dict(sh.source)
+    lines = [f"{where}: {table(sh).splitlines()[0].split(': ', 1)[1]}",
+             f"  source: {src.get('path') or src.get('name') or src.get('scene', '?')}"
+             + (f" (layout {src['layout']})" if src.get("layout") else "")
+             + (f", baked on {src['variant']}" if src.get("variant") else ""),
+             "  units: radiance = the map's; irradiance E(n) = integral L max(0, n.w) dw; diffuse: albedo*E/pi",
+             "  min E (R, G, B): " + ", ".join(f"{v:.6g}" for v in d["min_irradiance"])
+             + f" at direction {tuple(round(x, 4) for x in d['min_direction'][1])} (G)",
+             "  sphere fraction with E < 0 (R, G, B): " + ", ".join(f"{100 * v:.2f}%" for v in d["negative_fraction"]),
+             ("  predicted error of E, SH + lights" if sh.lights else "  truncation error of E")
+             + " (RMS over the sphere / mean E): " + (
+                 f"{100 * d['truncation_rel_rmse']:.3g}% (bands {sh.l_max + 1}..{d.get('l_high')})"
+                 + (f"; Monte-Carlo noise taken out: {100 * d['truncation_noise_rel_rmse']:.3g}%"
+                    if d.get("truncation_noise_rel_rmse") is not None else "")
+                 if d.get("truncation_rel_rmse") is not None else
+                 d.get("truncation_rel_rmse_reason", "unknown (no higher bands recorded)")),
+             f"  window: {w.get('type', 'none')}" + (
+                 f" ({w['spec']}, weights {', '.join(f'{x:.4g}' for x in w['weights'])}; costs "
+                 f"{100 * w['cost_rel_rmse']:.3g}% RMS of E)" if "weights" in w else "")]
+    lines += lights_lines(sh, d)
+    if sh.std_error is not None:
+        lines.append(f"  std_error: max {sh.std_error.max():.3g} (|L00| {abs(sh.radiance[0]).max():.4g})")
+    return "\n".join(lines) + "\n"
+
+
+def _lights_phrase(n: int) -> str:
+    return f"{n} directional light{'s' if n != 1 else ''}"
+
+
+def lights_lines(sh: SH, diag: dict | None) -> list:
+    """``shbake info``'s lines about the directional lights and the figures without them."""
+    out = []
+    asked = (diag or {}).get("lights") or {}
+    if sh.lights or asked:
+        out.append(f"  lights: {len(sh.lights)} directional"
+                   + (f" (asked for {asked.get('requested')}; {asked.get('rule')})" if asked else "")
+                   + "; E(n) = SH + sum E_perp max(0, n.s)")
+    for k, light in enumerate(sh.lights):
+        d = light.to_dict()
+        out.append(f"    light {k}: direction ({', '.join(f'{v:.4f}' for v in d['direction'])}), "
+                   f"E_perp (R, G, B) {', '.join(f'{v:.6g}' for v in d['irradiance'])}, "
+                   f"{d['solid_angle']:.4g} sr, {d['texels']} texels, cap {d['radius_deg']:.3g} deg")
+    plain = (diag or {}).get("without_lights")
+    if plain:
+        t = plain.get("truncation_rel_rmse")
+        out.append("    without the lights: min E (R, G, B) "
+                   + ", ".join(f"{v:.6g}" for v in plain["min_irradiance"])
+                   + (f"; truncation error of E {100 * t:.3g}%" if t is not None else ""))
+    return out
+
+
+COMPARE_KEYS = ("rel_rmse", "noise_rel_rmse", "excess_rel_rmse", "predicted_truncation_rel_rmse",
+                "predicted_truncation_rel_rmse_sphere", "max_rel_err", "pixels")
+
+
+def compare_summary(metrics: dict) -> str:
+    """The metrics ``shbake compare`` prints on stdout (JSON)."""
+    out = {k: metrics[k] for k in COMPARE_KEYS}
+    if "lights" in metrics:
+        out["lights"] = {k: v for k, v in metrics["lights"].items() if k != "lights"}
+    return strict_dumps(out, indent=1) + "\n"
+
+
+def compare_written(folder: str, files) -> str:
+    """After ``shbake compare``: the folder and its files (:meth:`shbake.compare.Report.files`)."""
+    return f"shbake: wrote {folder}/ ({', '.join(files)})"
+
+
+def compare_failure(metrics: dict, tol: float) -> str | None:
+    """The FAIL line when the error beyond noise exceeds ``tol`` (None: it passes): of SH +
+    lights where the comparison has lights, else of SH."""
+    m, what = (metrics["lights"], "SH + lights") if "lights" in metrics else (metrics, "SH")
+    if m["excess_rel_rmse"] <= tol:
+        return None
+    return (f"shbake compare: FAIL: {what} error beyond noise {m['excess_rel_rmse']:.4g} > --tol "
+            f"{tol:g} (rel_rmse {m['rel_rmse']:.4g}, noise {metrics['noise_rel_rmse']:.4g})")
+
+
+def diff_line(name: str, value: float, tol: float, ok: bool) -> str:
+    return f"{name} {value:.6g} ({'<=' if name != 'psnr' else '>='} {tol:g}): {'pass' if ok else 'FAIL'}"
+
+
+def probe_messages(probe, at, output: str | None) -> list:
+    """(stderr lines) after ``shbake probe``: an inside-geometry warning and what was written."""
+    out = []
+    if probe.inside:
+        out.append(f"shbake probe: warning: {tuple(at)} looks inside geometry "
+                   f"({100 * probe.backface_fraction:.0f}% of rays hit back faces)")
+    if output:
+        l00 = float(abs(probe.sh.radiance[0]).max())
+        rel = f"max std_error / |L00| = {probe.std_error.max() / l00:.2g}" if l00 > 0 else \
+            "no light reaches this point (L00 = 0)"
+        out.append(f"shbake: wrote {output} (l_max {probe.sh.l_max}, {rel})")
+    return out
+
+
+def _grid_figures(grid) -> np.ndarray:
+    """The grid's truncation figures with NaN where a probe is inside geometry or unlit."""
+    return np.where(grid.inside, np.nan, grid.truncation)
+
+
+def _grid_truncation(grid) -> str:
+    """The worst and median probe truncation of a grid (probes outside geometry), or why not."""
+    if grid.truncation is None:
+        return "truncation error of E: not recorded (a grid saved before shbake recorded it)"
+    t = _grid_figures(grid)
+    t = t[np.isfinite(t)]
+    if not t.size:
+        return "truncation error of E: undefined (no lit probe outside geometry)"
+    return (f"truncation error of E (RMS over the sphere / mean E, bands {grid.l_max + 1}.."
+            f"{grid.meta.get('l_high')}): median {100 * np.median(t):.3g}%, worst {100 * t.max():.3g}%")
+
+
+def grid_message(grid, output: str) -> str:
+    return (f"shbake: wrote {output} ({grid.res[0]}x{grid.res[1]}x{grid.res[2]} probes, "
+            f"{int(grid.inside.sum())} inside geometry, l_max {grid.l_max}; "
+            f"{_grid_truncation(grid)})")
+
+
+def grid_info_text(grid, where: str) -> str:
+    """``shbake info`` of a probe grid (.npz): its layout, capture and truncation figures."""
+    lo, hi = grid.bbox[:3], grid.bbox[3:]
+    lines = [f"{where}: probe grid {grid.res[0]}x{grid.res[1]}x{grid.res[2]}, l_max {grid.l_max}, "
+             f"frame {cv.FRAME}, basis {cv.BASIS}, order {cv.ORDER}",
+             f"  box: {tuple(lo)} .. {tuple(hi)}; scene {grid.meta.get('scene', '?')}, "
+             f"{grid.meta.get('spp', '?')} spp, capture {grid.meta.get('capture', '?')}, "
+             f"{grid.meta.get('batches', '?')} batches",
+             f"  probes inside geometry: {int(grid.inside.sum())}",
+             f"  {_grid_truncation(grid)}"]
+    if grid.truncation is not None and np.isfinite(_grid_figures(grid)).any():
+        k = np.unravel_index(np.nanargmax(_grid_figures(grid)), grid.res)
+        lines.append(f"  worst probe: index {tuple(int(v) for v in k)} at "
+                     f"{tuple(round(float(v), 4) for v in grid.positions()[k])}; noise taken out "
+                     f"{100 * grid.truncation_noise[k]:.3g}%")
+    return "\n".join(lines) + "\n"
+
+
+def convert_message(info: dict, output: str) -> str:
+    return (f"shbake: wrote {output} ({info['from']} -> {info['to']}, size {info['size']}, "
+            f"{info['pixel_type']})")
+
+
+def export_message(to: str, placement: str, output: str, lights: int = 0) -> str:
+    """After ``shbake export``: the target, the frame the file is in (:func:`export.placement`)
+    and the directional lights it carries."""
+    with_lights = f", with {_lights_phrase(lights)}" if lights else ""
+    return f"shbake: wrote {output} ({to}: {placement}{with_lights})"
+
+
+def rotate_message(sh: SH, output: str) -> str:
+    return f"shbake: wrote {output} (l_max {sh.l_max}, rotated)"
+
+
+def batch_summary(results) -> str:
+    """The table printed after a batch."""
+    lit = any(r.ok and r.lights for r in results)  # a lights column where a map has lights
+    rows = [f"{'file':<40} {'status':<7} {'layout':<8} {'l_max':>5} {'min E (G)':>12} {'trunc.':>8} "
+            + (f"{'lights':>6} " if lit else "") + f"{'time':>7}"]
+    for r in results:
+        name = r.path if len(r.path) <= 40 else "…" + r.path[-39:]
+        if r.ok:
+            e = f"{r.min_irradiance[1]:.4g}" if len(r.min_irradiance) > 1 else "-"
+            t = f"{100 * r.truncation_rel_rmse:.2f}%" if r.truncation_rel_rmse is not None else "-"
+            rows.append(f"{name:<40} {'ok':<7} {r.layout:<8} {r.l_max:>5} {e:>12} {t:>8} "
+                        + (f"{r.lights:>6} " if lit else "") + f"{r.seconds:>6.2f}s")
+        else:
+            rows.append(f"{name:<40} {'FAILED':<7} {r.error}")
+    ok = sum(r.ok for r in results)
+    rows.append(f"{len(results)} maps: {ok} baked, {len(results) - ok} failed")
+    return "\n".join(rows) + "\n"
