@@ -26,7 +26,7 @@ _HOMES = {
     "read_exr": "exr", "write_exr": "exr", "read_image": "images", "write_image": "images",
     "InputError": "errors", "OutputError": "errors", "UsageError": "errors",
     "InternalError": "errors",
-    "read_json": "formats", "write_json": "formats",
+    "read_json": "jsonio", "write_json": "jsonio",
     "a_hat": "irradiance", "irradiance_coeffs": "irradiance", "quadratic_form": "irradiance",
     "LatLong": "layouts", "CubeMap": "layouts", "AngularMap": "layouts", "convert": "layouts",
     "resample": "layouts",
@@ -39,7 +39,7 @@ _HOMES = {
     "Rotation": "frames",
 }
 #: Submodules reachable as attributes of the package face.
-_MODULES = ("formats", "layouts", "frames", "export", "windows", "diagnostics", "conventions", "images",
+_MODULES = ("jsonio", "layouts", "frames", "export", "windows", "diagnostics", "conventions", "images",
             "settings", "lights")
 
 __all__ = ["__version__", *_HOMES, *_MODULES]

@@ -16,7 +16,7 @@ from . import windows
 from .atomic import atomic_path
 from .errors import InputError, UsageError
 from .exr import write_exr
-from .formats import dumps
+from .jsonio import dumps
 from .frames import MIRROR_AXES, mirror_matrix, mirror_signs
 from .irradiance import a_hat_per_index
 from .result import SH

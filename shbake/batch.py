@@ -83,7 +83,7 @@ def bake_file(path: str, output: str, options: dict, settings=None,
     """
     import warnings
 
-    from . import formats
+    from . import jsonio
     from .baking import bake
     from .errors import InputError, OutputError, UsageError
 
@@ -101,9 +101,9 @@ def bake_file(path: str, output: str, options: dict, settings=None,
         if staged:  # into the file the parent staged for it (it commits the batch as a set)
             from .atomic import fill
 
-            fill(staged, formats.dumps(sh), output)
+            fill(staged, jsonio.dumps(sh), output)
         else:
-            formats.write_json(sh, output)
+            jsonio.write_json(sh, output)
     except (InputError, OutputError, UsageError) as e:
         text = str(e).replace(staged, output) if staged else str(e)  # name the output, not its stage
         return Outcome(path=path, output=output, ok=False, error=text,
@@ -135,7 +135,7 @@ def _init_worker(settings) -> None:
 
 #: What a worker imports to bake a file: pure Python and numpy, never Dr.Jit (a forked
 #: process must not inherit Dr.Jit's state).
-WORKER_MODULES = ("baking", "formats", "images", "exr", "project", "texels", "windows", "diagnostics",
+WORKER_MODULES = ("baking", "jsonio", "images", "exr", "project", "texels", "windows", "diagnostics",
                   "layouts.core", "layouts.latlong", "layouts.cube", "layouts.strip",
                   "layouts.angular")
 

@@ -232,7 +232,7 @@ def write_report(report: Report, folder) -> list:
 
     from .atomic import atomic_path, make_folder
     from .exr import write_exr
-    from .formats import strict_dumps
+    from .jsonio import strict_dumps
     from .sheet import render_sheet, write_png
 
     folder = make_folder(folder)

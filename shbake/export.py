@@ -55,7 +55,7 @@ import numpy as np
 
 from .frames import FRAMES, frame_matrix, transform
 from .irradiance import a_hat, irradiance_coeffs
-from .formats import strict_dumps
+from .jsonio import strict_dumps
 from .result import SH
 
 NAMES = ["L00", "L1-1", "L10", "L11", "L2-2", "L2-1", "L20", "L21", "L22"]

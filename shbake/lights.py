@@ -155,7 +155,7 @@ class Light:
         return dataclasses.replace(self, direction=m @ self.direction)
 
     def to_dict(self) -> dict:
-        """The JSON form (``"lights"`` rows of :mod:`shbake.formats`).
+        """The JSON form (``"lights"`` rows of :mod:`shbake.jsonio`).
 
         Returns
         -------

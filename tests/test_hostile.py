@@ -113,7 +113,7 @@ def test_largest_finite_pixels_do_not_overflow(tmp_path):
 def _valid(tmp_path):
     sh = shbake.SH(radiance=np.arange(27, dtype=float).reshape(9, 3) / 27)
     path = tmp_path / "ok.json"
-    shbake.formats.write_json(sh, path)
+    shbake.jsonio.write_json(sh, path)
     return json.loads(path.read_text())
 
 
@@ -167,9 +167,9 @@ def test_result_is_deep_frozen():
         sh.source["rotation"][0][0] = 5
     with pytest.raises(ValueError):
         sh.radiance[0, 0] = 2
-    before = shbake.formats.dumps(sh)
+    before = shbake.jsonio.dumps(sh)
     assert json.loads(before)["source"]["meta"] == {"k": [1, 2]}
-    assert shbake.formats.dumps(sh.rotated(np.eye(3))) != "" and shbake.formats.dumps(sh) == before
+    assert shbake.jsonio.dumps(sh.rotated(np.eye(3))) != "" and shbake.jsonio.dumps(sh) == before
 
 # ---------------------------------------------------------------- property-based fuzzing
 
@@ -190,17 +190,17 @@ def test_fuzzed_coefficient_json_reads_or_raises_input_error(field, value, sub):
     written and read back, or an InputError; never another exception."""
     sh = shbake.SH(radiance=np.ones((9, 3)), diagnostics={
         "min_irradiance": [0.1] * 3, "min_direction": [[0, 1, 0]] * 3, "negative_fraction": [0] * 3})
-    data = json.loads(shbake.formats.dumps(sh))
+    data = json.loads(shbake.jsonio.dumps(sh))
     if sub is not None and field in ("source", "diagnostics"):
         data[field][sub] = value
     else:
         data[field] = value
     try:
-        got = shbake.formats.from_dict(data, "fuzz.json")
+        got = shbake.jsonio.from_dict(data, "fuzz.json")
     except shbake.InputError as e:
         assert str(e).startswith("fuzz.json: ") and "\n" not in str(e)
         return
-    back = shbake.formats.from_dict(json.loads(shbake.formats.dumps(got)), "again")
+    back = shbake.jsonio.from_dict(json.loads(shbake.jsonio.dumps(got)), "again")
     np.testing.assert_array_equal(back.radiance, got.radiance)
     report.info_text(got, "fuzz.json")
     got.rotated(np.eye(3))
@@ -214,7 +214,7 @@ def test_fuzzed_finite_pixels_bake_to_finite_coefficients(values):
     img = np.resize(np.array(values, np.float32), (8 * 16 * 3,)).reshape(8, 16, 3)
     sh = shbake.bake(img, l_max=2, clamp_negative=True)
     assert np.isfinite(sh.radiance).all()
-    json.loads(shbake.formats.dumps(sh), parse_constant=lambda c: pytest.fail(c))
+    json.loads(shbake.jsonio.dumps(sh), parse_constant=lambda c: pytest.fail(c))
 
 
 @settings(max_examples=60)
@@ -397,7 +397,7 @@ MESSAGES = {
 def test_messages_name_the_option(tmp_path, case):
     exr = write_exr(tmp_path / "one.exr", {"RGB": np.ones((8, 16, 3), np.float32)})
     js = tmp_path / "one.json"
-    shbake.formats.write_json(shbake.SH(radiance=np.ones((9, 3))), js)
+    shbake.jsonio.write_json(shbake.SH(radiance=np.ones((9, 3))), js)
     argv, message = MESSAGES[case]
     r = run_cli(*[a.format(json=js, exr=exr, out=tmp_path / "r.json") for a in argv])
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr

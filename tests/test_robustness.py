@@ -102,7 +102,7 @@ def test_bad_options_exit_2(good, args, pattern):
 def test_malformed_coefficient_json(tmp_path, content, pattern):
     if content.startswith("GOOD"):
         sh = shbake.SH(radiance=np.ones((9, 3)))
-        data = json.loads(shbake.formats.dumps(sh))
+        data = json.loads(shbake.jsonio.dumps(sh))
         if content.endswith("l_max=3"):
             data["l_max"] = 3
         elif content.endswith("l_max=x"):

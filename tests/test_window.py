@@ -126,7 +126,7 @@ def test_maps_without_positive_mean_write_strict_json(tmp_path, value):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         sh = shbake.bake(img, window="hann")
-    text = shbake.formats.dumps(sh)
+    text = shbake.jsonio.dumps(sh)
 
     def refuse(name):
         raise AssertionError(f"non-strict JSON constant {name}")

@@ -150,13 +150,13 @@ def cmd_bake(args) -> int:
 
 
 def cmd_rotate(args) -> int:
-    from .. import formats
+    from .. import jsonio
     from . import report
 
     rot = _rotation(args, required=True)
     _check_output(args.output, inputs=[args.input])
-    sh = formats.read_json(args.input).rotated(rot)
-    formats.write_json(sh, args.output)
+    sh = jsonio.read_json(args.input).rotated(rot)
+    jsonio.write_json(sh, args.output)
     _say(args, report.rotate_message(sh, args.output))
     return 0
 
@@ -193,7 +193,7 @@ def cmd_diff(args) -> int:
 
 
 def cmd_probe(args) -> int:
-    from .. import formats
+    from .. import jsonio
     from ..probe import bake_probe
     from . import report
 
@@ -201,7 +201,7 @@ def cmd_probe(args) -> int:
     p = bake_probe(args.scene, args.at, spp=args.spp, l_max=args.lmax, height=args.height,
                    batches=args.batches, seed=args.seed)
     if args.output:
-        formats.write_json(p.sh, args.output)
+        jsonio.write_json(p.sh, args.output)
     for line in report.probe_messages(p, args.at, args.output):
         print(line, file=sys.stderr) if "warning" in line else _say(args, line)
     if not args.output:
@@ -241,7 +241,7 @@ def cmd_convert(args) -> int:
 
 
 def cmd_info(args) -> int:
-    from .. import formats
+    from .. import jsonio
     from . import report
 
     if str(args.input).lower().endswith(".npz"):  # a probe grid (shbake grid)
@@ -249,16 +249,16 @@ def cmd_info(args) -> int:
 
         sys.stdout.write(report.grid_info_text(load_grid(args.input), args.input))
     else:
-        sys.stdout.write(report.info_text(formats.read_json(args.input), args.input))
+        sys.stdout.write(report.info_text(jsonio.read_json(args.input), args.input))
     return 0
 
 
 def cmd_export(args) -> int:
-    from .. import export, formats
+    from .. import export, jsonio
     from . import report
 
     _check_output(args.output, inputs=[args.input, args.map])
-    sh = formats.read_json(args.input)
+    sh = jsonio.read_json(args.input)
     export.write(sh, args.to, args.output, frame=args.frame, mirror=args.mirror,
                  map_path=args.map, specular_size=args.specular_size)
     _say(args, report.export_message(args.to, export.placement(sh, args.to, args.frame,

@@ -11,7 +11,7 @@ import numpy as np
 
 from .. import conventions as cv
 from ..diagnostics import minimum
-from ..formats import strict_dumps
+from ..jsonio import strict_dumps
 from ..irradiance import a_hat_per_index
 from ..result import SH
 

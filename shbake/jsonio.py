@@ -25,8 +25,8 @@ from __future__ import annotations
 
 import json
 import math
-import types
 import os
+import types
 
 import numpy as np
 
@@ -34,6 +34,9 @@ from ._version import __version__
 from . import conventions as cv
 from .atomic import write_text
 from .errors import InputError, UsageError
+from .frames import check_rotation
+from .images import FORMATS
+from .lights import MAX_LIGHTS, Light
 from .result import SH
 
 UNITS = {
@@ -148,8 +151,6 @@ def from_dict(data, where: str = "coefficients") -> SH:
         if src.get(key) is not None and not isinstance(src[key], str):
             raise InputError(f"{where}: 'source.{key}' must be a string, got {_kind(src[key])}")
     if src.get("rotation") is not None:
-        from .frames import check_rotation
-
         r = _numbers(src["rotation"], (3, 3), where, "source.rotation")
         try:
             check_rotation(r, f"{where}: 'source.rotation'")
@@ -164,8 +165,6 @@ def from_dict(data, where: str = "coefficients") -> SH:
 
 def _lights(value, where: str) -> tuple:
     """The ``lights`` list: each an object with a unit direction and a finite irradiance >= 0."""
-    from .lights import MAX_LIGHTS, Light
-
     if not isinstance(value, list) or len(value) > MAX_LIGHTS:
         raise InputError(f"{where}: 'lights' must be a list of at most {MAX_LIGHTS} objects, got "
                          f"{_kind(value) if not isinstance(value, list) else f'{len(value)} items'}")
@@ -283,8 +282,6 @@ def _check_diagnostics(diag, where: str) -> None:
 
 def _refuse_images(path: str) -> None:
     """An image given where coefficients are expected: say to bake it first."""
-    from .images import FORMATS
-
     try:
         with open(path, "rb") as fh:
             head = fh.read(16)
