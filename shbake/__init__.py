@@ -39,8 +39,8 @@ _HOMES = {
     "Rotation": "frames",
 }
 #: Submodules reachable as attributes of the package face.
-_MODULES = ("jsonio", "layouts", "frames", "export", "windows", "diagnostics", "conventions", "images",
-            "settings", "lights")
+_MODULES = ("jsonio", "layouts", "frames", "export", "windows", "diagnostics", "conventions",
+            "images", "settings", "lights")
 
 __all__ = ["__version__", *_HOMES, *_MODULES]
 

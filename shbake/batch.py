@@ -135,9 +135,9 @@ def _init_worker(settings) -> None:
 
 #: What a worker imports to bake a file: pure Python and numpy, never Dr.Jit (a forked
 #: process must not inherit Dr.Jit's state).
-WORKER_MODULES = ("baking", "jsonio", "images", "exr", "project", "texels", "windows", "diagnostics",
-                  "layouts.core", "layouts.latlong", "layouts.cube", "layouts.strip",
-                  "layouts.angular")
+WORKER_MODULES = ("baking", "jsonio", "images", "exr", "project", "texels", "windows",
+                  "diagnostics", "layouts.core", "layouts.latlong", "layouts.cube",
+                  "layouts.strip", "layouts.angular")
 
 
 def _preload() -> None:
