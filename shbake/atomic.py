@@ -10,6 +10,9 @@ never leaves a partial file under the target name and never destroys an existing
   system takes works as an output.
 * :func:`check_distinct` refuses, before any work, an output that is also an input or two
   outputs on one path.
+* Several outputs that belong together (a bake's JSON and irradiance map, a compare report,
+  six cube faces) are one set, :func:`files`: all are staged, and all are renamed into place
+  only once every one is written; a failure leaves the old set, all of it.
 """
 
 from __future__ import annotations
@@ -106,7 +109,7 @@ def stage(path, suffix: str = "") -> str:
     folder = check_writable(shown)
     base = os.path.basename(target(shown))[:96]  # the temporary name stays within NAME_MAX
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=".tmp" + suffix, dir=folder)
+        fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=".tmp" + suffix[:32], dir=folder)
     except OSError as e:
         raise OutputError(f"{shown}: cannot write ({e.strerror})") from None
     os.close(fd)
@@ -134,19 +137,79 @@ def discard(tmp: str) -> None:
 
 
 @contextlib.contextmanager
-def atomic_path(path, suffix: str = ""):
-    """Yield a temporary path next to ``path``; rename it to ``path`` if the block succeeds."""
-    shown = os.fspath(path)
-    tmp = stage(shown, suffix)
+def files(paths: dict, folder=None, suffix: str | None = None):
+    """Write a set of outputs as one: stage every file, commit them all only if the block succeeds.
+
+    Parameters
+    ----------
+    paths : dict
+        Key → output path; None entries are skipped.
+    folder : str or os.PathLike, optional
+        Create this folder first (its parent must exist); it is removed again on a failure if
+        this call created it (and nothing else is in it).
+    suffix : str, optional
+        The staged files' suffix (default: each output's own extension).
+
+    Yields
+    ------
+    dict
+        The same keys → staged temporary files (next to their outputs), for the block to write.
+
+    Raises
+    ------
+    OutputError
+        A file cannot be staged or written (an OSError in the block: ENOSPC, EFBIG, EIO...),
+        naming the output, never a staged file: the one an error names, else the only output,
+        else ``folder``, else all of them.  On it, or on any other exception or an interrupt,
+        every staged file is discarded and the old outputs are untouched.
+    """
+    shown = {k: os.fspath(p) for k, p in paths.items() if p is not None}
+    created = folder is not None and not os.path.isdir(folder)
+    if folder is not None:
+        make_folder(folder)
+    staged = {}
     try:
+        for k, p in shown.items():
+            staged[k] = stage(p, os.path.splitext(p)[1] if suffix is None else suffix)
         try:
-            yield tmp
-        except OSError as e:  # ENOSPC, EFBIG, EIO... while writing: the old file is untouched
-            raise OutputError(f"{shown}: cannot write ({e.strerror or e})") from None
-        commit(tmp, shown)
+            yield dict(staged)
+        except (OSError, OutputError) as e:  # while writing: the old files are untouched
+            raise _named(e, {staged[k]: shown[k] for k in staged}, folder) from None
+        for k, tmp in staged.items():
+            commit(tmp, shown[k])
     except BaseException:
-        discard(tmp)
+        for tmp in staged.values():
+            discard(tmp)  # a committed one is gone already
+        if created:
+            with contextlib.suppress(OSError):
+                os.rmdir(folder)  # only if empty: never an output committed before a failure
         raise
+
+
+def _named(e: BaseException, outputs: dict, folder) -> OutputError:
+    """The OutputError for ``e`` raised while writing staged files (``outputs``: staged file →
+    output), naming outputs where ``e`` named a staged file (a writer that is itself atomic
+    names the path it was given: the staged one)."""
+    if isinstance(e, OutputError):
+        text = str(e)
+        for tmp, path in outputs.items():
+            text = text.replace(tmp, path)
+        return e if text == str(e) else OutputError(text)
+    if getattr(e, "filename", None) in outputs:
+        name = outputs[e.filename]
+    elif len(outputs) == 1 or folder is None:
+        name = ", ".join(outputs.values())
+    else:
+        name = os.fspath(folder)
+    return OutputError(f"{name}: cannot write ({e.strerror or e})")
+
+
+@contextlib.contextmanager
+def atomic_path(path, suffix: str = ""):
+    """Yield a temporary path next to ``path``; rename it to ``path`` if the block succeeds
+    (:func:`files` of one file)."""
+    with files({"path": path}, suffix=suffix) as staged:
+        yield staged["path"]
 
 
 def write_text(path, text: str) -> None:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import math
 import os
@@ -13,7 +12,7 @@ import numpy as np
 from . import conventions as cv
 from . import diagnostics as dg
 from . import windows
-from .atomic import atomic_path
+from . import atomic
 from .errors import InputError, UsageError
 from .exr import write_exr
 from .jsonio import dumps
@@ -267,13 +266,10 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
 def write_outputs(sh: SH, output: str | None, irradiance_map: str | None,
                   size: tuple = (256, 128)) -> None:
     """Write a bake's JSON (``output``) and irradiance map (``irradiance_map``, E(n) as a
-    ``size`` lat-long EXR) as one set: both are staged in temporary files and renamed together
-    at the end, so an interrupt leaves both new files or neither."""
-    with contextlib.ExitStack() as stage:
+    ``size`` lat-long EXR) as one set (:func:`shbake.atomic.files`), so a failure or an
+    interrupt leaves both new files or both old ones."""
+    with atomic.files({"map": irradiance_map, "json": output}) as staged:
         if irradiance_map:
-            tmp = stage.enter_context(atomic_path(irradiance_map, suffix=".exr"))
-            write_exr(tmp, sh.irradiance_map(*size))
+            write_exr(staged["map"], sh.irradiance_map(*size))
         if output:
-            tmp = stage.enter_context(atomic_path(output))
-            with open(tmp, "w", encoding="utf-8") as fh:
-                fh.write(dumps(sh))
+            atomic.fill(staged["json"], dumps(sh), output)

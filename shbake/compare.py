@@ -43,11 +43,14 @@ import time
 
 import numpy as np
 
+from . import atomic, sheet
 from .baking import bake, load
 from .color import luminance
-from .errors import InputError
-from .render import default_scene, load_scene, render_aov, render_passes
 from .diagnostics import high_order, window_cost
+from .errors import InputError
+from .exr import write_exr
+from .jsonio import strict_dumps
+from .render import default_scene, load_scene, render_aov, render_passes
 
 NORMAL_COHERENCE = 0.9985  # |mean normal| >= this: normals spread < ~3° within the pixel
 FACING = math.cos(math.radians(10.0))  # a light is marked on the pixel facing it within 10°
@@ -208,8 +211,8 @@ def write_report(report: Report, folder) -> list:
     """Write groundtruth.exr, sh.exr (sh_lights.exr), error.exr, sheet.png and metrics.json.
 
     ``error.exr`` is the signed error of the best model (SH + lights where there are lights).
-    The files are committed as a set (all new or all old); the folder is created if its
-    parent exists.
+    The files are committed as a set (all new or all old, :func:`shbake.atomic.files`); the
+    folder is created if its parent exists, and removed again if this call made it and failed.
 
     Parameters
     ----------
@@ -228,26 +231,16 @@ def write_report(report: Report, folder) -> list:
     OutputError
         The folder or a file cannot be written.
     """
-    import contextlib
-
-    from .atomic import atomic_path, make_folder
-    from .exr import write_exr
-    from .jsonio import strict_dumps
-    from .sheet import render_sheet, write_png
-
-    folder = make_folder(folder)
+    folder = os.fspath(folder)
     paths = {name: os.path.join(folder, name) for name in report.files()}
-    # staged as a set: every file is written to a temporary name first and all are renamed
-    # at the end, so a failure (a full disk, an interrupt) leaves the old report whole
-    with contextlib.ExitStack() as stage:
-        tmp = {n: stage.enter_context(atomic_path(p, suffix=os.path.splitext(p)[1]))
-               for n, p in paths.items()}
+    # one set: a failure (a full disk, an interrupt) leaves the old report whole
+    with atomic.files(paths, folder=folder) as tmp:
         write_exr(tmp["groundtruth.exr"], report.groundtruth)
         write_exr(tmp["sh.exr"], report.sh)
         if report.sh_lights is not None:
             write_exr(tmp["sh_lights.exr"], report.sh_lights)
         write_exr(tmp["error.exr"], report.error)
-        write_png(tmp["sheet.png"], render_sheet(report))
-        with open(tmp["metrics.json"], "w", encoding="utf-8") as fh:
-            fh.write(strict_dumps(report.metrics, indent=1) + "\n")
+        sheet.write_png(tmp["sheet.png"], sheet.render_sheet(report))
+        atomic.fill(tmp["metrics.json"], strict_dumps(report.metrics, indent=1) + "\n",
+                    paths["metrics.json"])
     return list(paths.values())

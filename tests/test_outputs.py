@@ -4,6 +4,7 @@ mode, a name at the file system's limit works, and an output that is an input, o
 on one path, is refused before any work, with nothing written."""
 
 import os
+import re
 import stat
 
 import numpy as np
@@ -75,3 +76,42 @@ def test_diff_cannot_lie(tmp_path):
     assert "neg.exr: the reference's mean luminance is -1, not positive" in r.stderr
     r = run_cli("diff", other, neg, "--metric", "max-rel")
     assert r.returncode == 1 and "FAIL" in r.stdout  # 6x off: fails, as it should
+
+
+def test_a_set_of_files_is_committed_together_or_not_at_all(tmp_path):
+    """atomic.files, the one primitive behind every multi-file output (bake's JSON and
+    irradiance map, compare's report, cube faces): a failure in the block leaves every old file
+    byte for byte, no staged file, and no folder that it created; an OSError names the output,
+    never a staged file; a block that succeeds replaces them all."""
+    import errno
+
+    from shbake import atomic
+
+    old = {"a.json": "old a", "b.exr": "old b"}
+    for name, text in old.items():
+        (tmp_path / name).write_text(text)
+    paths = {name: tmp_path / name for name in old}
+    full = rf"^{re.escape(str(tmp_path))}: cannot write \(No space left on device\)$"
+    with pytest.raises(shbake.OutputError, match=full):
+        with atomic.files(paths, folder=tmp_path) as staged:
+            assert sorted(staged) == sorted(old) and all(os.path.exists(p) for p in staged.values())
+            open(staged["a.json"], "w").write("new a")
+            raise OSError(errno.ENOSPC, "No space left on device")
+    assert {n: (tmp_path / n).read_text() for n in old} == old
+    assert sorted(os.listdir(tmp_path)) == sorted(old)
+    with pytest.raises(shbake.OutputError, match=rf"^{re.escape(str(tmp_path / 'b.exr'))}: cannot write"):
+        with atomic.files(paths) as staged:  # an error naming a staged file names its output
+            raise shbake.OutputError(f"{staged['b.exr']}: cannot write (Input/output error)")
+    with pytest.raises(KeyboardInterrupt):
+        with atomic.files({"x": tmp_path / "new" / "x.exr"}, folder=tmp_path / "new"):
+            raise KeyboardInterrupt
+    assert sorted(os.listdir(tmp_path)) == sorted(old)  # the folder it made is gone too
+    with atomic.files(dict(paths, skipped=None)) as staged:
+        assert "skipped" not in staged
+        for name, tmp in staged.items():
+            open(tmp, "w").write("new " + name)
+    assert {n: (tmp_path / n).read_text() for n in old} == {n: "new " + n for n in old}
+    long = tmp_path / ("a." + "x" * 250)  # a 252-byte extension: the staged name still fits
+    with atomic.files({"long": long}) as staged:
+        open(staged["long"], "w").write("x")
+    assert long.read_text() == "x" and sorted(os.listdir(tmp_path)) == sorted([*old, long.name])

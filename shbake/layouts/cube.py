@@ -14,6 +14,7 @@ import os
 import numpy as np
 
 from .. import conventions as cv
+from .. import atomic
 from ..errors import InputError
 from .core import Environment, Layout, bilinear
 
@@ -218,17 +219,14 @@ class FacesLayout(CubeLayout):
         return self.cube(img, source)
 
     def write(self, output, pixels, attributes, pixel_type):
-        import contextlib
-
-        from ..atomic import atomic_path, make_folder
         from ..images import write_image
 
-        make_folder(output)
-        with contextlib.ExitStack() as stage:
+        folder = os.fspath(output)
+        paths = {name: os.path.join(folder, f"{name}.exr") for name in cv.CUBE_FILES}
+        with atomic.files(paths, folder=folder) as staged:  # one set: six new faces or the old ones
             for name, face in zip(cv.CUBE_FILES, pixels):
-                tmp = stage.enter_context(atomic_path(os.path.join(os.fspath(output),
-                                                                   f"{name}.exr"), suffix=".exr"))
-                write_image(tmp, face, attributes=attributes, pixel_type=pixel_type, format="exr")
+                write_image(staged[name], face, attributes=attributes, pixel_type=pixel_type,
+                            format="exr")
 
 
 LAYOUTS = {"hcross": CrossLayout("hcross"), "vcross": CrossLayout("vcross"),
