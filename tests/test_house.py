@@ -223,9 +223,9 @@ def test_settings_reach_dask_workers(tmp_path, monkeypatch):
     assert not any(o.ok for o in small) and "over the limit of 100" in small[0].error
 
 
-def test_no_import_cycles():
-    """Every import between shbake's modules, function-level ones too (the compare ↔ sheet
-    cycle was one), forms a graph without cycles."""
+def _import_graph() -> dict:
+    """Module → the shbake modules it imports, function-level imports included, over every
+    module of the package and its subpackages (layouts/, cli/)."""
     pkg = os.path.join(ROOT, "shbake")
     mods = {}
     for dp, _, files in os.walk(pkg):
@@ -245,7 +245,17 @@ def test_no_import_cycles():
                         graph[m].add(cand)
             elif isinstance(node, ast.Import):
                 graph[m] |= {a.name for a in node.names if a.name in mods and a.name != m}
+    return graph
+
+
+def test_no_import_cycles():
+    """Every import between shbake's modules, function-level ones too (the compare ↔ sheet
+    cycle was one), forms a graph without cycles."""
+    graph = _import_graph()
     assert graph["shbake.sheet"] and graph["shbake.baking"]  # the parser sees imports
+    assert "shbake.cli.report" in graph["shbake.cli"]  # and the subpackages' relative imports
+    assert "shbake.jsonio" in graph["shbake.cli.report"]
+    assert "shbake.layouts.core" in graph["shbake.layouts.cube"]
 
     state, cycle = {}, []
 
@@ -264,3 +274,14 @@ def test_no_import_cycles():
         if v not in state and visit(v, [v]):
             break
     assert not cycle, " -> ".join(cycle)
+
+
+def test_the_library_never_imports_the_command_line():
+    """The command line sits on top: it imports the library, and no library module imports it
+    back (its report text and parsing are for it alone; only ``python -m shbake`` runs it)."""
+    graph = _import_graph()
+    cli = {m for m in graph if m == "shbake.cli" or m.startswith("shbake.cli.")}
+    assert cli >= {"shbake.cli", "shbake.cli.report"}
+    upward = {m: sorted(graph[m] & cli) for m in graph
+              if m not in cli and m != "shbake.__main__" and graph[m] & cli}
+    assert not upward, upward
