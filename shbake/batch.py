@@ -27,7 +27,7 @@ import threading
 import time
 import warnings
 
-from . import baking, formats, parallel
+from . import baking, jsonio, parallel
 from .atomic import commit, discard, fill, make_folder, stage
 from .errors import InputError, OutputError, UsageError
 from .settings import current
@@ -98,9 +98,9 @@ def bake_file(path: str, output: str, options: dict, settings=None,
             warnings.simplefilter("ignore")  # per-file warnings are recorded in the JSON
             sh = baking.bake(path, **options)
         if staged:  # into the file the parent staged for it (it commits the batch as a set)
-            fill(staged, formats.dumps(sh), output)
+            fill(staged, jsonio.dumps(sh), output)
         else:
-            formats.write_json(sh, output)
+            jsonio.write_json(sh, output)
     except (InputError, OutputError, UsageError) as e:
         text = str(e).replace(staged, output) if staged else str(e)  # name the output, not its stage
         return Outcome(path=path, output=output, ok=False, error=text,
@@ -118,9 +118,9 @@ def bake_file(path: str, output: str, options: dict, settings=None,
 
 #: What a worker imports to bake a file: pure Python and numpy, never Dr.Jit (a forked
 #: process must not inherit Dr.Jit's state).
-WORKER_MODULES = ("baking", "formats", "images", "exr", "project", "texels", "window",
-                  "layouts.core", "layouts.latlong", "layouts.cube", "layouts.strip",
-                  "layouts.angular")
+WORKER_MODULES = ("baking", "jsonio", "images", "exr", "project", "texels", "windows",
+                  "diagnostics", "layouts.core", "layouts.latlong", "layouts.cube",
+                  "layouts.strip", "layouts.angular")
 
 
 def _preload() -> None:

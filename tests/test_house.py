@@ -25,7 +25,7 @@ import pytest
 
 import shbake
 from shbake import export, frames, layouts
-from shbake import window as win
+from shbake import windows
 from tests.conftest import ROOT, run_cli, sun_map, write_exr
 
 
@@ -49,7 +49,7 @@ def test_cli_choices_are_the_registries():
     text = " ".join(r.stdout.split())
     for name in layouts.names():
         assert name in text
-    for spec in win.names():
+    for spec in windows.names():
         assert spec in text
 
 
@@ -150,9 +150,9 @@ def test_every_window_is_registered_and_bakes():
     for spec in ("none", "hann", "lanczos", "sloan:0.05", "auto"):
         sh = shbake.bake(img, window=spec)
         assert sh.diagnostics["window"]["type"] == spec.split(":")[0]
-    assert win.parse("sloan:0.5").text == "sloan:0.5"
+    assert windows.parse("sloan:0.5").text == "sloan:0.5"
     with pytest.raises(shbake.UsageError, match="takes no parameter"):
-        win.parse("hann:2")
+        windows.parse("hann:2")
 
 
 def test_user_errors_exit_2_and_internal_errors_exit_1_with_a_traceback(monkeypatch, capsys):
@@ -223,9 +223,9 @@ def test_settings_reach_dask_workers(tmp_path, monkeypatch):
     assert not any(o.ok for o in small) and "over the limit of 100" in small[0].error
 
 
-def test_no_import_cycles():
-    """Every import between shbake's modules, function-level ones too (the compare ↔ sheet
-    cycle was one), forms a graph without cycles."""
+def _import_graph() -> dict:
+    """Module → the shbake modules it imports, function-level imports included, over every
+    module of the package and its subpackages (layouts/, cli/)."""
     pkg = os.path.join(ROOT, "shbake")
     mods = {}
     for dp, _, files in os.walk(pkg):
@@ -250,10 +250,20 @@ def test_no_import_cycles():
                         graph[m].add(stem)
             elif isinstance(node, ast.Import):
                 graph[m] |= {a.name for a in node.names if a.name in mods and a.name != m}
+    return graph
+
+
+def test_no_import_cycles():
+    """Every import between shbake's modules, function-level ones too (the compare ↔ sheet
+    cycle was one), forms a graph without cycles."""
+    graph = _import_graph()
     assert graph["shbake.sheet"] and graph["shbake.baking"]  # the parser sees imports
     assert "shbake.export.specular" in graph["shbake.export.gltf"]  # and subpackages' modules
     # ... in subpackages too, relative to the subpackage (.capture) and to shbake (..render)
     assert {"shbake.probes.capture", "shbake.render"} <= graph["shbake.probes.grid"]
+    assert "shbake.cli.report" in graph["shbake.cli"]  # and the subpackages' relative imports
+    assert "shbake.jsonio" in graph["shbake.cli.report"]
+    assert "shbake.layouts.core" in graph["shbake.layouts.cube"]
 
     state, cycle = {}, []
 
@@ -272,3 +282,14 @@ def test_no_import_cycles():
         if v not in state and visit(v, [v]):
             break
     assert not cycle, " -> ".join(cycle)
+
+
+def test_the_library_never_imports_the_command_line():
+    """The command line sits on top: it imports the library, and no library module imports it
+    back (its report text and parsing are for it alone; only ``python -m shbake`` runs it)."""
+    graph = _import_graph()
+    cli = {m for m in graph if m == "shbake.cli" or m.startswith("shbake.cli.")}
+    assert cli >= {"shbake.cli", "shbake.cli.report"}
+    upward = {m: sorted(graph[m] & cli) for m in graph
+              if m not in cli and m != "shbake.__main__" and graph[m] & cli}
+    assert not upward, upward

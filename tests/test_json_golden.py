@@ -82,9 +82,9 @@ CASES = {
 
 
 def _text(sh) -> str:
-    from shbake import formats
+    from shbake import jsonio
 
-    return formats.dumps(sh)
+    return jsonio.dumps(sh)
 
 
 @pytest.fixture(scope="module")

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import shbake
+from shbake.cli import report
 from shbake.probes import backface_fractions, bake_grid, bake_probe, load_grid, save_grid
 from shbake.render import SCENES, measure_irradiance
 from tests.conftest import run_cli, sun_map, write_exr
@@ -57,7 +58,7 @@ def test_probe_reports_its_truncation(probes, tmp_path):
     RMS over the sphere / mean E within 10 % (measured within 1.2 %: the bands 9..16 or 21..16
     the reported figure leaves out, and the 1500-point average); the near-light probe's
     figures are the README's (7.4 % at l_max 2, 0.21 % at 8; the far one 6.0 % and 0.75 %)."""
-    from shbake.window import fibonacci_sphere
+    from shbake.diagnostics import fibonacci_sphere
 
     lum = np.array([0.2126, 0.7152, 0.0722])
     n = fibonacci_sphere(1500)
@@ -156,7 +157,7 @@ def test_grid_save_load_and_interpolation(grid, tmp_path):
                                     np.arange(27).reshape(3, 3, 3) < 5, g.meta,
                                     truncation=np.where(np.arange(27).reshape(3, 3, 3) < 5, 0.1, np.nan),
                                     truncation_noise=np.zeros((3, 3, 3)))
-    text = shbake.formats.grid_info_text(inside, "g.npz")
+    text = report.grid_info_text(inside, "g.npz")
     assert "undefined (no lit probe outside geometry)" in text and "worst probe" not in text
 
 

@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from ..formats import strict_dumps
+from ..jsonio import strict_dumps
 from ..irradiance import a_hat, irradiance_coeffs
 from .core import MIRROR_X, Placement, Target, _directional_lights, _lights_eval, _vec, register
 

@@ -44,7 +44,7 @@ from . import specular
 from .._version import __version__
 from ..baking import load
 from ..errors import UsageError
-from ..formats import strict_dumps
+from ..jsonio import strict_dumps
 from ..frames import mirror_matrix
 from ..irradiance import irradiance_coeffs
 from .core import MIRROR_X, A, Placement, Target, _lights_eval, _polys, _split, _vec, register

@@ -24,7 +24,7 @@ import uuid
 
 import numpy as np
 
-from ..formats import strict_dumps
+from ..jsonio import strict_dumps
 from .core import MIRROR_X, Placement, Target, _lights_eval, _split, _vec, register
 
 #: three.js's basis has no Condon–Shortley phase: its coefficient k is ours times CS_SIGN[k].

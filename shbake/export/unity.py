@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from ..formats import strict_dumps
+from ..jsonio import strict_dumps
 from .core import Placement, Target, _directional_lights, _lights_eval, _vec, prescaled, register
 
 

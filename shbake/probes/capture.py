@@ -34,7 +34,7 @@ from .. import conventions as cv
 from ..errors import UsageError
 from ..project import project_latlong
 from ..settings import check_pixels
-from ..window import diagnostic_order, fibonacci_sphere
+from ..diagnostics import diagnostic_order, fibonacci_sphere
 
 #: Default capture map height (width = 2 × height): see the module docstring for its bias.
 CAPTURE_HEIGHT = 64

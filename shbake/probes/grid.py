@@ -19,7 +19,7 @@ from ..reconstruct import as_directions, basis_matrix
 from ..render import load_traced, progress_bar
 from ..result import SH
 from ..settings import check_pixels
-from ..window import diagnose, noisy_truncation
+from ..diagnostics import diagnose, noisy_truncation
 from .capture import CAPTURE_HEIGHT, capture_meta, check_capture, l_high
 from .distribute import coefficients
 from .probe import probes_from_coefficients
@@ -46,7 +46,7 @@ class ProbeGrid:
         order the truncation figures come from).
     truncation : numpy.ndarray, optional
         (nx, ny, nz) each probe's truncation error of E (RMS over the sphere / mean E, bands
-        l_max+1..l_high, noise taken out: :func:`shbake.window.noisy_truncation`); NaN where
+        l_max+1..l_high, noise taken out: :func:`shbake.diagnostics.noisy_truncation`); NaN where
         no light reaches a probe; None for grids saved without it.
     truncation_noise : numpy.ndarray, optional
         (nx, ny, nz) the noise's share of the plain figure, same bands.

@@ -1,7 +1,7 @@
 """One probe: the SH of the radiance arriving at a point in a scene, with standard errors from
 independent batches (:func:`bake_probe`; capture and error bars: :mod:`shbake.probes.capture`).
 Its truncation figure is bake()'s, with the batches' noise taken out
-(:func:`shbake.window.noisy_truncation`).
+(:func:`shbake.diagnostics.noisy_truncation`).
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from .. import window
+from .. import diagnostics as dg
 from .. import conventions as cv
 from ..irradiance import irradiance_coeffs
 from ..reconstruct import as_directions, eval_sh
@@ -96,9 +96,9 @@ class Probe:
 def probes_from_coefficients(coeffs, positions, back, meta, l_max: int,
                              diagnostics: bool = True) -> list:
     """Probes to ``l_max`` from the (P, B, N_high, 3) coefficient sets of their independent
-    batches, projected to l_high = :func:`shbake.window.diagnostic_order` as ``bake()`` does.
+    batches, projected to l_high = :func:`shbake.diagnostics.diagnostic_order` as ``bake()`` does.
     With ``diagnostics`` each probe gets bake()'s diagnostics, its truncation figure with the
-    batches' noise taken out (:func:`shbake.window.noisy_truncation`); a grid, which keeps only
+    batches' noise taken out (:func:`shbake.diagnostics.noisy_truncation`); a grid, which keeps only
     that figure, asks for none."""
     n = cv.n_coeffs(l_max)
     out = []
@@ -107,12 +107,12 @@ def probes_from_coefficients(coeffs, positions, back, meta, l_max: int,
         per = per_high[:, :n]
         mean = per.mean(axis=0)
         se = per.std(axis=0, ddof=1) / math.sqrt(per.shape[0])
-        diag = window.diagnose(per_high.mean(axis=0), l_max) if diagnostics else None
+        diag = dg.diagnose(per_high.mean(axis=0), l_max) if diagnostics else None
         if diag is not None and diag["l_high"] > l_max:
-            trunc, noise = window.noisy_truncation(per_high, l_max)
+            trunc, noise = dg.noisy_truncation(per_high, l_max)
             diag.update(truncation_rel_rmse=trunc, truncation_noise_rel_rmse=noise,
                         truncation_estimator="bands l_max+1..l_high of the batches' mean, their "
-                                             "variance taken out (shbake.window.noisy_truncation)")
+                                             "variance taken out (shbake.diagnostics.noisy_truncation)")
         src = dict(meta, position=[float(v) for v in positions[p]],
                    backface_fraction=float(back[p]), inside=bool(back[p] > INSIDE_FRACTION))
         out.append(Probe(sh=SH(radiance=mean, std_error=se, source=src, diagnostics=diag),
