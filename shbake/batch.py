@@ -108,11 +108,11 @@ def bake_file(path: str, output: str, options: dict, settings=None,
     except Exception as e:  # noqa: BLE001 - a batch lists any one file's failure and goes on
         return Outcome(path=path, output=output, ok=False, seconds=time.perf_counter() - t0,
                        error=_internal(path, e))
-    d = dict(sh.diagnostics or {})
+    d = sh.diagnostics
     return Outcome(path=path, output=output, ok=True, l_max=sh.l_max,
-                   min_irradiance=tuple(d.get("min_irradiance", ())),
-                   truncation_rel_rmse=d.get("truncation_rel_rmse"),
-                   seconds=time.perf_counter() - t0, layout=dict(sh.source).get("layout", ""),
+                   min_irradiance=() if d is None else d.min_irradiance,
+                   truncation_rel_rmse=None if d is None else d.truncation_rel_rmse,
+                   seconds=time.perf_counter() - t0, layout=sh.source.layout or "",
                    lights=len(sh.lights))
 
 

@@ -183,7 +183,7 @@ def compare(source=None, scene=None, l_max: int = 2, spp: int = 256, size: int =
     if with_lights is not None:
         lit = luminance(lit_img[mask])
         lit_rmse = float(np.sqrt(np.mean((lit - g) ** 2)) / mean_gt)
-        diag = dict(with_lights.diagnostics)
+        diag = with_lights.diagnostics
         rows, cols = np.nonzero(mask)
         facing = [n @ light.direction for light in with_lights.lights]
         marks = tuple(None if not f.size or f.max() < FACING else
@@ -193,9 +193,9 @@ def compare(source=None, scene=None, l_max: int = 2, spp: int = 256, size: int =
             "rel_rmse": lit_rmse,
             "max_rel_err": float(np.max(np.abs(lit - g) / np.maximum(g, 1e-12 * mean_gt))),
             "excess_rel_rmse": math.sqrt(max(0.0, lit_rmse ** 2 - noise ** 2)),
-            "predicted_rel_rmse_sphere": diag["truncation_rel_rmse"],
-            "predicted_rel_rmse_sphere_without": diag["without_lights"]["truncation_rel_rmse"],
-            "min_irradiance": diag["min_irradiance"],
+            "predicted_rel_rmse_sphere": diag.truncation_rel_rmse,
+            "predicted_rel_rmse_sphere_without": diag.without_lights.truncation_rel_rmse,
+            "min_irradiance": list(diag.min_irradiance),
             "lights": [light.to_dict() for light in with_lights.lights],
         }
     best = sh_img if lit_img is None else lit_img

@@ -33,10 +33,10 @@ import numpy as np
 from ._version import __version__
 from . import conventions as cv
 from .atomic import write_text
-from .errors import InputError, UsageError
-from .frames import check_rotation
+from .errors import InputError
 from .images import FORMATS
 from .lights import MAX_LIGHTS, Light
+from .provenance import Diagnostics, Source
 from .result import SH
 
 UNITS = {
@@ -63,8 +63,8 @@ def to_dict(sh: SH) -> dict:
         "irradiance": _rows(sh.irradiance),
         **({"std_error": _rows(sh.std_error)} if sh.std_error is not None else {}),
         **({"lights": [jsonable(light.to_dict()) for light in sh.lights]} if sh.lights else {}),
-        **({"diagnostics": jsonable(dict(sh.diagnostics))} if sh.diagnostics is not None else {}),
-        "source": jsonable(dict(sh.source)),
+        **({"diagnostics": sh.diagnostics.to_dict()} if sh.diagnostics is not None else {}),
+        "source": sh.source.to_dict(),
         "units": dict(UNITS, **({"lights": LIGHT_UNITS} if sh.lights else {})),
         "shbake_version": __version__,
     }
@@ -144,23 +144,11 @@ def from_dict(data, where: str = "coefficients") -> SH:
         if (se < 0).any():
             raise InputError(f"{where}: 'std_error' has negative values")
     _check_depth(data, where)
-    src = data.get("source", {})
-    if not isinstance(src, dict):
-        raise InputError(f"{where}: 'source' must be an object, got {_kind(src)}")
-    for key in SOURCE_STRINGS:
-        if src.get(key) is not None and not isinstance(src[key], str):
-            raise InputError(f"{where}: 'source.{key}' must be a string, got {_kind(src[key])}")
-    if src.get("rotation") is not None:
-        r = _numbers(src["rotation"], (3, 3), where, "source.rotation")
-        try:
-            check_rotation(r, f"{where}: 'source.rotation'")
-        except UsageError as e:
-            raise InputError(str(e)) from None
+    source = Source.from_dict(data.get("source", {}), where, "source")
     diag = data.get("diagnostics")
-    if diag is not None:
-        _check_diagnostics(diag, where)
+    diag = None if diag is None else Diagnostics.from_dict(diag, where, "diagnostics")
     lights = _lights(data.get("lights", []), where)
-    return SH(radiance=rad, source=src, std_error=se, diagnostics=diag, lights=lights)
+    return SH(radiance=rad, source=source, std_error=se, diagnostics=diag, lights=lights)
 
 
 def _lights(value, where: str) -> tuple:
@@ -195,8 +183,6 @@ def _lights(value, where: str) -> tuple:
     return tuple(out)
 
 
-#: The source fields commands read, all strings when present.
-SOURCE_STRINGS = ("path", "layout", "faces", "variant", "name", "scene", "format")
 #: Deepest nesting accepted in a coefficient file (shbake writes depth 4).
 MAX_DEPTH = 32
 
@@ -244,40 +230,6 @@ def _check_depth(data, where: str) -> None:
             raise InputError(f"{where}: JSON nested deeper than {MAX_DEPTH} levels")
         items = obj.values() if isinstance(obj, dict) else obj if isinstance(obj, list) else ()
         stack.extend((v, depth + 1) for v in items if isinstance(v, (dict, list)))
-
-
-def _check_diagnostics(diag, where: str) -> None:
-    """The diagnostics fields ``info``, ``rotate`` and batch reports read (diagnostics.diagnose)."""
-    if not isinstance(diag, dict):
-        raise InputError(f"{where}: 'diagnostics' must be an object, got {_kind(diag)}")
-    for key in ("min_irradiance", "min_direction", "negative_fraction"):
-        if key not in diag:
-            raise InputError(f"{where}: 'diagnostics.{key}' is missing (remove 'diagnostics' "
-                             f"to have them recomputed)")
-    _numbers(diag["min_irradiance"], (3,), where, "diagnostics.min_irradiance")
-    dirs = _numbers(diag["min_direction"], (3, 3), where, "diagnostics.min_direction")
-    if (np.abs(np.linalg.norm(dirs, axis=1) - 1) > 1e-6).any():
-        raise InputError(f"{where}: 'diagnostics.min_direction' must hold unit vectors")
-    neg = _numbers(diag["negative_fraction"], (3,), where, "diagnostics.negative_fraction")
-    if ((neg < 0) | (neg > 1)).any():
-        raise InputError(f"{where}: 'diagnostics.negative_fraction' must be in [0, 1]")
-    t = diag.get("truncation_rel_rmse")
-    if t is not None and (isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t < 0):
-        raise InputError(f"{where}: 'diagnostics.truncation_rel_rmse' must be a number >= 0 or null")
-    lh = diag.get("l_high")
-    if lh is not None and (isinstance(lh, bool) or not isinstance(lh, int) or lh < 0):
-        raise InputError(f"{where}: 'diagnostics.l_high' must be an integer >= 0")
-    w = diag.get("window")
-    if w is not None:
-        if not isinstance(w, dict) or not isinstance(w.get("type", ""), str):
-            raise InputError(f"{where}: 'diagnostics.window' must be an object with a string 'type'")
-        if "weights" in w:
-            weights = w["weights"]
-            _numbers(weights, (len(weights) if isinstance(weights, list) else -1,), where,
-                     "diagnostics.window.weights")
-            c = w.get("cost_rel_rmse")
-            if c is not None and (isinstance(c, bool) or not isinstance(c, (int, float))):
-                raise InputError(f"{where}: 'diagnostics.window.cost_rel_rmse' must be a number")
 
 
 def _refuse_images(path: str) -> None:

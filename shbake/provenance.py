@@ -37,16 +37,16 @@ def _freeze(obj):
     return obj
 
 
-def _plain(obj):
+def plain(obj):
     """A record's value as JSON-ready data: tuples as lists, non-finite floats as None."""
     if hasattr(obj, "to_dict"):
         return obj.to_dict()
     if isinstance(obj, (dict, types.MappingProxyType)):
-        return {k: _plain(v) for k, v in obj.items()}
+        return {k: plain(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
+        return [plain(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return _plain(obj.tolist())
+        return plain(obj.tolist())
     if isinstance(obj, np.generic):
         obj = obj.item()
     if isinstance(obj, float) and not math.isfinite(obj):
@@ -111,6 +111,14 @@ def _vector(n: int, item=_real, unit: bool = False):
     return check
 
 
+def _directions(v, field, where):
+    """Three unit vectors (a minimum's direction per channel)."""
+    rows = _vector(3, _vector(3))(v, field, where)
+    if any(abs(math.fsum(x * x for x in r) - 1) > 2e-6 for r in rows):
+        raise InputError(f"{where}: '{field}' must hold unit vectors")
+    return rows
+
+
 def _strings(v, field, where):
     if not isinstance(v, list) or not v:
         raise InputError(f"{where}: '{field}' must be a list of strings")
@@ -118,7 +126,10 @@ def _strings(v, field, where):
 
 
 def _rotation(v, field, where):
-    rows = _vector(3, _vector(3))(v, field, where)
+    if not (isinstance(v, list) and len(v) == 3 and all(isinstance(r, list) and len(r) == 3
+                                                       for r in v)):
+        raise InputError(f"{where}: '{field}' must be numbers of shape (3, 3)")
+    rows = tuple(tuple(_real(x, field, where) for x in r) for r in v)
     m = np.array(rows, np.float64)
     if np.abs(m @ m.T - np.eye(3)).max() > 1e-4 or abs(np.linalg.det(m) - 1) > 1e-4:
         raise InputError(f"{where}: '{field}' must be a rotation (orthonormal, det +1, to 1e-4)")
@@ -148,8 +159,8 @@ class _Record:
                 continue
             v = getattr(self, f.name)
             if v is not None or f.name in self._ALWAYS:
-                out[f.name] = _plain(v)
-        out.update(_plain(self.extra))
+                out[f.name] = plain(v)
+        out.update(plain(self.extra))
         return out
 
     @classmethod
@@ -312,7 +323,7 @@ class Figures(_Record):
     extra: typing.Mapping = dataclasses.field(default_factory=lambda: _EMPTY)
 
     _ALWAYS = ("truncation_rel_rmse",)
-    _CHECKS = {"min_irradiance": _vector(3), "min_direction": _vector(3, _vector(3, unit=True)),
+    _CHECKS = {"min_irradiance": _vector(3), "min_direction": _directions,
                "negative_fraction": _vector(3, _fraction),
                "truncation_rel_rmse": _nullable(_nonneg)}
 
@@ -379,13 +390,13 @@ class WindowReport(_Record):
     def to_dict(self) -> dict:
         out = {"type": self.type}
         if self.lambda_ is not None:
-            out["lambda"] = _plain(self.lambda_)
+            out["lambda"] = plain(self.lambda_)
         for key in ("spec", "weights", "cost_rel_rmse", "cost_rel_rmse_reason",
                     "unwindowed_min_irradiance"):
             v = getattr(self, key)
             if v is not None or (key == "cost_rel_rmse" and self.weights is not None):
-                out[key] = _plain(v)
-        out.update(_plain(self.extra))
+                out[key] = plain(v)
+        out.update(plain(self.extra))
         return out
 
     @classmethod

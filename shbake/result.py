@@ -11,6 +11,7 @@ import numpy as np
 from . import conventions as cv
 from .errors import UsageError
 from .irradiance import irradiance_coeffs
+from .provenance import Diagnostics, Source, plain
 from .reconstruct import as_directions, eval_sh
 
 
@@ -20,38 +21,12 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return a
 
 
-def deep_freeze(obj):
-    """An immutable copy of JSON-like data: mappings become read-only mappings (all the way
-    down), lists tuples, arrays read-only copies; a result's ``source`` and ``diagnostics``
-    cannot be changed through any reference to them."""
-    if isinstance(obj, (dict, types.MappingProxyType)):
-        return types.MappingProxyType({k: deep_freeze(v) for k, v in obj.items()})
-    if isinstance(obj, (list, tuple)):
-        return tuple(deep_freeze(v) for v in obj)
-    if isinstance(obj, np.ndarray):
-        a = obj.copy()
-        a.setflags(write=False)
-        return a
-    return obj
-
-
-def thaw(obj):
-    """A plain, mutable copy of :func:`deep_freeze`'s data (dicts and lists)."""
-    if isinstance(obj, (dict, types.MappingProxyType)):
-        return {k: thaw(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [thaw(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    return obj
-
-
 @dataclasses.dataclass(frozen=True, eq=False)
 class SH:
     """Radiance SH coefficients of one lighting environment, with their conventions.
 
-    Deep-frozen: the arrays are read-only, and ``source``/``diagnostics`` are read-only mappings
-    all the way down (nested lists become tuples): nothing changes what a result writes.
+    Frozen: the arrays are read-only, and ``source``/``diagnostics`` are frozen records
+    (:mod:`shbake.provenance`): nothing changes what a result writes.
 
     Parameters
     ----------
@@ -60,12 +35,14 @@ class SH:
         :mod:`shbake.conventions`.
     frame, basis, order : str
         The conventions (shbake's own by default; recorded in the JSON).
-    source : dict
-        Where the lighting came from (path, layout, policies, projection, variant).
+    source : shbake.provenance.Source or dict
+        Where the lighting came from (path, layout, policies, projection, variant); a dict is
+        read as the JSON's ``source`` object (validated, unknown keys kept).
     std_error : array_like, optional
         For Monte-Carlo estimates (probes): the standard error of every coefficient.
-    diagnostics : dict, optional
-        What :func:`shbake.bake` recorded (:mod:`shbake.diagnostics`).
+    diagnostics : shbake.provenance.Diagnostics or dict, optional
+        What :func:`shbake.bake` recorded (:mod:`shbake.diagnostics`); a dict is read as the
+        JSON's ``diagnostics`` object.
     lights : tuple of shbake.lights.Light
         Directional lights taken out of the map (``bake(lights=...)``, :mod:`shbake.lights`):
         the SH then hold the rest, and irradiance is the SH term plus Σ E⊥ max(0, n·s).
@@ -81,9 +58,9 @@ class SH:
     frame: str = cv.FRAME
     basis: str = cv.BASIS
     order: str = cv.ORDER
-    source: types.MappingProxyType = dataclasses.field(default_factory=dict)
+    source: Source = dataclasses.field(default_factory=Source)
     std_error: np.ndarray | None = None
-    diagnostics: types.MappingProxyType | None = None  # see shbake.diagnostics; recorded by bake()
+    diagnostics: Diagnostics | None = None  # see shbake.diagnostics; recorded by bake()
     lights: tuple = ()
 
     def __post_init__(self):
@@ -98,15 +75,17 @@ class SH:
         if rad.ndim != 2 or rad.shape[1] != 3 or math.isqrt(n) ** 2 != n or n == 0:
             raise UsageError(f"SH(): radiance must have shape ((l_max+1)**2, 3), got {rad.shape}")
         object.__setattr__(self, "radiance", rad)
-        if self.diagnostics is not None:
-            object.__setattr__(self, "diagnostics", deep_freeze(self.diagnostics))
+        if self.diagnostics is not None and not isinstance(self.diagnostics, Diagnostics):
+            object.__setattr__(self, "diagnostics",
+                               Diagnostics.from_dict(plain(self.diagnostics), "SH()", "diagnostics"))
         if self.std_error is not None:
             se = _frozen(self.std_error)
             if se.shape != rad.shape:
                 raise UsageError(f"SH(): std_error must have the shape of radiance {rad.shape}, "
                                  f"got {se.shape}")
             object.__setattr__(self, "std_error", se)
-        object.__setattr__(self, "source", deep_freeze(self.source))
+        if not isinstance(self.source, Source):
+            object.__setattr__(self, "source", Source.from_dict(plain(self.source), "SH()", "source"))
 
     @property
     def l_max(self) -> int:
@@ -216,18 +195,14 @@ class SH:
         m = check_rotation(r, "SH.rotated()")
         if m.ndim != 2:
             raise UsageError(f"SH.rotated(): R must have shape (3, 3), got {m.shape}")
-        prev = dict(self.source).get("rotation")
+        prev = self.source.rotation
         total = m if prev is None else m @ np.array(prev)
         # rotated standard errors would need the coefficients' covariance: dropped; the
         # minimum's direction rotates with the lighting, its value does not change
-        diag = None
-        if self.diagnostics is not None:
-            diag = thaw(self.diagnostics)
-            for figures in [diag] + ([diag["without_lights"]] if "without_lights" in diag else []):
-                figures["min_direction"] = [list(np.asarray(d) @ m.T) for d in figures["min_direction"]]
+        diag = None if self.diagnostics is None else self.diagnostics.rotated(m)
         return dataclasses.replace(self, radiance=rotate_coeffs(self.radiance, m), std_error=None,
                                    diagnostics=diag, lights=tuple(x.transformed(m) for x in self.lights),
-                                   source=dict(self.source, rotation=total.tolist()))
+                                   source=self.source.with_(rotation=total.tolist()))
 
     def truncated(self, l_max: int) -> "SH":
         """The same lighting band-limited to ``l_max``: an exact prefix of the coefficients.

@@ -184,7 +184,7 @@ def test_radiance_hdr_files_line_up_in_three_and_babylon(node, files):
         path = files["dir"] / f"sky{h}.hdr"
         shbake.write_image(path, sun_map(h))
         sh = shbake.bake(str(path))
-        assert sh.source["format"] == "hdr"
+        assert sh.source.format == "hdr"
         t = node("three_view.mjs", "equirect", path, _write(files, sh, "threejs"), files["normals"])
         b = node("babylon_view.mjs", "equirect", path, _write(files, sh, "babylon"), files["normals"], 2 * h)
         three.append(_err(t["e_probe"], t["e_view"]))

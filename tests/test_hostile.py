@@ -2,6 +2,7 @@
 refuse by name), extreme finite pixels, malformed coefficient JSON, a deep-frozen result, and
 property-based fuzzing (Hypothesis, fixed seed, bounded examples: the profile in conftest)."""
 
+import dataclasses
 import json
 import struct
 
@@ -162,9 +163,11 @@ def test_result_is_deep_frozen():
     sh = shbake.SH(radiance=np.ones((4, 3)), source={"rotation": [[1, 0, 0], [0, 1, 0], [0, 0, 1]],
                                                        "meta": {"k": [1, 2]}})
     with pytest.raises(TypeError):
-        sh.source["meta"]["k"] = 3
-    with pytest.raises((TypeError, AttributeError)):
-        sh.source["rotation"][0][0] = 5
+        sh.source.extra["meta"]["k"] = 3
+    with pytest.raises(TypeError):
+        sh.source.rotation[0][0] = 5
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        sh.source.layout = "hcross"
     with pytest.raises(ValueError):
         sh.radiance[0, 0] = 2
     before = shbake.jsonio.dumps(sh)
@@ -264,7 +267,7 @@ def test_size_options_are_checked_against_the_limit_before_work(tmp_path, case):
     out.mkdir()
     argv, message = LIMITS[case]
     argv = [a.format(one=one, out=out, scene=f"{scenes_dir()}/cbox.xml") for a in argv]
-    r = run_cli(*argv, timeout=60)
+    r = run_cli(*argv)
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
     assert message in r.stderr and "--max-pixels" in r.stderr, r.stderr
     assert list(out.iterdir()) == []

@@ -71,7 +71,7 @@ def test_every_registered_layout_reads_writes_and_projects(tmp_path):
             if name == "faces" else str(out)
         chosen = "faces" if name == "faces" else "angular" if name == "angular" else "auto"
         sh = shbake.bake(paths, l_max=2, layout=chosen, diagnostics=False)
-        assert sh.source["layout"] == name
+        assert sh.source.layout == name
         assert np.abs(sh.radiance - ref).max() < 3e-3 * np.abs(ref[0]).max(), name
 
 
@@ -149,7 +149,7 @@ def test_every_window_is_registered_and_bakes():
     img = sun_map(16)
     for spec in ("none", "hann", "lanczos", "sloan:0.05", "auto"):
         sh = shbake.bake(img, window=spec)
-        assert sh.diagnostics["window"]["type"] == spec.split(":")[0]
+        assert sh.diagnostics.window.type == spec.split(":")[0]
     assert windows.parse("sloan:0.5").text == "sloan:0.5"
     with pytest.raises(shbake.UsageError, match="takes no parameter"):
         windows.parse("hann:2")

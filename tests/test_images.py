@@ -97,7 +97,7 @@ def test_hdr_bake_matches_mitsuba_envmap_loading_the_file(mi, tmp_path, hdr_img)
     err = np.abs(sh.radiance - ref).max() / np.abs(ref[0]).max()
     assert err < L00_TOL
     assert err < 2e-6  # measured 1e-7 level: float32 emitter values and dr.sh_eval set the floor
-    assert sh.source["format"] == "hdr" and sh.source["layout"] == "latlong"
+    assert sh.source.format == "hdr" and sh.source.layout == "latlong"
 
 
 def test_rgbe_header_rules(mi, tmp_path, rng):
@@ -216,7 +216,7 @@ def test_strip_bakes_like_the_latlong_it_was_made_from(tmp_path):
         out = tmp_path / f"s{size}.exr"
         shbake.convert(src, "strip", out, size=size)
         sh = shbake.bake(str(out), l_max=4, diagnostics=False)
-        assert sh.source["layout"] == "strip" and sh.source["layout_by"] == "envmap attribute"
+        assert sh.source.layout == "strip" and sh.source.layout_by == "envmap attribute"
         errs.append(np.abs(sh.radiance - ref).max() / np.abs(ref[0]).max())
     # the conversion's own resampling error, falling with size (measured 2.4e-3, 5.5e-4, 7.4e-5;
     # the same 4-8x per doubling as the other cube layouts)
@@ -228,14 +228,14 @@ def test_envmap_attribute_decides_auto(tmp_path, rng):
 
     img = rng.uniform(0.5, 1.0, (8, 16, 3)).astype(np.float32)
     p = write_exr(tmp_path / "ll.exr", {"RGB": img}, {"envmap": OpenEXR.ENVMAP_LATLONG})
-    assert shbake.bake(p).source["layout_by"] == "envmap attribute"
+    assert shbake.bake(p).source.layout_by == "envmap attribute"
     p = write_exr(tmp_path / "wrong.exr", {"RGB": img}, {"envmap": OpenEXR.ENVMAP_CUBE})
     with pytest.raises(shbake.InputError, match=r"wrong.exr: header attribute envmap = cube says "
                                                 r"strip \(N x 6N\), but the image is 16x8"):
         shbake.bake(p)
-    assert shbake.bake(p, layout="latlong").source["layout"] == "latlong"  # explicit wins
+    assert shbake.bake(p, layout="latlong").source.layout == "latlong"  # explicit wins
     s = write_exr(tmp_path / "strip.exr", {"RGB": rng.uniform(0.5, 1, (24, 4, 3)).astype(np.float32)})
-    assert shbake.bake(s).source["layout_by"] == "shape"  # 1:6 without the attribute
+    assert shbake.bake(s).source.layout_by == "shape"  # 1:6 without the attribute
     r = run_cli("bake", s, "-o", tmp_path / "s.json")
     assert r.returncode == 0 and "layout strip (auto)" in r.stderr
     r = run_cli("bake", tmp_path / "wrong.exr", "-o", tmp_path / "w.json")

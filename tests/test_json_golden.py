@@ -57,7 +57,7 @@ def _inputs() -> None:
 def _probe():
     scene = os.path.join(os.path.dirname(HERE), "scenes", "cbox.xml")
     p = shbake.bake_probe(scene, [0.0, 0.0, 0.0], spp=4, height=8, batches=4, seed=3)
-    src = dict(p.sh.source, scene="cbox.xml")  # the recorded file names the scene, not a path
+    src = p.sh.source.with_(scene="cbox.xml")  # the recorded file names the scene, not a path
     return type(p.sh)(radiance=p.sh.radiance, std_error=p.sh.std_error, source=src,
                       diagnostics=p.sh.diagnostics, lights=p.sh.lights)
 

@@ -255,8 +255,8 @@ def test_every_layout_bakes_to_the_same_coefficients(converted):
         assert errs[k] < 6e-5, errs
     assert errs["angular"] < 2.2e-4, errs
     assert errs["latlong"] < 1e-6, errs  # same size: the resampling is the identity
-    assert got["hcross"].source["layout"] == "hcross" and got["hcross"].source["layout_chosen"] == "auto"
-    assert got["hcross"].source["projection"] == "exact-texel"
+    assert got["hcross"].source.layout == "hcross" and got["hcross"].source.layout_chosen == "auto"
+    assert got["hcross"].source.projection == "exact-texel"
 
 
 def test_convert_keeps_chromaticities_pixel_type_and_attributes(tmp_path):
@@ -336,7 +336,7 @@ def test_batch_of_crosses_and_compare_refuses_them(tmp_path):
     assert r.returncode == 0 and "2 maps: 2 baked, 0 failed" in r.stdout, r.stderr
     assert [ln.split()[2] for ln in r.stdout.splitlines()[1:3]] == ["hcross", "vcross"]
     a, b = (shbake.read_json(tmp_path / "out" / f"c{k}.json") for k in (0, 1))
-    assert a.source["layout"] == "hcross" and b.source["layout"] == "vcross"
+    assert a.source.layout == "hcross" and b.source.layout == "vcross"
     assert np.abs(a.radiance - b.radiance).max() < 1e-6 * np.abs(a.radiance[0]).max()
     r = run_cli("compare", paths[0], "-o", tmp_path / "rep")
     assert r.returncode == 2 and r.stderr.count("\n") == 1

@@ -124,9 +124,9 @@ def test_sun_figures_against_brute_force(case, default_sky_env):
     assert b <= 0.4 * a
     assert (plain.irradiance_at(n) < 0).any() or case == "sunny"
     assert (sun.irradiance_at(n) >= 0).all()
-    assert sun.diagnostics["min_irradiance"] is not None and min(sun.diagnostics["min_irradiance"]) >= 0
-    pred = sun.diagnostics["truncation_rel_rmse"]
-    without = sun.diagnostics["without_lights"]["truncation_rel_rmse"]
+    assert sun.diagnostics.min_irradiance is not None and min(sun.diagnostics.min_irradiance) >= 0
+    pred = sun.diagnostics.truncation_rel_rmse
+    without = sun.diagnostics.without_lights.truncation_rel_rmse
     assert without == pytest.approx(a, rel=0.15)
     assert pred <= 1.15 * b and pred >= (0.85 * b if case == "default" else 0.3 * b)
 
@@ -146,7 +146,7 @@ def test_interior_keeps_lamps_and_is_never_worse():
     print(f"interior: plain {plain:.4f}, 1 light {e1:.4f}, auto ({len(auto.lights)}) {ea:.4f}")
     assert e1 <= plain and ea <= e1
     assert (auto.irradiance_at(n) >= 0).all() and (one.irradiance_at(n) >= 0).all()
-    assert auto.diagnostics["lights"]["kept"] == len(auto.lights)
+    assert auto.diagnostics.lights.kept == len(auto.lights)
     # brightest first: E⊥ falls (luminance) in the order they were taken
     lum = [float(li.irradiance @ LUM) for li in auto.lights]
     assert lum[0] == max(lum)
@@ -158,8 +158,8 @@ def test_smooth_map_extracts_nothing():
     img = smooth()
     plain = shbake.bake(img, l_max=2)
     auto = shbake.bake(img, l_max=2, lights="auto")
-    assert auto.lights == () and auto.diagnostics["lights"]["kept"] == 0
-    assert auto.diagnostics["lights"]["tried"] >= 1
+    assert auto.lights == () and auto.diagnostics.lights.kept == 0
+    assert auto.diagnostics.lights.tried >= 1
     assert np.array_equal(auto.radiance, plain.radiance)
 
 

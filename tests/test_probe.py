@@ -68,9 +68,9 @@ def test_probe_reports_its_truncation(probes, tmp_path):
             p = bake_probe(CBOX, x, spp=64, l_max=l_max)
             d = p.sh.diagnostics
             brute = math.sqrt(np.mean((p.irradiance_at(n) @ lum - e16) ** 2)) / e16.mean()
-            assert d["l_high"] == l_high and p.sh.l_max == l_max
-            assert d["truncation_rel_rmse"] == pytest.approx(brute, rel=0.10), (x, l_max)
-            assert d["truncation_noise_rel_rmse"] < 0.1 * d["truncation_rel_rmse"]
+            assert d.l_high == l_high and p.sh.l_max == l_max
+            assert d.truncation_rel_rmse == pytest.approx(brute, rel=0.10), (x, l_max)
+            assert d.truncation_noise_rel_rmse < 0.1 * d.truncation_rel_rmse
             # the low bands are the same numbers as the l_max 16 probe's (same rays)
             assert np.allclose(p.sh.radiance, hi.sh.radiance[: (l_max + 1) ** 2], rtol=1e-6, atol=1e-9)
     shbake.write_json(p.sh, tmp_path / "p.json")
@@ -229,7 +229,7 @@ def test_probe_and_grid_cli(tmp_path):
     assert grid.radiance.shape == (2, 2, 2, 9, 3)
     assert grid.truncation.shape == (2, 2, 2) and np.isfinite(grid.truncation).all()
     assert grid.meta["l_high"] == 8 and "truncation error of E" in r.stderr
-    assert grid.probe(1, 0, 1).diagnostics["truncation_rel_rmse"] == grid.truncation[1, 0, 1]
+    assert grid.probe(1, 0, 1).diagnostics.truncation_rel_rmse == grid.truncation[1, 0, 1]
     r = run_cli("info", g)
     assert r.returncode == 0 and "probe grid 2x2x2" in r.stdout and "worst" in r.stdout
     assert f"worst {100 * grid.truncation.max():.3g}%" in r.stdout

@@ -188,9 +188,9 @@ def test_projection_counts_negative_values_in_its_own_pass(rng, monkeypatch):
     clean = np.nan_to_num(img, nan=0.0)
     with pytest.warns(shbake.NegativePixelsWarning, match=f"{int(np.count_nonzero(clean < 0))} negative"):
         sh = shbake.bake(clean)
-    assert sh.source["negative_pixels"] == int(np.count_nonzero(clean < 0))
+    assert sh.source.negative_pixels == int(np.count_nonzero(clean < 0))
     clamped = shbake.bake(clean, clamp_negative=True)
-    assert clamped.source["negative_clamped"] == sh.source["negative_pixels"]
+    assert clamped.source.negative_clamped == sh.source.negative_pixels
     assert np.array_equal(clamped.radiance, shbake.bake(np.maximum(clean, 0)).radiance)
 
 

@@ -25,17 +25,17 @@ def sunny():
 
 def test_unwindowed_sun_map_goes_negative_and_auto_does_not(sunny):
     raw = shbake.bake(sunny, l_max=2)
-    assert min(raw.diagnostics["min_irradiance"]) < 0
+    assert min(raw.diagnostics.min_irradiance) < 0
     auto = shbake.bake(sunny, l_max=2, window="auto")
-    assert min(auto.diagnostics["min_irradiance"]) >= -1e-9
-    lam = auto.diagnostics["window"]["lambda"]
+    assert min(auto.diagnostics.min_irradiance) >= -1e-9
+    lam = auto.diagnostics.window.lambda_
     # the weakest: 3 % less smoothing is negative again
     weaker = shbake.bake(sunny, l_max=2, window=f"sloan:{0.97 * lam}")
-    assert min(weaker.diagnostics["min_irradiance"]) < 0
+    assert min(weaker.diagnostics.min_irradiance) < 0
     # any l_max, not only 3 bands
     for l in (4, 6):
         a = shbake.bake(sunny, l_max=l, window="auto")
-        assert min(a.diagnostics["min_irradiance"]) >= -1e-9
+        assert min(a.diagnostics.min_irradiance) >= -1e-9
 
 
 def test_minimum_against_a_million_random_normals(sunny, rng):
@@ -43,14 +43,14 @@ def test_minimum_against_a_million_random_normals(sunny, rng):
     n = rng.normal(size=(1_000_000, 3))
     n /= np.linalg.norm(n, axis=1, keepdims=True)
     e = sh.irradiance_at(n)
-    found = np.array(sh.diagnostics["min_irradiance"])
+    found = np.array(sh.diagnostics.min_irradiance)
     assert (found <= e.min(axis=0) + 1e-12).all()  # never above what sampling finds
     assert np.allclose(found, e.min(axis=0), atol=1e-4 * e.max())  # and essentially it
     for c in range(3):  # E at the reported direction is the reported value
-        d = np.array(sh.diagnostics["min_direction"][c])
+        d = np.array(sh.diagnostics.min_direction[c])
         assert math.isclose(sh.irradiance_at(d[None])[0, c], found[c], rel_tol=1e-9, abs_tol=1e-12)
     frac = np.mean(e < 0, axis=0)  # σ = sqrt(p(1-p)/1e6) < 5e-4
-    assert np.allclose(sh.diagnostics["negative_fraction"], frac, atol=3e-3)
+    assert np.allclose(sh.diagnostics.negative_fraction, frac, atol=3e-3)
 
 
 def brute_force_e(img, normals, n_theta=256):
@@ -70,7 +70,7 @@ def test_truncation_and_window_cost_against_brute_force(sunny):
         e = sh.irradiance_at(n) @ np.array([0.2126, 0.7152, 0.0722])
         rms = math.sqrt(np.mean((e - exact) ** 2)) / exact.mean()
         d = sh.diagnostics
-        reported = d["truncation_rel_rmse"] if window == "none" else d["window"]["cost_rel_rmse"]
+        reported = d.truncation_rel_rmse if window == "none" else d.window.cost_rel_rmse
         assert reported == pytest.approx(rms, rel=0.05), window
 
 

@@ -596,11 +596,9 @@ def _main(argv=None) -> int:
         if args.debug:
             raise
         print(f"shbake {args.command}: error: {e}", file=sys.stderr)
-        # Leave without interpreter teardown: once, a process whose Dr.Jit had rejected its
-        # libLLVM hung at exit.  Nothing is left to clean up (outputs are atomic).
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(EXIT_BACKEND)
+        # The console script leaves without interpreter teardown (run()): once, a process
+        # whose Dr.Jit had rejected its libLLVM hung at exit.  Outputs are atomic.
+        return EXIT_BACKEND
     except KeyboardInterrupt:
         return EXIT_INTERRUPT
     except BrokenPipeError:  # the reader left (``shbake info x | head -1``): not a bug; quiet,

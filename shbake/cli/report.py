@@ -19,10 +19,7 @@ from ..result import SH
 def table(sh: SH, quantity: str = cv.IRRADIANCE) -> str:
     """A readable table of one quantity's coefficients."""
     coeffs = sh.irradiance if quantity == cv.IRRADIANCE else sh.radiance
-    src = dict(sh.source)
-    what = src.get("path") or src.get("name") or src.get("array") or (
-        f"probe at {tuple(src['position'])} in {src.get('scene')}" if "position" in src else "lighting")
-    lines = [f"{what}: l_max {sh.l_max}, {cv.n_coeffs(sh.l_max)} coefficients, frame {sh.frame}, "
+    lines = [f"{sh.source.label}: l_max {sh.l_max}, {cv.n_coeffs(sh.l_max)} coefficients, frame {sh.frame}, "
              f"basis {sh.basis}, order k = {sh.order}",
              f"{quantity} coefficients" + (" E_lm = A_l L_lm (E(n) = sum E_lm Y_lm(n))"
                                             if quantity == cv.IRRADIANCE else " L_lm"),
@@ -35,13 +32,13 @@ def table(sh: SH, quantity: str = cv.IRRADIANCE) -> str:
 
 def bake_message(sh: SH, output: str | None) -> str:
     """The stderr line after a bake: what was written (or which layout auto chose)."""
-    src = dict(sh.source)
-    by = " from the envmap attribute" if src.get("layout_by") == "envmap attribute" else ""
-    chose = f", layout {src['layout']} (auto{by})" if src.get("layout_chosen") == "auto" else ""
+    src = sh.source
+    by = " from the envmap attribute" if src.layout_by == "envmap attribute" else ""
+    chose = f", layout {src.layout} (auto{by})" if src.layout_chosen == "auto" else ""
     if output:
         n = len(sh.lights)
         lights = f", {_lights_phrase(n)}" if sh.lights or (
-            sh.diagnostics and "lights" in sh.diagnostics) else ""
+            sh.diagnostics and sh.diagnostics.lights is not None) else ""
         return (f"shbake: wrote {output} (l_max {sh.l_max}, {cv.n_coeffs(sh.l_max)} RGB "
                 f"coefficients{lights}{chose})")
     return f"shbake: {chose[2:]}" if chose else ""
@@ -49,17 +46,17 @@ def bake_message(sh: SH, output: str | None) -> str:
 
 def info_text(sh: SH, where: str) -> str:
     """``shbake info``: conventions and diagnostics of a coefficient file."""
-    d = dict(sh.diagnostics) if sh.diagnostics is not None else None
+    d = sh.diagnostics.to_dict() if sh.diagnostics is not None else None
     if d is None:  # e.g. written by another tool: what the coefficients alone can tell
         mins, dirs, neg = minimum(sh.radiance * a_hat_per_index(sh.l_max)[:, None])
         d = {"min_irradiance": mins, "min_direction": dirs, "negative_fraction": neg,
              "truncation_rel_rmse": None, "window": {"type": "unknown"}}
     w = d.get("window") or {}
-    src = dict(sh.source)
+    src = sh.source
     lines = [f"{where}: {table(sh).splitlines()[0].split(': ', 1)[1]}",
-             f"  source: {src.get('path') or src.get('name') or src.get('scene', '?')}"
-             + (f" (layout {src['layout']})" if src.get("layout") else "")
-             + (f", baked on {src['variant']}" if src.get("variant") else ""),
+             f"  source: {src.label}"
+             + (f" (layout {src.layout})" if src.layout else "")
+             + (f", baked on {src.variant}" if src.variant else ""),
              "  units: radiance = the map's; irradiance E(n) = integral L max(0, n.w) dw; diffuse: albedo*E/pi",
              "  min E (R, G, B): " + ", ".join(f"{v:.6g}" for v in d["min_irradiance"])
              + f" at direction {tuple(round(x, 4) for x in d['min_direction'][1])} (G)",

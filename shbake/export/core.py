@@ -254,7 +254,7 @@ def table() -> str:
 def source_model(sh: SH) -> str | None:
     """The model (latlong, cube, angular) of the file the coefficients were baked from, from
     ``source.layout``; None for probes, grids and arrays without a layout."""
-    layout = dict(sh.source).get("layout")
+    layout = sh.source.layout
     if not layout:
         return None
     return getattr(layouts.get(layout), "model", None) if layout in layouts.names() else None

@@ -78,14 +78,14 @@ def prepare(sh, matrix, map_path=None, specular_size=None, layout="auto"):
     (loaded on demand: ``map_path``, else the file the coefficients were baked from), read as
     the bake read it (layout, flip), with the bake's mirror and rotation composed in, and the
     specular size (checked, or chosen from the map's pixel count)."""
-    src = dict(sh.source)
-    path = map_path or src.get("faces") or src.get("path")
+    src = sh.source
+    path = map_path or (list(src.faces) if src.faces else None) or src.path
     to_file = np.eye(3)
     if map_path is None:
-        if src.get("rotation") is not None:
-            to_file = np.asarray(src["rotation"], np.float64).T @ to_file  # L(R⁻¹ω)
-        if src.get("mirror"):
-            to_file = mirror_matrix(src["mirror"]) @ to_file
+        if src.rotation is not None:
+            to_file = np.asarray(src.rotation, np.float64).T @ to_file  # L(R⁻¹ω)
+        if src.mirror:
+            to_file = mirror_matrix(src.mirror) @ to_file
 
     def load_map():
         if not path:
@@ -96,13 +96,13 @@ def prepare(sh, matrix, map_path=None, specular_size=None, layout="auto"):
         if isinstance(path, str) and not os.path.exists(path):
             raise UsageError(f"export(): gltf needs the map for its specular images: the "
                              f"source {path} is not there; give map_path")
-        return load(path, layout=src.get("layout", "auto"), flip=bool(src.get("flip")))
+        return load(path, layout=src.layout or "auto", flip=bool(src.flip))
 
     size = specular.check_size(specular_size) if specular_size is not None else None
     ctx = types.SimpleNamespace(sh=sh, matrix=matrix, to_file=to_file, load_map=load_map,
                                 map_name=str(path) if path else None)
     if size is None:
-        px = src.get("width", 0) * src.get("height", 0)
+        px = (src.width or 0) * (src.height or 0)
         natural = int(math.sqrt(px / 6)) if px else 128
         size = max(2 * specular.LOWEST_MIP, min(256, 1 << max(0, natural.bit_length() - 1)))
     ctx.specular_size = size
