@@ -148,8 +148,8 @@ def negative_policy(env, count: int, clamp_negative: bool, stacklevel: int = 3):
         return dataclasses.replace(env, image=np.maximum(env.image, np.float32(0)), source=src)
     where = src.get("path") or src.get("array") or "map"
     src["negative_pixels"] = count
-    warnings.warn(f"{where}: {count} negative pixel values kept (--clamp-negative / "
-                  f"clamp_negative=True sets them to 0)", NegativePixelsWarning, stacklevel=stacklevel)
+    warnings.warn(f"{where}: {count} negative pixel values kept "
+                  f"(clamp_negative=True sets them to 0)", NegativePixelsWarning, stacklevel=stacklevel)
     return dataclasses.replace(env, source=src)
 
 

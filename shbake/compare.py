@@ -121,12 +121,12 @@ def compare(source=None, scene=None, l_max: int = 2, spp: int = 256, size: int =
 
     want = parse_count(lights, "compare(): lights")
     if passes < 2 or spp < passes or spp % passes:
-        raise UsageError(f"--spp ({spp}) must be a multiple of --passes ({passes}) >= 2")
+        raise UsageError(f"spp={spp} must be a multiple of passes={passes}, and passes >= 2")
     if size < 8:
-        raise UsageError(f"--size must be at least 8, got {size}")
+        raise UsageError(f"size={size} is too small: at least 8")
     from .settings import check_pixels
 
-    check_pixels(size * size * passes, f"--size {size}, --passes {passes}: {passes} renders of "
+    check_pixels(size * size * passes, f"size={size}, passes={passes}: {passes} renders of "
                                        f"{size}x{size}")
     scene = default_scene() if scene is None else scene
     timings = {}
@@ -135,7 +135,7 @@ def compare(source=None, scene=None, l_max: int = 2, spp: int = 256, size: int =
     if env.source.get("layout", "latlong") != "latlong":
         where = env.source.get("path", "input")
         raise InputError(f"{where}: compare renders with Mitsuba's envmap, which is lat-long; this "
-                         f"is a {env.source['layout']} map (shbake convert {where} --to latlong)")
+                         f"is a {env.source['layout']} map (convert it to latlong first)")
     high = bake(env, l_max=high_order(l_max), diagnostics=False)  # the reference: coefficients only
     sh = high.truncated(l_max)  # a lower l_max is an exact prefix of a higher one
     with_lights = bake(env, l_max=l_max, lights=want) if want != 0 else None

@@ -190,7 +190,7 @@ def _check_channels(path: str, header: dict, layer: str | None) -> None:
     plain = {"R", "G", "B"} <= set(names) or "Y" in names
     layers = _layers(names)
     if layer is None and not plain:
-        what = f"layers: {', '.join(layers)} (pick one with --layer NAME)" if layers else \
+        what = f"layers: {', '.join(layers)} (pick one with layer=NAME)" if layers else \
             f"has {', '.join(sorted(names))}"
         raise InputError(f"{path}: no plain R,G,B or Y channels; {what}")
     if layer is not None and layer not in layers:

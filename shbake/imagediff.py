@@ -43,13 +43,13 @@ def metric(a: np.ndarray, b: np.ndarray, name: str = "rel-rmse", mask=None) -> f
         mean = float(np.mean(lb))
         if not mean > 0:
             raise InputError(f"the reference's mean luminance is {mean:.6g}, not positive: a "
-                             f"relative RMSE is undefined (use --metric psnr or max-rel)")
+                             f"relative RMSE is undefined (use metric='psnr' or 'max-rel')")
         return math.sqrt(mse) / mean
     if name == "psnr":
         peak = float(lb.max())
         if not peak > 0:
             raise InputError(f"the reference's peak luminance is {peak:.6g}, not positive: PSNR "
-                             f"is undefined (use --metric max-rel)")
+                             f"is undefined (use metric='max-rel')")
         return 10.0 * math.log10(peak ** 2 / mse)
     scale = float(np.mean(np.abs(lb)))
     floor = 1e-3 * scale if scale > 0 else 1e-12
@@ -95,7 +95,7 @@ def diff_files(image, reference, name: str = "rel-rmse", mask=None, diff_image=N
     from .images import read_image
 
     if diff_image is not None:
-        check_distinct({"--diff-image": diff_image}, [image, reference, mask])
+        check_distinct({"diff_image=": diff_image}, [image, reference, mask])
         check_writable(diff_image)
     a, b = (read_image(p).pixels for p in (image, reference))
     m = None

@@ -129,7 +129,7 @@ def read_image(path, layer: str | None = None, max_pixels: int | None = None,
             raise InputError(f"{path}: empty data window ({w}x{h})")
         if w * h > limit:
             raise InputError(f"{path}: {w}x{h} = {w * h} pixels is over the limit of {limit} "
-                             f"(raise it with --max-pixels or SHBAKE_MAX_PIXELS)")
+                             f"(raise max_pixels= or SHBAKE_MAX_PIXELS)")
         if check is not None:
             check(header)
 

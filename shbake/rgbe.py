@@ -77,7 +77,7 @@ def read(path, layer: str | None = None, check=None):
 
     path = os.fspath(path)
     if layer is not None:
-        raise InputError(f"{path}: RGBE files have no layers (--layer {layer})")
+        raise InputError(f"{path}: RGBE files have no layers (layer={layer})")
     try:
         with open(path, "rb") as fh:
             head = fh.read(MAX_HEADER)

@@ -111,4 +111,4 @@ def check_pixels(count: int, what: str, limit: int | None = None, unit: str = "p
     if count > limit:
         size = f" (~{count * 12 / 2**30:.3g} GiB as float32 RGB)" if unit == "pixels" else ""
         raise UsageError(f"{what} = {count:,} {unit}{size} is over the limit of {limit:,} (raise "
-                         f"it with --max-pixels or SHBAKE_MAX_PIXELS)")
+                         f"max_pixels= or SHBAKE_MAX_PIXELS)")

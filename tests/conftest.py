@@ -5,8 +5,6 @@ import pytest
 
 pytest_plugins = ["shbake.testing"]  # the image_regression fixture
 
-from tests.helpers import ROOT, emitter_eval, run_cli, run_process, sun_map, write_exr  # noqa: E402,F401  (until every module imports tests.helpers)
-
 from hypothesis import settings as _hyp  # noqa: E402
 
 # Property-based tests: a fixed seed (derandomize), no example database (a clean clone and a

@@ -39,6 +39,21 @@ def write_exr(path, channels: dict, header: dict | None = None):
     return str(path)
 
 
+def huge_header_file(tmp_path, img, w, h):
+    """A valid small EXR whose dataWindow attribute is patched to declare w×h pixels."""
+    import struct
+
+    import OpenEXR
+
+    p = write_exr(tmp_path / "huge.exr", {"RGB": img}, {"compression": OpenEXR.NO_COMPRESSION})
+    data = bytearray(open(p, "rb").read())
+    key = b"dataWindow\0box2i\0" + struct.pack("<i", 16)
+    at = data.index(key) + len(key)
+    data[at:at + 16] = struct.pack("<4i", 0, 0, w - 1, h - 1)
+    open(p, "wb").write(bytes(data))
+    return p
+
+
 def sun_map(height: int, sun=(0.45, 0.62, -0.64), sigma: float = 0.25, power: float = 40.0):
     """A synthetic sky: a soft gradient (brighter up) plus a Gaussian "sun" lobe of angular
     width ``sigma`` (radians) towards ``sun``; (H, 2H, 3) float32 in shbake's lat-long mapping."""

@@ -81,6 +81,7 @@ def _drjit_eval(t, d, l_max):
     return np.stack([np.broadcast_to(np.asarray(v, dtype=np.float64), (d.shape[0],)) for v in ys], -1)
 
 
+@pytest.mark.slow
 def test_drjit_accuracy_l32(rng):
     """The same recurrences in Dr.Jit: float64 to rounding level, float32 within its l·ε growth."""
     t = backend.arrays()

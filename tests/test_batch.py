@@ -14,7 +14,7 @@ import pytest
 
 import shbake
 from shbake.batch import bake_many
-from tests.conftest import ROOT, run_cli, sun_map, write_exr
+from tests.helpers import PROCESS_TIMEOUT, ROOT, run_cli, sun_map, write_exr
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +67,7 @@ def test_start_method_forks_only_a_process_without_drjit_or_threads():
     code = ("import threading, sys; from shbake.batch import start_method; a = start_method(); "
             "t = threading.Thread(target=lambda: __import__('time').sleep(0.5)); t.start(); "
             "b = start_method(); t.join(); import drjit; print(a, b, start_method())")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=PROCESS_TIMEOUT)
     assert r.stdout.split() == ["fork", "spawn", "spawn"], r.stderr
 
 
@@ -94,7 +94,7 @@ def test_interrupted_batch_leaves_the_old_set(tmp_path):
             time.sleep(0.02)
         assert len(baked()) >= 3
         p.send_signal(sig)
-        _, err = p.communicate(timeout=120)
+        _, err = p.communicate(timeout=PROCESS_TIMEOUT)
         assert p.returncode == 130, (sig, p.returncode, err)
         assert err.strip() == "shbake: interrupted", err
         assert os.listdir(out) == ["m000.json"] and (out / "m000.json").read_text() == "old"
@@ -147,6 +147,7 @@ def test_dask_local_cluster_identical(maps, tmp_path):
     assert _same(tmp_path / "local", tmp_path / "cli", names)
 
 
+@pytest.mark.slow
 def test_dask_probe_grid_identical_to_local(tmp_path):
     """A probe grid traced by a 2-worker LocalCluster equals the local one bit for bit.  The
     capture settings make chunks of 32 maps of 3 batches each, so chunks straddle probes and

@@ -13,7 +13,7 @@ import pytest
 
 import shbake
 from shbake import conventions as cv
-from tests.conftest import ROOT, run_cli, run_process, write_exr
+from tests.helpers import PROCESS_TIMEOUT, ROOT, run_cli, run_process, write_exr
 
 
 @pytest.fixture
@@ -146,13 +146,13 @@ def test_console_script_exits_without_teardown_but_flushed(tmp_path):
     read, write = os.pipe()
     os.close(read)  # nobody reads: the first flush gets EPIPE
     p = subprocess.run([sys.executable, os.path.join(ROOT, "cli.py"), "info", str(out)],
-                       stdout=write, stderr=subprocess.PIPE, text=True, timeout=120)
+                       stdout=write, stderr=subprocess.PIPE, text=True, timeout=PROCESS_TIMEOUT)
     os.close(write)
     assert p.returncode == 1 and "Traceback" not in p.stderr and "Exception" not in p.stderr, p.stderr
     # under a profiler the exit is a normal one: cProfile writes its file at exit
     prof = tmp_path / "run.prof"
     r = subprocess.run([sys.executable, "-m", "cProfile", "-o", str(prof), os.path.join(ROOT, "cli.py"),
-                        "info", str(out)], capture_output=True, text=True, timeout=120)
+                        "info", str(out)], capture_output=True, text=True, timeout=PROCESS_TIMEOUT)
     assert r.returncode == 0 and prof.stat().st_size > 0, r.stderr
 
 

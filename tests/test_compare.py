@@ -12,7 +12,7 @@ import shbake
 from shbake.compare import compare
 from shbake.diagnostics import high_order, window_cost
 from shbake.render import SCENES
-from tests.conftest import ROOT, run_cli, sun_map, write_exr
+from tests.helpers import ROOT, run_cli, sun_map, write_exr
 
 REFS = os.path.join(ROOT, "tests", "references")
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from shbake import conventions as cv
-from tests.conftest import emitter_eval
+from tests.helpers import emitter_eval
 
 F32 = 1e-5  # float32 evaluation inside Mitsuba (directions, bilinear weights)
 

@@ -11,7 +11,7 @@ import types
 import pytest
 
 import shbake
-from tests.conftest import ROOT
+from tests.helpers import ROOT
 
 docscrape = pytest.importorskip("numpydoc.docscrape", reason="numpydoc is in the test extra")
 

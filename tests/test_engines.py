@@ -27,7 +27,7 @@ import pytest
 
 import shbake
 from shbake import export
-from tests.conftest import ROOT, sun_map
+from tests.helpers import PROCESS_TIMEOUT, ROOT, sun_map
 
 ENGINES = os.path.join(ROOT, "tests", "engines")
 pytestmark = pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed")
@@ -40,7 +40,7 @@ def node():
 
     def run(script, *args):
         r = subprocess.run(["node", script, *map(str, args)], capture_output=True, text=True,
-                           cwd=ENGINES, timeout=300)
+                           cwd=ENGINES, timeout=PROCESS_TIMEOUT)
         assert r.returncode == 0, r.stderr[-3000:]
         return json.loads(r.stdout.strip().splitlines()[-1])
     return run
@@ -105,6 +105,7 @@ def test_threejs_cube_faces_line_up_with_cubetextureloader(node, files):
     assert np.allclose(out["probe"], data["object"]["sh"], rtol=0, atol=0)
 
 
+@pytest.mark.slow
 def test_babylon_latlong_default_path_lines_up_with_exrcubetexture(node, files):
     errs = []
     for h in (64, 128, 256):
@@ -175,6 +176,7 @@ def test_shaders_compile_with_glslang(tmp_path, target):
     assert subprocess.run(cmd + [str(src), "-o", str(tmp_path / "u.spv")], capture_output=True).returncode != 0
 
 
+@pytest.mark.slow
 def test_radiance_hdr_files_line_up_in_three_and_babylon(node, files):
     """The same sky as a Radiance .hdr (shbake's RGBE writer), through RGBELoader and
     HDRCubeTexture: the same alignment and the same first-order sampling errors as EXR
@@ -193,6 +195,7 @@ def test_radiance_hdr_files_line_up_in_three_and_babylon(node, files):
     assert babylon[0] < 5e-2 and babylon[1] < babylon[0], babylon
 
 
+@pytest.mark.slow
 def test_babylon_clamps_bright_suns_and_bake_clamp_reproduces_it(node, files):
     """Babylon's SH tool clamps every channel at CubeMapToSphericalPolynomialTools.MAX_HDRI_VALUE
     (4096) before projecting, so for a map with a brighter sun Babylon's own diffuse lighting is
@@ -208,6 +211,7 @@ def test_babylon_clamps_bright_suns_and_bake_clamp_reproduces_it(node, files):
     assert errs[None] > 0.2 and errs[4096.0] < 5e-2, errs
 
 
+@pytest.mark.slow
 def test_directional_lights_as_the_engines_load_them(node, tmp_path):
     """Issue 17, point 4: a map baked with two lights, exported by default (lined up with each
     engine's view of the file), and loaded by the engine's own code: three.js's ObjectLoader

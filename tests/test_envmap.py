@@ -9,7 +9,8 @@ import pytest
 import shbake
 from shbake.color import chroma_to_rec709
 from shbake.exr import read_exr, to_bitmap, write_exr
-from tests.conftest import write_exr as raw_write
+from tests.helpers import huge_header_file as _huge_header_file
+from tests.helpers import write_exr as raw_write
 
 REC2020 = (0.708, 0.292, 0.170, 0.797, 0.131, 0.046, 0.3127, 0.3290)
 ACES_AP0 = (0.7347, 0.2653, 0.0, 1.0, 0.0001, -0.077, 0.32168, 0.33767)  # D60 white
@@ -131,7 +132,7 @@ def test_layered_exr_lists_layers_and_layer_picks_one(tmp_path, img):
              for i, c in enumerate("RGB")}
     p = raw_write(tmp_path / "l.exr", chans)
     with pytest.raises(shbake.InputError,
-                       match=r"no plain R,G,B or Y channels; layers: diffuse, spec \(pick one with --layer NAME\)"):
+                       match=r"no plain R,G,B or Y channels; layers: diffuse, spec \(pick one with layer=NAME\)"):
         read_exr(p)
     assert np.array_equal(read_exr(p, layer="diffuse").pixels, img)  # R, G, B in order
     assert np.array_equal(read_exr(p, layer="spec").pixels, 2 * img)
@@ -149,26 +150,13 @@ def test_multipart_refused(tmp_path, img):
         read_exr(tmp_path / "m.exr")
 
 
-def _huge_header_file(tmp_path, img, w, h):
-    """A valid small EXR whose dataWindow attribute is patched to declare w×h pixels."""
-    import struct
-
-    p = raw_write(tmp_path / "huge.exr", {"RGB": img}, {"compression": __import__("OpenEXR").NO_COMPRESSION})
-    data = bytearray(open(p, "rb").read())
-    key = b"dataWindow\0box2i\0" + struct.pack("<i", 16)
-    at = data.index(key) + len(key)
-    data[at:at + 16] = struct.pack("<4i", 0, 0, w - 1, h - 1)
-    open(p, "wb").write(bytes(data))
-    return p
-
-
 def test_huge_header_refused_before_allocating(tmp_path, img):
     import resource
 
     p = _huge_header_file(tmp_path, img, 1_000_000, 500_000)
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     with pytest.raises(shbake.InputError, match=r"1000000x500000 = 500000000000 pixels is over the "
-                                                r"limit of 134217728 \(raise it with --max-pixels"):
+                                                r"limit of 134217728 \(raise max_pixels= or"):
         read_exr(p)
     grown_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before
     assert grown_kib < 50_000  # nothing near 6 TB (or even 50 MB) was allocated

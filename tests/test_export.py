@@ -13,7 +13,7 @@ import pytest
 
 import shbake
 from shbake import export
-from tests.conftest import run_cli, sun_map
+from tests.helpers import run_cli, sun_map
 
 
 @pytest.fixture(scope="module")

@@ -28,7 +28,7 @@ import shbake
 from shbake import conventions as cv
 from shbake import export
 from shbake.export import specular
-from tests.conftest import ROOT, run_cli, sun_map
+from tests.helpers import PROCESS_TIMEOUT, ROOT, run_cli, sun_map
 
 ENGINES = os.path.join(ROOT, "tests", "engines")
 node_only = pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed")
@@ -38,7 +38,7 @@ def _node(script, *args):
     if not os.path.isdir(os.path.join(ENGINES, "node_modules", "@babylonjs")):
         pytest.fail("the engines' npm packages are missing: run `npm ci --prefix tests/engines`")
     r = subprocess.run(["node", script, *map(str, args)], capture_output=True, text=True,
-                       cwd=ENGINES, timeout=300)
+                       cwd=ENGINES, timeout=PROCESS_TIMEOUT)
     assert r.returncode == 0, r.stderr[-3000:]
     return json.loads(r.stdout.strip().splitlines()[-1])
 
@@ -83,6 +83,7 @@ def _decode_png(data: bytes) -> np.ndarray:
     return np.array(mi.Bitmap(stream))
 
 
+@pytest.mark.slow
 @node_only
 def test_babylon_loader_loads_it_and_everything_agrees(gltf):
     d, sh = gltf["dir"], gltf["sh"]
@@ -129,6 +130,7 @@ def _brute(env, r_world, alpha, w=1024):
     return (env.radiance(g) * wt[:, None]).sum(0) / wt.sum()
 
 
+@pytest.mark.slow
 def test_ggx_mips_against_brute_force(tmp_path):
     src = tmp_path / "s.exr"
     shbake.write_exr(src, sun_map(64))
@@ -164,7 +166,7 @@ def test_export_gltf_cli(tmp_path):
     probe = tmp_path / "probe.json"
     shbake.write_json(shbake.SH(radiance=shbake.bake(sun_map(8)).radiance), probe)  # no source file
     r = run_cli("export", probe, "--to", "gltf", "-o", tmp_path / "y.gltf")
-    assert r.returncode == 2 and "name no source file; give map_path" in r.stderr and not (tmp_path / "y.gltf").exists()
+    assert r.returncode == 2 and "name no source file; give --map" in r.stderr and not (tmp_path / "y.gltf").exists()
     r = run_cli("export", probe, "--to", "gltf", "-o", tmp_path / "z.gltf", "--map", src,
                 "--specular-size", "32")
     assert r.returncode == 0, r.stderr

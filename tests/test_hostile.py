@@ -13,7 +13,7 @@ from hypothesis import given, settings, strategies as st
 import shbake
 from shbake import images
 from shbake.cli import report
-from tests.conftest import run_cli, write_exr
+from tests.helpers import PROCESS_TIMEOUT, run_cli, write_exr
 
 # ---------------------------------------------------------------- EXR variants vs mi.Bitmap
 
@@ -319,7 +319,7 @@ def test_a_failed_write_is_one_line_and_the_old_output_stays(tmp_path, command):
     argv = ["bake", src, "-o", out] if command == "bake" else \
         ["convert", src, "--to", "latlong", "--size", "64", "-o", out]
     r = subprocess.run([sys.executable, os.path.join(ROOT, "cli.py"), *map(str, argv)],
-                       capture_output=True, text=True, timeout=120, preexec_fn=_limited(1024))
+                       capture_output=True, text=True, timeout=PROCESS_TIMEOUT, preexec_fn=_limited(1024))
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
     assert f"{out}: cannot write" in r.stderr, r.stderr
     assert out.read_bytes() == b"old output"
@@ -466,7 +466,7 @@ def test_a_batch_write_that_fails_names_the_output_and_leaves_the_old_set(tmp_pa
     code = ("import sys; from shbake.batch import bake_many\n"
             "for r in bake_many(sys.argv[2:], sys.argv[1]): print(r.ok, r.error)")
     r = subprocess.run([sys.executable, "-c", code, str(out), *map(str, maps)], cwd=ROOT,
-                       capture_output=True, text=True, timeout=120, preexec_fn=_limited(1024))
+                       capture_output=True, text=True, timeout=PROCESS_TIMEOUT, preexec_fn=_limited(1024))
     assert r.returncode == 0, r.stderr
     lines = r.stdout.splitlines()
     assert len(lines) == 2, r.stdout

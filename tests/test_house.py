@@ -26,7 +26,7 @@ import pytest
 import shbake
 from shbake import export, frames, layouts
 from shbake import windows
-from tests.conftest import ROOT, run_cli, sun_map, write_exr
+from tests.helpers import PROCESS_TIMEOUT, ROOT, run_cli, run_process, sun_map, write_exr
 
 
 def _choices(parser, command, option):
@@ -176,7 +176,7 @@ def test_user_errors_exit_2_and_internal_errors_exit_1_with_a_traceback(monkeypa
 
 def test_python_m_shbake_and_the_launcher():
     for cmd in ([sys.executable, "-m", "shbake", "--version"], [sys.executable, "cli.py", "--version"]):
-        r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=60)
+        r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=PROCESS_TIMEOUT)
         assert r.returncode == 0 and r.stdout.strip() == f"shbake {shbake.__version__}", r
     assert open(os.path.join(ROOT, "cli.py")).read().count("\n") == 2  # a two-line launcher
 
@@ -194,13 +194,14 @@ def test_variant_reaches_jobs_workers(tmp_path):
     --variant the environment rules, and the workers fail (the control)."""
     paths = [write_exr(tmp_path / f"m{k}.exr", {"RGB": sun_map(8)}) for k in range(2)]
     env = {"SHBAKE_VARIANT": "cuda_ad_rgb"}
-    r = run_cli("bake", *paths, "-o", tmp_path / "out", "--jobs", "2", "--variant", "llvm_ad_rgb",
-                "-q", env=env)
+    # processes: the environment is read at start-up, and the workers are forked from it
+    r = run_process("bake", *paths, "-o", tmp_path / "out", "--jobs", "2", "--variant",
+                    "llvm_ad_rgb", "-q", env=env)
     assert r.returncode == 0, r.stderr
     for k in range(2):
         data = json.loads((tmp_path / "out" / f"m{k}.json").read_text())
         assert data["source"]["variant"] == "llvm_ad_rgb"
-    r = run_cli("bake", *paths, "-o", tmp_path / "ctl", "--jobs", "2", "-q", env=env)
+    r = run_process("bake", *paths, "-o", tmp_path / "ctl", "--jobs", "2", "-q", env=env)
     assert r.returncode != 0 and "CUDA" in r.stderr
 
 
@@ -293,3 +294,53 @@ def test_the_library_never_imports_the_command_line():
     upward = {m: sorted(graph[m] & cli) for m in graph
               if m not in cli and m != "shbake.__main__" and graph[m] & cli}
     assert not upward, upward
+
+
+def test_the_library_names_parameters_not_flags():
+    """No message the library raises or warns with names one of the command line's options:
+    the library speaks its parameters (``spp=``), the command line maps them to its flags at
+    the boundary (``shbake.cli.flagged``).  Strings in the library that are not messages
+    (docstrings, the docs tables of the registries) are not read; another tool's flag
+    (``oiiotool --flatten``) is not one of ours."""
+    import argparse
+    import pathlib
+    import re
+
+    from shbake.cli import build_parser
+
+    ours = set()
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for command in sub.choices.values():
+        ours |= {s for a in command._actions for s in a.option_strings if s.startswith("--")}
+    ours -= {"--help"}
+    flag = re.compile("|".join(re.escape(f) for f in sorted(ours, key=len, reverse=True)) + r"\b")
+    found = []
+    for f in sorted(pathlib.Path(ROOT, "shbake").rglob("*.py")):
+        if "cli" in f.relative_to(ROOT).parts[1:2]:
+            continue
+        for node in ast.walk(ast.parse(f.read_text(encoding="utf-8"))):
+            call = node.exc if isinstance(node, ast.Raise) else node if (
+                isinstance(node, ast.Call) and getattr(node.func, "attr", "") in
+                ("warn", "check_pixels", "check_distinct")) else None
+            for sub_node in ast.walk(call) if call is not None else ():
+                if isinstance(sub_node, ast.Constant) and isinstance(sub_node.value, str) \
+                        and flag.search(sub_node.value):
+                    found.append(f"{f.name}:{sub_node.lineno}: {sub_node.value!r}")
+    assert not found, found
+
+
+def test_the_command_line_says_the_library_message_in_flags(tmp_path):
+    from shbake.compare import compare
+
+    """compare(spp=...) says spp=; shbake compare says --spp, and a warning likewise."""
+    with pytest.raises(shbake.UsageError, match=r"spp=10 must be a multiple of passes=4"):
+        compare(None, spp=10, passes=4, size=8)
+    r = run_cli("compare", "-o", tmp_path / "rep", "--spp", "10", "--passes", "4", "--size", "8")
+    assert r.returncode == 2 and "--spp 10 must be a multiple of --passes 4" in r.stderr, r.stderr
+    img = sun_map(8)
+    img[0, 0] = -1.0
+    path = str(tmp_path / "neg.exr")
+    shbake.write_exr(path, img)
+    r = run_cli("bake", path, "-o", tmp_path / "n.json")
+    assert r.returncode == 0 and "(--clamp-negative sets them to 0)" in r.stderr, r.stderr

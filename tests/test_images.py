@@ -15,7 +15,7 @@ import pytest
 
 import shbake
 from shbake import conventions as cv
-from tests.conftest import run_cli, sun_map, write_exr
+from tests.helpers import run_cli, sun_map, write_exr
 
 L00_TOL = 1e-4  # the bound, as for EXR files
 

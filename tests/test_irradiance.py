@@ -75,6 +75,7 @@ def brute_force_irradiance(img, normals, n_theta=512):
     return np.einsum("nab,ab,abc->nc", cos, dw, L)
 
 
+@pytest.mark.slow
 def test_irradiance_against_brute_force_cosine_integration(rng):
     img = rng.uniform(0, 1, (12, 24, 3)).astype(np.float32)
     n = rng.normal(size=(6, 3))

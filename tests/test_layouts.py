@@ -13,7 +13,7 @@ from shbake import conventions as cv
 from shbake import layouts
 from shbake.basis import sh_eval_np
 from shbake.texels import nodes_per_texel, project_angular, project_cube
-from tests.conftest import run_cli, sun_map, write_exr
+from tests.helpers import run_cli, sun_map, write_exr
 
 # The OpenGL 4.6 cube map table (§8.13, Table 8.19), written out literally: per face, the
 # direction (not normalized) as a function of sc = 2s - 1 and tc = 2t - 1 (s by column, t by row
@@ -172,6 +172,7 @@ def test_cube_constant_prefix_and_parity(rng):
     assert np.allclose(project_cube(anti, 6), np.where(odd[:, None], -hi, hi), atol=1e-12)
 
 
+@pytest.mark.slow
 def test_nodes_per_texel_converge(rng):
     """The chosen rule agrees with twice the nodes (the fit behind nodes_per_texel)."""
     from shbake.texels import _integrate
@@ -183,6 +184,7 @@ def test_nodes_per_texel_converge(rng):
         assert np.abs(a - b).max() < 1e-10
 
 
+@pytest.mark.slow
 def test_angular_map_mapping_and_outside_pixels(rng):
     """Centre is +z, up in the image is +y, right is +x, halfway to the rim is the horizon;
     pixels outside the circle are ignored (here NaN)."""
@@ -216,7 +218,7 @@ def test_mirror_and_flip_conventions(rng):
                        atol=1e-6)
     faces = rng.uniform(0, 1, (6, 8, 8, 3)).astype(np.float32)
     assert np.array_equal(shbake.bake(faces[:, ::-1], flip=True).radiance, shbake.bake(faces).radiance)
-    with pytest.raises(ValueError, match="--flip applies to cube layouts"):
+    with pytest.raises(ValueError, match="flip=True applies to cube layouts"):
         shbake.bake(img, flip=True)
     with pytest.raises(ValueError, match="mirror must be one of x, y, z, got .w."):
         shbake.bake(img, mirror="w")
@@ -236,6 +238,7 @@ def converted(tmp_path_factory):
     return d
 
 
+@pytest.mark.slow
 def test_every_layout_bakes_to_the_same_coefficients(converted):
     """The same lighting as lat-long, crosses, six faces and angular: coefficients (l_max 4)
     within the conversion's own resampling error of the source's.  That error is measured by
@@ -278,6 +281,7 @@ def test_convert_keeps_chromaticities_pixel_type_and_attributes(tmp_path):
     assert np.abs(a - b).max() < 2e-2 * np.abs(a[0]).max()  # 16-texel faces from a 64×32 map
 
 
+@pytest.mark.slow
 def test_layout_errors_are_one_line(tmp_path):
     sq = write_exr(tmp_path / "sq.exr", {"RGB": np.ones((8, 8, 3), np.float32)})
     r = run_cli("bake", sq, "-o", tmp_path / "o.json")

@@ -14,7 +14,7 @@ from shbake import lights as lt
 from shbake.conventions import latlong_directions, latlong_lookup, angles_to_dir
 from shbake.project import project_latlong_reference
 from shbake.diagnostics import fibonacci_sphere
-from tests.conftest import run_cli
+from tests.helpers import run_cli
 
 LUM = np.array([0.2126, 0.7152, 0.0722])
 
@@ -103,6 +103,7 @@ def test_light_plus_residual_is_the_map():
     assert light.irradiance[0] == pytest.approx(2 * math.pi * 0.02 ** 2 * 3000, rel=0.05)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", ["sunny", "default"])
 def test_sun_figures_against_brute_force(case, default_sky_env):
     """Point 3: at l_max 2, SH + the light against brute-force E over 1500 normals is ≤ 0.4×

@@ -12,7 +12,7 @@ import pytest
 
 import shbake
 from shbake.atomic import atomic_path, write_text
-from tests.conftest import run_cli, sun_map, write_exr
+from tests.helpers import run_cli, sun_map, write_exr
 
 
 def test_device_nodes_are_refused_and_symlinks_written_through(tmp_path):

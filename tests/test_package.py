@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import shbake
-from tests.conftest import ROOT, sun_map, write_exr
+from tests.helpers import PROCESS_TIMEOUT, ROOT, sun_map, write_exr
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +25,7 @@ def installed(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("wheel")
     build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
                             "-q", "-w", str(tmp / "dist"), ROOT], capture_output=True, text=True,
-                           timeout=300)
+                           timeout=PROCESS_TIMEOUT)
     assert build.returncode == 0, build.stderr[-2000:]
     wheel = next((tmp / "dist").glob("shbake-*.whl"))
     env_dir = tmp / "venv"
@@ -33,7 +33,7 @@ def installed(tmp_path_factory):
     py = env_dir / "bin" / "python"
     inst = subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "install", "--no-deps",
                            "--no-index", "-q", str(wheel)], capture_output=True, text=True,
-                          timeout=300)
+                          timeout=PROCESS_TIMEOUT)
     assert inst.returncode == 0, inst.stderr[-2000:]
     work = tmp / "work"
     work.mkdir()
@@ -43,7 +43,7 @@ def installed(tmp_path_factory):
 
 def _run(cmd, work, env):
     return subprocess.run([str(c) for c in cmd], capture_output=True, text=True, cwd=work, env=env,
-                          timeout=300)
+                          timeout=PROCESS_TIMEOUT)
 
 
 def test_wheel_has_the_scenes_and_no_top_level_cli(installed):

@@ -16,7 +16,7 @@ import shbake
 from shbake.cli import report
 from shbake.probes import backface_fractions, bake_grid, bake_probe, load_grid, save_grid
 from shbake.render import SCENES, measure_irradiance
-from tests.conftest import run_cli, sun_map, write_exr
+from tests.helpers import run_cli, sun_map, write_exr
 
 CBOX = os.path.join(SCENES, "cbox.xml")
 NORMALS = np.array([[0, 1, 0], [0, -1, 0], [1, 0, 0], [-1, 0, 0], [0, 0, -1], [0.6, 0.8, 0]])
@@ -27,6 +27,7 @@ def probes():
     return {x: bake_probe(CBOX, x, spp=64, l_max=16) for x in [(0.2, 0.3, 0.1), (-0.4, -0.5, 0.3)]}
 
 
+@pytest.mark.slow
 def test_high_order_probe_matches_mitsuba_irradiance(probes):
     """E from an l_max 16 probe equals Mitsuba's cosine-weighted E(x, n) for 6 normals at 2
     points in the Cornell box within 4 combined standard errors (both measured)."""
@@ -51,6 +52,7 @@ def test_low_order_within_its_reported_truncation(probes):
     assert worst[2] > 0.05 and worst[8] > 0.02  # the figures quoted in the README are real
 
 
+@pytest.mark.slow
 def test_probe_reports_its_truncation(probes, tmp_path):
     """Issue 17, point 5: a probe projects to l_high (8 for l_max 2, 20 for 8, as bake() does)
     and records the truncation error of E with its noise taken out.  Checked against E from the
@@ -170,6 +172,7 @@ def test_grid_probe_matches_single_probe(grid):
     assert math.sqrt(np.mean(z ** 2)) < 1.5 and np.abs(z).max() < 5
 
 
+@pytest.mark.slow
 def test_object_shaded_from_grid_matches_mitsuba_render(image_regression, tmp_path):
     """A small diffuse sphere placed in the room (scenes/cbox_sphere.xml), rendered by Mitsuba
     with full interreflection, against the same pixels shaded as albedo/π·E from a 3×3×3 probe

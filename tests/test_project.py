@@ -16,7 +16,7 @@ import shbake
 from shbake import conventions as cv
 from shbake.project import (band_matrices, gl_nodes_per_cell, project_latlong, project_latlong_reference,
                             theta_weights)
-from tests.conftest import emitter_eval
+from tests.helpers import emitter_eval
 
 #: the accuracy target of the issue: every coefficient within 1e-4·|L00| of the reference
 TARGET = 1e-4

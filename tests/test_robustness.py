@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 import shbake
-from tests.conftest import ROOT, run_cli, sun_map, write_exr
-from tests.test_envmap import _huge_header_file
+from tests.helpers import (PROCESS_TIMEOUT, ROOT, huge_header_file as _huge_header_file, run_cli,
+                           run_process, sun_map, write_exr)
 
 
 @pytest.fixture
@@ -119,7 +119,7 @@ def test_malformed_coefficient_json(tmp_path, content, pattern):
 
 
 def test_debug_shows_traceback(tmp_path):
-    r = run_cli("bake", tmp_path / "missing.exr", "--debug")
+    r = run_process("bake", tmp_path / "missing.exr", "--debug")  # the console script prints it
     assert r.returncode != 0 and "Traceback" in r.stderr
 
 
@@ -190,12 +190,13 @@ def test_fuzzed_exrs_bake_or_fail_cleanly(tmp_path, rng):
     img = rng.uniform(0.1, 2.0, (16, 32, 3)).astype(np.float32)
     path = write_exr(tmp_path / "seed.exr", {"RGB": img})
     code = FUZZ.format(root=ROOT, path=path, tmp=str(tmp_path))
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=PROCESS_TIMEOUT)
     assert r.returncode == 0, r.stderr[-2000:]
     ok, bad = map(int, r.stdout.split()[-2:])
     assert ok + bad == 200 and bad > 0
 
 
+@pytest.mark.slow
 def test_interrupt_leaves_no_partial_file_and_keeps_the_old_one(tmp_path):
     """SIGINT and SIGTERM during a long bake: never a partial file, never a destroyed one.
     Each run ends either interrupted (exit 130, the old output untouched, no temporary files) or,
@@ -231,7 +232,7 @@ def test_interrupt_leaves_no_partial_file_and_keeps_the_old_one(tmp_path):
         else:
             pytest.fail("could not make a bake last 1.5 s")
         p.send_signal(sig)
-        _, err = p.communicate(timeout=300)
+        _, err = p.communicate(timeout=PROCESS_TIMEOUT)
         outcomes.append(p.returncode)
         if p.returncode == 130:
             assert keep.read_text() == "old" and sorted(os.listdir(out)) == ["env.json"], os.listdir(out)
@@ -296,6 +297,6 @@ def test_interrupt_during_start_up_is_clean(tmp_path):
                              stderr=subprocess.PIPE, text=True)
         time.sleep(delay)  # inside imports or the default sky, long before the bake finishes
         p.send_signal(sig)
-        _, err = p.communicate(timeout=120)
+        _, err = p.communicate(timeout=PROCESS_TIMEOUT)
         assert p.returncode == 130, (sig, p.returncode, err)
         assert "Traceback" not in err and not out.exists()

@@ -11,7 +11,7 @@ import pytest
 import shbake
 from shbake import diagnostics, windows
 from shbake.conventions import per_index
-from tests.conftest import run_cli, sun_map
+from tests.helpers import run_cli, sun_map
 
 
 @pytest.fixture(scope="module")

@@ -1,6 +1,6 @@
 """The ``shbake`` command line: parsing and printing only, over the :mod:`shbake` API.
 
-Choices and validators come from the library (:mod:`shbake.options`, which reads the
+Choices and validators come from the library (:mod:`shbake.cli.options`, which reads the
 registries), report text from :mod:`shbake.cli.report`, signal handling from
 :mod:`shbake.signals`, and explicit settings (variant, threads, pixel limit) go to
 :func:`shbake.configure`.
@@ -17,11 +17,12 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 import traceback
 import warnings
 
-from .. import options as opt
+from . import options as opt
 from .. import signals
 from .._version import __version__
 from ..errors import BUG_REPORT, InputError, OutputError, UsageError
@@ -30,6 +31,30 @@ EXIT_FAIL = 1
 EXIT_USAGE = 2
 EXIT_BACKEND = 3
 EXIT_INTERRUPT = 130
+
+
+#: The library's parameters and the options that set them: the library names a parameter as
+#: ``name=`` in its messages (``spp=255 must be a multiple of passes=8``), and :func:`flagged`
+#: says it in this command line's terms (``--spp 255 must be a multiple of --passes 8``).
+PARAMETER_FLAGS = {
+    "l_max": "--lmax", "spp": "--spp", "passes": "--passes", "size": "--size",
+    "layout": "--layout", "flip": "--flip", "mirror": "--mirror", "max_pixels": "--max-pixels",
+    "clamp_negative": "--clamp-negative", "clamp": "--clamp", "nan": "--nan", "layer": "--layer",
+    "metric": "--metric", "tol": "--tol", "diff_image": "--diff-image", "map_path": "--map",
+    "specular_size": "--specular-size", "height": "--height", "batches": "--batches",
+    "res": "--res", "threads": "--threads", "variant": "--variant", "scheduler": "--scheduler",
+    "window": "--window", "lights": "--lights", "frame": "--frame", "seed": "--seed",
+    "to": "--to", "irradiance_map": "--irradiance-map",
+}
+_PARAMETER = re.compile(r"\b(" + "|".join(sorted(PARAMETER_FLAGS, key=len, reverse=True))
+                        + r")=(True\b| ?)")
+
+
+def flagged(message: str) -> str:
+    """A library message in the command line's terms: ``name=True`` becomes the flag alone,
+    ``name=value`` the flag and the value (:data:`PARAMETER_FLAGS`)."""
+    return _PARAMETER.sub(lambda m: PARAMETER_FLAGS[m.group(1)] + ("" if m.group(2) == "True" else " "),
+                          message)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -113,7 +138,7 @@ def cmd_bake_many(args) -> int:
         sys.stdout.write(report.batch_summary(results))
     failed = [r for r in results if not r.ok]
     for r in failed:
-        print(f"shbake bake: error: {r.error}", file=sys.stderr)
+        print(f"shbake bake: error: {flagged(r.error)}", file=sys.stderr)
     return EXIT_FAIL if failed else 0
 
 
@@ -585,17 +610,17 @@ def _main(argv=None) -> int:
         signals.commit()
         for w in caught:
             if not args.quiet:
-                print(f"shbake {args.command}: warning: {w.message}", file=sys.stderr)
+                print(f"shbake {args.command}: warning: {flagged(str(w.message))}", file=sys.stderr)
         return rc
     except (InputError, UsageError, OutputError) as e:
         if args.debug:
             raise
-        print(f"shbake {args.command}: error: {e}", file=sys.stderr)
+        print(f"shbake {args.command}: error: {flagged(str(e))}", file=sys.stderr)
         return EXIT_USAGE
     except BackendError as e:
         if args.debug:
             raise
-        print(f"shbake {args.command}: error: {e}", file=sys.stderr)
+        print(f"shbake {args.command}: error: {flagged(str(e))}", file=sys.stderr)
         # The console script leaves without interpreter teardown (run()): once, a process
         # whose Dr.Jit had rejected its libLLVM hung at exit.  Outputs are atomic.
         return EXIT_BACKEND

@@ -90,12 +90,12 @@ def prepare(sh, matrix, map_path=None, specular_size=None, layout="auto"):
     def load_map():
         if not path:
             raise UsageError("export(): gltf needs the map for its specular images: these "
-                             "coefficients name no source file; give map_path")
+                             "coefficients name no source file; give map_path=")
         if map_path is not None:
             return load(map_path, layout=layout)
         if isinstance(path, str) and not os.path.exists(path):
             raise UsageError(f"export(): gltf needs the map for its specular images: the "
-                             f"source {path} is not there; give map_path")
+                             f"source {path} is not there; give map_path=")
         return load(path, layout=src.layout or "auto", flip=bool(src.flip))
 
     size = specular.check_size(specular_size) if specular_size is not None else None

@@ -189,8 +189,8 @@ class Environment:
 
     def flipped(self) -> "Environment":
         """The environment with its faces read bottom row first (cube models only)."""
-        raise UsageError(f"--flip applies to cube layouts; for a {self.layout} map a vertical "
-                         f"flip is --mirror y")
+        raise UsageError(f"flip=True applies to cube layouts; for a {self.layout} map a "
+                         f"vertical flip is mirror=y")
 
 
 def count_negatives(image: np.ndarray) -> int:
@@ -350,7 +350,7 @@ def detect(w: int, h: int, where: str, attributes: dict | None = None) -> tuple:
     why = "square: an angular map or a single face" if w == h else \
         f"fits {' and '.join(fits)}" if fits else "no layout has this shape"
     raise InputError(f"{where}: cannot tell the layout of a {w}x{h} image ({why}); choose one "
-                     f"with --layout {'|'.join(REGISTRY)}")
+                     f"with layout={'|'.join(REGISTRY)}")
 
 
 def read(paths, layout: str = "auto", layer: str | None = None, max_pixels: int | None = None,
@@ -397,7 +397,7 @@ def read(paths, layout: str = "auto", layer: str | None = None, max_pixels: int 
     if layout == "auto":
         path = paths[0]
         if len(paths) != 1:
-            raise InputError(f"{path}: {len(paths)} files for one map (six with --layout faces)")
+            raise InputError(f"{path}: {len(paths)} files for one map (six with layout=faces)")
 
         def check(header):
             chosen["name"], chosen["how"] = detect(header.width, header.height, path,
@@ -610,7 +610,7 @@ def convert(paths, to: str, output, size: int | None = None, layout: str = "auto
     if size is not None:  # before the input is read
         shape = target.model_shape(int(size))
         check_pixels(int(np.prod(shape, dtype=object)),
-                     f"--size {size}: a {to} map of {'x'.join(map(str, shape))}")
+                     f"size={size}: a {to} map of {'x'.join(map(str, shape))}")
     env, header = read(paths, layout, layer=layer, flip=flip, keep_header=True)
     src = dict(env.source)
     size = default_size(env, to) if size is None else int(size)

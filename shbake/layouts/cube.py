@@ -191,7 +191,7 @@ class FacesLayout(CubeLayout):
         from ..settings import max_pixels as limit_in_force
 
         if len(paths) != 6:
-            raise InputError(f"--layout faces takes 6 files (+X -X +Y -Y +Z -Z), got {len(paths)}")
+            raise InputError(f"layout=faces takes 6 files (+X -X +Y -Y +Z -Z), got {len(paths)}")
         limit = limit_in_force() if max_pixels is None else int(max_pixels)
         first = {}
 
@@ -204,7 +204,7 @@ class FacesLayout(CubeLayout):
                                  f"is {fw}x{fh}: the six faces must be one size")
             if 6 * fw * fh > limit:
                 raise InputError(f"{header.path}: six faces of {fw}x{fh} = {6 * fw * fh} pixels "
-                                 f"are over the limit of {limit} (raise it with --max-pixels or "
+                                 f"are over the limit of {limit} (raise max_pixels= or "
                                  f"SHBAKE_MAX_PIXELS)")
 
         imgs = [read_image(p, layer=layer, max_pixels=max_pixels, check=face_check) for p in paths]

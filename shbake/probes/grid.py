@@ -158,8 +158,14 @@ class ProbeGrid:
             diag.update(truncation_rel_rmse=None if math.isnan(t) else t,
                         truncation_noise_rel_rmse=None if math.isnan(noise) else noise,
                         l_high=self.meta.get("l_high"))
+        # the grid's meta, less what holds per probe (the grid-wide back-face fractions and
+        # l_high, which is a diagnostic): this probe's own fraction and inside flag instead
+        meta = {k: v for k, v in self.meta.items() if k not in ("backface_fraction", "l_high")}
+        back = self.meta.get("backface_fraction")
+        own = {} if back is None else {"backface_fraction": float(np.asarray(back)[ix, iy, iz])}
         return SH(radiance=self.radiance[ix, iy, iz], std_error=self.std_error[ix, iy, iz],
-                  source=dict(self.meta, position=self.positions()[ix, iy, iz].tolist()),
+                  source=dict(meta, position=self.positions()[ix, iy, iz].tolist(), **own,
+                              inside=bool(self.inside[ix, iy, iz])),
                   diagnostics=diag)
 
 

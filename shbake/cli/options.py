@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from .errors import UsageError
+from ..errors import UsageError
 
 #: Options whose values are comma-separated vectors that may start with '-'.
 VECTOR_OPTIONS = ("--at", "--bbox", "--axis", "--matrix", "--euler-zyz", "--res")
@@ -18,64 +18,64 @@ VECTOR_OPTIONS = ("--at", "--bbox", "--axis", "--matrix", "--euler-zyz", "--res"
 
 def layouts() -> tuple:
     """``--layout``/``--to`` of convert: the layout registry's names."""
-    from . import layouts as registry
+    from .. import layouts as registry
 
     return registry.names()
 
 
 def layout_help() -> str:
-    from . import layouts as registry
+    from .. import layouts as registry
 
     return registry.help_text()
 
 
 def targets() -> tuple:
     """``export --to``: the export registry's names."""
-    from .export import TARGETS
+    from ..export import TARGETS
 
     return tuple(TARGETS)
 
 
 def frames() -> tuple:
     """``--frame``: the named frames."""
-    from .frames import FRAMES
+    from ..frames import FRAMES
 
     return tuple(FRAMES)
 
 
 def mirror_axes() -> tuple:
-    from .frames import MIRROR_AXES
+    from ..frames import MIRROR_AXES
 
     return MIRROR_AXES
 
 
 def nan_policies() -> tuple:
-    from .baking import NAN_POLICIES
+    from ..baking import NAN_POLICIES
 
     return NAN_POLICIES
 
 
 def metrics() -> tuple:
-    from .imagediff import METRICS
+    from ..imagediff import METRICS
 
     return METRICS
 
 
 def variants() -> tuple:
-    from .settings import VARIANTS
+    from ..settings import VARIANTS
 
     return VARIANTS
 
 
 def window_help() -> str:
-    from .windows import help_text
+    from ..windows import help_text
 
     return help_text()
 
 
 def l_max(text: str) -> int:
     """``--lmax``: an integer in [0, L_MAX_LIMIT]."""
-    from .conventions import L_MAX_LIMIT
+    from ..conventions import L_MAX_LIMIT
 
     try:
         value = int(text)
@@ -115,7 +115,7 @@ def count(name: str, low: int = 1):
 def image_size(text: str) -> tuple:
     """``--size WxH`` of an irradiance map: at least 1x3 (its upper limit is the pixel limit in
     force, :func:`shbake.settings.check_pixels`, checked before the bake)."""
-    from .conventions import MIN_ROWS
+    from ..conventions import MIN_ROWS
 
     try:
         w, h = (int(v) for v in text.lower().split("x"))
@@ -141,20 +141,20 @@ def floats(n: int, name: str):
 
 def lights(text: str):
     """``--lights``: a count 0..8 or ``auto`` (:func:`shbake.lights.parse_count`)."""
-    from .lights import parse_count
+    from ..lights import parse_count
 
     return parse_count(text, "--lights")
 
 
 def lights_help() -> str:
-    from .lights import CHOICES
+    from ..lights import CHOICES
 
     return CHOICES
 
 
 def window(text: str) -> str:
     """``--window``: a registered window (validated by :func:`shbake.windows.parse`)."""
-    from .windows import parse
+    from ..windows import parse
 
     parse(text)
     return text
@@ -179,7 +179,7 @@ def rotation(axis=None, angle=None, euler_zyz=None, matrix=None, required: bool 
             raise UsageError("give a rotation: --axis X,Y,Z --angle DEG, --euler-zyz A,B,G or "
                              "--matrix R00,...,R22")
         return None
-    from . import frames
+    from .. import frames
 
     try:  # the library names its function; the user typed options
         if axis is not None:
