@@ -204,7 +204,7 @@ def test_jobs_are_capped_at_inputs_and_cores(tmp_path, monkeypatch):
     """--jobs 1000 for 2 maps starts no idle workers: at most min(inputs, cores)."""
     import concurrent.futures as cf
 
-    from tests.conftest import sun_map, write_exr
+    from tests.helpers import sun_map, write_exr
 
     started = []
     real = cf.ProcessPoolExecutor

@@ -127,7 +127,7 @@ def test_scene_file_envmap_matches_read_exr(mi, rng, tmp_path):
     import drjit as dr
 
     import shbake
-    from tests.conftest import ROOT, write_exr
+    from tests.helpers import ROOT, write_exr
 
     img = rng.uniform(0.1, 3.0, (8, 16, 3)).astype(np.float16)
     path = write_exr(tmp_path / "env.exr", {"RGB": img},

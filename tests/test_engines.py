@@ -130,7 +130,7 @@ def test_babylon_cube_faces_both_paths(node, files):
 
 
 def test_export_notes_say_the_frame(tmp_path):
-    from tests.conftest import run_cli, write_exr
+    from tests.helpers import run_cli, write_exr
 
     src = write_exr(tmp_path / "env.exr", {"RGB": sun_map(16)})
     js = tmp_path / "env.json"

@@ -250,9 +250,9 @@ LIMITS = {
     "compare --size": (["compare", "-o", "{out}/rep", "--size", "100000"],
                        "--size 100000, --passes 8: 8 renders of 100000x100000"),
     "grid --res": (["grid", "{scene}", "--bbox", "0,0,0,1,1,1", "--res", "1000,1000,1000", "-o",
-                    "{out}/g.npz"], "res=1000,1000,1000: 1,000,000,000 probes"),
+                    "{out}/g.npz"], "--res 1000,1000,1000: 1,000,000,000 probes"),
     "probe --height": (["probe", "{scene}", "--at", "0,0,0", "--height", "100000", "-o", "{out}/p.json"],
-                       "height=100000, spp=256, batches=16: one capture map of 200000x100000"),
+                       "--height 100000, --spp 256, --batches 16: one capture map of 200000x100000"),
 }
 
 
@@ -311,7 +311,7 @@ def test_a_failed_write_is_one_line_and_the_old_output_stays(tmp_path, command):
     import subprocess
     import sys
 
-    from tests.conftest import ROOT, sun_map
+    from tests.helpers import ROOT, sun_map
 
     src = write_exr(tmp_path / "sky.exr", {"RGB": sun_map(32)})
     out = tmp_path / ("out.json" if command == "bake" else "out.exr")
@@ -460,7 +460,7 @@ def test_a_batch_write_that_fails_names_the_output_and_leaves_the_old_set(tmp_pa
     import subprocess
     import sys
 
-    from tests.conftest import ROOT
+    from tests.helpers import ROOT
 
     maps, out = _batch_with_old_outputs(tmp_path, 2)
     code = ("import sys; from shbake.batch import bake_many\n"

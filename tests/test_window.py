@@ -98,7 +98,7 @@ def test_window_is_per_band_and_commutes_with_rotation(sunny):
 
 
 def test_diagnostics_in_json_and_info(tmp_path, sunny):
-    from tests.conftest import write_exr
+    from tests.helpers import write_exr
 
     env = write_exr(tmp_path / "sun.exr", {"RGB": sunny})
     out = tmp_path / "e.json"
@@ -120,7 +120,7 @@ def test_maps_without_positive_mean_write_strict_json(tmp_path, value):
     figure is null with its reason, and the file is strict JSON (no NaN), through the CLI too."""
     import warnings
 
-    from tests.conftest import write_exr
+    from tests.helpers import write_exr
 
     img = np.full((8, 16, 3), value, np.float32)
     with warnings.catch_warnings():
