@@ -18,6 +18,7 @@ from .exr import write_exr
 from .jsonio import dumps
 from .frames import MIRROR_AXES, mirror_matrix, mirror_signs
 from .irradiance import a_hat_per_index
+from .provenance import InputPolicy
 from .result import SH
 
 
@@ -64,30 +65,12 @@ def load(source, layer: str | None = None, max_pixels: int | None = None, layout
         from .sky import default_sky
 
         return default_sky()
-    if isinstance(source, layouts.Environment):
-        return layouts.flipped(source, flip)
-    if isinstance(source, (str, os.PathLike)) or (
-            isinstance(source, (list, tuple)) and source
-            and all(isinstance(p, (str, os.PathLike)) for p in source)):
-        return layouts.read(source, layout, layer=layer, max_pixels=max_pixels, flip=flip)
-    if isinstance(source, (list, tuple)) and not source:
-        raise InputError("no input file")
-    if isinstance(source, np.ndarray) or hasattr(source, "__array__"):
-        arr = np.asarray(source)
-        if layout == "auto":
-            if arr.ndim == 4:
-                layout = "faces"
-            elif arr.ndim == 3:
-                layout = layouts.detect(arr.shape[1], arr.shape[0], "array")[0]
-            else:
-                raise InputError(f"array: expected an (H, W, 3) image or (6, N, N, 3) faces, got "
-                                 f"shape {arr.shape}")
-        env = layouts.from_image(arr, layout, {"array": "array"})
-        src = dict(env.source, width=arr.shape[-2], height=arr.shape[-3])
-        return layouts.flipped(dataclasses.replace(env, source=src), flip)
-    raise UsageError(f"bake(): source must be a path (or six, for faces), an (H, W, 3) image, "
-                     f"(6, N, N, 3) faces, a decoded environment or None, got "
-                     f"{type(source).__name__}")
+    try:
+        return layouts.open(source, layout, layer=layer, max_pixels=max_pixels, flip=flip)
+    except UsageError as e:  # an input of no supported type: say that None is one here
+        if not str(e).startswith("source must be"):
+            raise
+        raise UsageError(f"bake(): {e} (or None for the default sky)") from None
 
 
 def _check_finite(env, coeffs: np.ndarray) -> None:
@@ -96,7 +79,7 @@ def _check_finite(env, coeffs: np.ndarray) -> None:
         return
     bad = ~np.isfinite(env.image)
     first = np.argwhere(bad)[0]
-    where = env.source.get("path") or env.source.get("array") or "map"
+    where = env.source.label
     at = f"row {first[-3]}, column {first[-2]}"
     if bad.ndim == 4:
         at = f"face {cv.CUBE_FACES[first[0]]}, " + at
@@ -117,17 +100,18 @@ def condition(env, nan: str = "refuse", clamp: float | None = None,
         raise UsageError(f"bake(): nan must be one of {', '.join(NAN_POLICIES)}, got {nan!r}")
     if clamp is not None and not (np.isfinite(clamp) and clamp > 0):
         raise UsageError(f"bake(): clamp must be a positive finite number, got {clamp!r}")
-    img, src = env.image, dict(env.source)
-    src["input_policy"] = {"nan": nan, "clamp": clamp, "clamp_negative": bool(clamp_negative)}
+    img = env.image
+    src = env.source.with_(input_policy=InputPolicy(nan=nan, clamp=clamp,
+                                                    clamp_negative=bool(clamp_negative)))
     if nan == "zero":
         bad = ~np.isfinite(img)
-        src["nonfinite_zeroed"] = int(bad.sum())
-        if src["nonfinite_zeroed"]:
+        src = src.with_(nonfinite_zeroed=int(bad.sum()))
+        if src.nonfinite_zeroed:
             img = np.where(bad, np.float32(0), img)
     if clamp is not None:
         over = img > clamp
-        src["clamped_above"] = int(over.sum())
-        if src["clamped_above"]:
+        src = src.with_(clamped_above=int(over.sum()))
+        if src.clamped_above:
             img = np.minimum(img, np.float32(clamp))
     env = dataclasses.replace(env, image=np.ascontiguousarray(img), source=src)
     if negatives:
@@ -142,13 +126,11 @@ def negative_policy(env, count: int, clamp_negative: bool, stacklevel: int = 3):
     a :class:`NegativePixelsWarning`; either way ``source`` records the count."""
     if not count:
         return env
-    src = dict(env.source)
     if clamp_negative:
-        src["negative_clamped"] = count
-        return dataclasses.replace(env, image=np.maximum(env.image, np.float32(0)), source=src)
-    where = src.get("path") or src.get("array") or "map"
-    src["negative_pixels"] = count
-    warnings.warn(f"{where}: {count} negative pixel values kept "
+        return dataclasses.replace(env, image=np.maximum(env.image, np.float32(0)),
+                                   source=env.source.with_(negative_clamped=count))
+    src = env.source.with_(negative_pixels=count)
+    warnings.warn(f"{src.label}: {count} negative pixel values kept "
                   f"(clamp_negative=True sets them to 0)", NegativePixelsWarning, stacklevel=stacklevel)
     return dataclasses.replace(env, source=src)
 
@@ -233,7 +215,7 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
     if negatives and clamp_negative:  # the map changed: project what is baked
         high = env.project(order)
     _check_finite(env, high)
-    src = dict(env.source)
+    src = env.source
     found = lt.extract(env, high, l_max, want) if want != 0 else None
     taken = np.zeros_like(high) if found is None else found.light_coeffs
     kept = [] if found is None else found.lights
@@ -241,7 +223,7 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
         signs = mirror_signs(mirror, math.isqrt(len(high)) - 1)[:, None]
         high, taken = high * signs, taken * signs
         kept = [light.transformed(mirror_matrix(mirror)) for light in kept]
-        src["mirror"] = mirror
+        src = src.with_(mirror=mirror)
     rest = high - taken  # the map less its lights: exact, the projection is linear
     coeffs = rest[: cv.n_coeffs(l_max)]
     diag, info = None, None
@@ -257,8 +239,7 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
     if found is not None and diag is not None:
         diag["lights"] = {"requested": want, "kept": len(kept), "tried": found.tried,
                           "rule": lt.RULE}
-    kind = "exact-bilinear" if env.layout == "latlong" else "exact-texel"
-    src.update(projection=kind, variant=variant())
+    src = src.with_(projection=env.projection, variant=variant())
     return SH(radiance=coeffs, source=src, lights=tuple(kept),
               diagnostics=None if diag is None else dict(diag, window=info or {"type": "none"}))
 

@@ -132,10 +132,10 @@ def compare(source=None, scene=None, l_max: int = 2, spp: int = 256, size: int =
     timings = {}
     t0 = time.perf_counter()
     env = load(source)
-    if env.source.get("layout", "latlong") != "latlong":
-        where = env.source.get("path", "input")
+    if env.model != "latlong":
+        where = env.source.path or "input"
         raise InputError(f"{where}: compare renders with Mitsuba's envmap, which is lat-long; this "
-                         f"is a {env.source['layout']} map (convert it to latlong first)")
+                         f"is a {env.layout} map (convert it to latlong first)")
     high = bake(env, l_max=high_order(l_max), diagnostics=False)  # the reference: coefficients only
     sh = high.truncated(l_max)  # a lower l_max is an exact prefix of a higher one
     with_lights = bake(env, l_max=l_max, lights=want) if want != 0 else None
@@ -175,7 +175,7 @@ def compare(source=None, scene=None, l_max: int = 2, spp: int = 256, size: int =
         "predicted_truncation_rel_rmse_sphere": window_cost(high.radiance, l_max, np.ones(l_max + 1)),
         "l_max": l_max, "l_high": high.l_max, "spp": spp, "passes": passes, "seed": seed,
         "size": size, "pixels": int(mask.sum()), "scene": os.fspath(scene),
-        "source": dict(env.source), "mask_rule": f"alpha == 1 in every pass and |mean normal| "
+        "source": env.source.to_dict(), "mask_rule": f"alpha == 1 in every pass and |mean normal| "
                                                  f">= {NORMAL_COHERENCE}",
         "timings": timings,
     }

@@ -33,6 +33,7 @@ import numpy as np
 from .atomic import atomic_path
 from .color import check_chromaticities, chroma_to_rec709, is_rec709
 from .errors import InputError, UsageError
+from .provenance import Source
 
 MAGIC = (b"\x76\x2f\x31\x01",)
 
@@ -249,8 +250,8 @@ def read(path, layer: str | None = None, check=None):
     decoding()  # the decode runs without the GIL: a first bake's Dr.Jit start overlaps it
     attrs, channels = decode(header_only=False)
     pixels, used = _channels_to_rgb(path, channels, layer, chroma)
-    src = {"path": path, "format": "exr", "channels": used, "pixel_type": str(pixels.dtype),
-           "compression": str(attrs.get("compression", "")).split(".")[-1]}
+    src = Source(path=path, format="exr", channels=used, pixel_type=str(pixels.dtype),
+                 compression=str(attrs.get("compression", "")).split(".")[-1])
     if pixels.ndim != 3 or not np.issubdtype(pixels.dtype, np.floating):
         raise InputError(f"{path}: expected float (half or float32) pixels, got {pixels.dtype}")
     image = np.ascontiguousarray(pixels[..., :3], dtype=np.float32)
@@ -259,9 +260,9 @@ def read(path, layer: str | None = None, check=None):
         image = np.ascontiguousarray(image @ m.T)
         if pixels.dtype == np.float16:  # Mitsuba keeps a half file in half after converting
             image = image.astype(np.float16).astype(np.float32)
-        src["chromaticities"] = [round(float(c), 6) for c in chroma]
-        src["converted_to"] = "rec709"
-    src["width"], src["height"] = image.shape[1], image.shape[0]
+        src = src.with_(chromaticities=[round(float(c), 6) for c in chroma],
+                        converted_to="rec709")
+    src = src.with_(width=image.shape[1], height=image.shape[0])
     return Image(pixels=image, source=src, header=header)
 
 

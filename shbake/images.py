@@ -23,6 +23,7 @@ import importlib
 import os
 
 from .errors import InputError, UsageError
+from .provenance import Source
 
 #: name -> (module, file extensions, magic prefixes)
 FORMATS = {
@@ -51,7 +52,7 @@ class Image:
     (JSON-ready: path, format, channels, pixel type, conversions) and the header."""
 
     pixels: object
-    source: dict
+    source: Source
     header: Header
 
 

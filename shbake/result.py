@@ -171,7 +171,7 @@ class SH:
     def rotated(self, r) -> "SH":
         """The lighting rotated by R: f'(ω) = f(R⁻¹ω), as Mitsuba's envmap with ``to_world = R``.
 
-        ``source["rotation"]`` records the total rotation; standard errors are dropped (rotating them
+        ``source.rotation`` records the total rotation; standard errors are dropped (rotating them
         needs the coefficients' covariance); the minimum's direction and the lights rotate with
         the lighting.
 

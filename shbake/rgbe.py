@@ -36,6 +36,7 @@ import warnings
 import numpy as np
 
 from .errors import InputError, UsageError
+from .provenance import Source
 
 MAGIC = (b"#?RADIANCE", b"#?RGBE")
 #: Largest header, in bytes, read before the resolution line.
@@ -97,11 +98,11 @@ def read(path, layer: str | None = None, check=None):
     e = rgbe[..., 3].astype(np.int32)
     scale = np.where(e > 0, np.ldexp(np.float32(1.0), e - 136), np.float32(0.0)).astype(np.float32)
     pixels = np.ascontiguousarray(rgbe[..., :3].astype(np.float32) * scale[..., None])
-    src = {"path": path, "format": "hdr", "channels": "RGBE", "pixel_type": "rgbe",
-           "compression": encoding, "width": w, "height": h}
+    src = Source(path=path, format="hdr", channels="RGBE", pixel_type="rgbe",
+                 compression=encoding, width=w, height=h)
     for var in ("EXPOSURE", "PRIMARIES"):
         if var in variables:
-            src[var.lower()] = variables[var]
+            src = src.with_(**{var.lower(): variables[var]})
             warnings.warn(f"{path}: {var}={variables[var]} ignored, as Mitsuba ignores it",
                           HeaderWarning, stacklevel=3)
     return Image(pixels=pixels, source=src, header=header)

@@ -16,6 +16,7 @@ import numpy as np
 from . import backend
 from .conventions import angles_to_dir, uv_to_dir
 from .layouts.latlong import LatLong
+from .provenance import Source
 
 #: The default sky's parameters (also recorded in each bake's ``source``).
 DEFAULT = {"width": 512, "height": 256, "sun_elevation_deg": 35.0, "sun_azimuth_u": 0.3,
@@ -51,6 +52,6 @@ def default_sky(width: int = DEFAULT["width"], height: int = DEFAULT["height"]) 
     value = np.asarray(emitter.eval(si), dtype=np.float64)  # (3, n); a texel's samples adjacent
     img = value.reshape(3, height, width, ss * ss).mean(axis=-1)  # fixed order: deterministic
     image = np.ascontiguousarray(np.moveaxis(img, 0, -1), dtype=np.float32)
-    src = {"name": "default sky (Mitsuba sunsky)", **p, "sun_direction": [float(s) for s in sun],
-           "layout": "latlong"}
+    src = Source(name="default sky (Mitsuba sunsky)", **p, sun_direction=[float(s) for s in sun],
+                 layout="latlong")
     return LatLong(image=image, source=src)

@@ -32,7 +32,7 @@ def test_rgb_float_and_half(tmp_path, img):
         assert got.dtype == np.float32 and np.allclose(got, img, rtol=tol, atol=0), comp
     p = raw_write(tmp_path / "half.exr", {"RGB": img.astype(np.float16)})
     env = read_exr(p)
-    assert env.pixels.dtype == np.float32 and env.source["pixel_type"] == "float16"
+    assert env.pixels.dtype == np.float32 and env.source.pixel_type == "float16"
     assert np.array_equal(env.pixels, img.astype(np.float16).astype(np.float32))
 
 
@@ -43,7 +43,7 @@ def test_rgba_separate_and_luminance(tmp_path, img):
     assert np.array_equal(read_exr(raw_write(tmp_path / "s.exr", sep)).pixels, img)
     y = img[..., 1]
     env = read_exr(raw_write(tmp_path / "y.exr", {"Y": y}))
-    assert env.source["channels"] == "Y" and np.array_equal(env.pixels, np.stack([y] * 3, -1))
+    assert env.source.channels == "Y" and np.array_equal(env.pixels, np.stack([y] * 3, -1))
 
 
 @pytest.mark.parametrize("chroma", [REC2020, ACES_AP0])
@@ -51,7 +51,7 @@ def test_chromaticities_converted_like_mitsuba(mi, tmp_path, img, chroma):
     p = raw_write(tmp_path / "c.exr", {"RGB": img}, {"chromaticities": chroma})
     env = read_exr(p)
     ref = np.asarray(mi.Bitmap(p))[..., :3]
-    assert env.source["converted_to"] == "rec709"
+    assert env.source.converted_to == "rec709"
     assert np.abs(env.pixels - ref).max() < 1e-6 * np.abs(ref).max()  # float32 rounding
     assert np.abs(env.pixels - img).max() > 0.1  # and it did change something
 
@@ -60,7 +60,7 @@ def test_rec709_chromaticities_untouched(tmp_path, img):
     p = raw_write(tmp_path / "r.exr", {"RGB": img},
                   {"chromaticities": (0.64, 0.33, 0.30, 0.60, 0.15, 0.06, 0.3127, 0.3290)})
     env = read_exr(p)
-    assert "converted_to" not in env.source and np.array_equal(env.pixels, img)
+    assert env.source.converted_to is None and np.array_equal(env.pixels, img)
 
 
 def test_conversion_matrix_keeps_white_with_same_white_point():

@@ -41,7 +41,7 @@ def test_luminance_chroma_exr_reads_as_mitsuba_reads_it(tmp_path, rng, mi, chrom
     path = write_exr(tmp_path / "yc.exr", {"Y": y, "RY": ry, "BY": by}, header)
     ours = images.read_image(path)
     theirs = np.array(mi.Bitmap(path), dtype=np.float32)[..., :3]
-    assert ours.source["channels"] == "Y,RY,BY"
+    assert ours.source.channels == "Y,RY,BY"
     np.testing.assert_allclose(ours.pixels, theirs, rtol=0, atol=1e-6 * np.abs(theirs).max())
     if chroma is None:  # and it is the colour that was written, not grey
         np.testing.assert_allclose(ours.pixels, rgb, rtol=1e-5)

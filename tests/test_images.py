@@ -48,7 +48,7 @@ def test_rgbe_rle_decoded_bit_exact_as_mitsuba(mi, tmp_path, hdr_img):
         p = str(tmp_path / f"m{shape[1]}.hdr")
         mi.Bitmap(img).write(p)  # Mitsuba's own RLE writer
         ours = shbake.read_image(p)
-        assert ours.source["format"] == "hdr" and ours.source["compression"] == "rle"
+        assert ours.source.format == "hdr" and ours.source.compression == "rle"
         assert np.array_equal(ours.pixels, np.asarray(mi.Bitmap(p)))
 
 
@@ -59,7 +59,7 @@ def test_rgbe_flat_and_narrow_decoded_bit_exact_as_mitsuba(mi, tmp_path, rng):
         px[0, 0, 3] = 0  # exponent 0 is black
         p = flat_rgbe(tmp_path / f"f{w}.hdr", px)
         ours = shbake.read_image(p)
-        assert ours.source["compression"] == "flat"
+        assert ours.source.compression == "flat"
         assert np.array_equal(ours.pixels, np.asarray(mi.Bitmap(p)))
         # Mitsuba's rule, written out: mantissa * 2^(E - 136), no +1/2 offset
         e = px[..., 3:].astype(np.int32)
@@ -114,7 +114,7 @@ def test_rgbe_header_rules(mi, tmp_path, rng):
     p = flat_rgbe(tmp_path / "e.hdr", px, header=b"EXPOSURE=2.5\n")
     with pytest.warns(shbake.rgbe.HeaderWarning, match=r"EXPOSURE=2.5 ignored, as Mitsuba"):
         img = shbake.read_image(p)
-    assert np.array_equal(img.pixels, np.asarray(mi.Bitmap(p))) and img.source["exposure"] == "2.5"
+    assert np.array_equal(img.pixels, np.asarray(mi.Bitmap(p))) and img.source.exposure == "2.5"
     # XYZE: Mitsuba would read XYZ as RGB; refused
     xyz = tmp_path / "x.hdr"
     xyz.write_bytes(b"#?RADIANCE\nFORMAT=32-bit_rle_xyze\n\n-Y 3 +X 6\n" + px.tobytes())

@@ -319,7 +319,7 @@ def test_convert_supersamples_when_shrinking_and_writes_atomically(tmp_path):
     img = np.zeros((256, 512, 3), np.float32)
     img[:, ::2] = 2.0
     src = write_exr(tmp_path / "stripes.exr", {"RGB": img})
-    env = layouts.read(src)
+    env = layouts.open(src)
     cross = layouts.resample(env, "hcross", 8)
     faces = layouts.faces_from_cross(cross, "hcross")
     assert abs(faces.mean() - 1) < 0.01 and np.abs(faces - 1).max() < 0.05

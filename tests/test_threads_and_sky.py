@@ -39,7 +39,7 @@ def test_default_sky():
     assert img[d[..., 1] > 0.05].min() > 0
     # the sun: the brightest texel lies within a texel of the requested direction
     j, i = np.unravel_index(img.sum(-1).argmax(), img.shape[:2])
-    sun = np.array(env.source["sun_direction"])
+    sun = np.array(env.source.sun_direction)
     assert np.degrees(np.arccos(d[j, i] @ sun)) < 1.0
     assert img[j, i].max() > 100 * np.median(img[d[..., 1] > 0.05])
     assert np.array_equal(default_sky().image, img)  # deterministic

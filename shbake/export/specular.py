@@ -191,7 +191,7 @@ def prefilter(env, size: int, matrix: np.ndarray, to_file: np.ndarray | None = N
     to_file = np.eye(3) if to_file is None else np.asarray(to_file, np.float64)
     q = to_file @ np.asarray(matrix, np.float64).T  # stored frame -> world -> file
     px = env.image[..., 0].size
-    image = env.image if env.layout == "latlong" else resample(env, "latlong",
+    image = env.image if env.model == "latlong" else resample(env, "latlong",
                                                                max(64, int(math.sqrt(px / 2))))
     em = _emitter(image)
     # mip 0: k×k supersampled when the map has more pixels than the face (as convert does)

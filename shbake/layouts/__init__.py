@@ -27,7 +27,7 @@ REGISTRY = {
 }
 
 #: The generic operations, implemented in :mod:`shbake.layouts.core`.
-_CORE = ("read", "from_image", "detect", "resample", "convert", "project", "radiance",
+_CORE = ("open", "from_image", "detect", "resample", "convert", "project", "radiance",
          "mirror", "flipped", "default_size", "Layout", "Environment")
 #: Names defined by one layout module.
 _MODELS = {"LatLong": "latlong", "CubeMap": "cube", "AngularMap": "angular",

@@ -30,9 +30,13 @@ class AngularMap(Environment):
     ----------
     image : numpy.ndarray
         (N, N, 3) float32; pixels whose centre is outside the circle are 0 (ignored).
-    source : dict
+    source : shbake.provenance.Source
         Where it came from.
     """
+
+    #: The model it is, and the projection that integrates it exactly (``source.projection``).
+    model = "angular"
+    projection = "exact-texel"
 
     @property
     def size(self) -> int:
@@ -72,7 +76,7 @@ class AngularLayout(Layout):
 
     def unpack(self, pixels, source):
         out = outside_mask(pixels.shape[0])
-        src = dict(source, ignored_outside_circle=int(out.sum()))
+        src = source.with_(ignored_outside_circle=int(out.sum()))
         return AngularMap(image=np.where(out[..., None], np.float32(0), pixels), source=src)
 
     def target_shape(self, size):

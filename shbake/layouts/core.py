@@ -37,19 +37,25 @@ import numpy as np
 
 from .. import conventions as cv
 from ..errors import InputError, UsageError
+from ..provenance import Source
 
 
 @dataclasses.dataclass(frozen=True)
 class Environment:
-    """A decoded environment: the model's array ``image`` and its ``source`` record."""
+    """A decoded environment: the model's array ``image`` and its ``source`` record.  Each
+    model states its own kind: ``model`` ("latlong", "cube", "angular") and ``projection``
+    (the exact rule :meth:`project` applies, recorded in ``source.projection``)."""
 
     image: np.ndarray
-    source: dict
+    source: Source
+
+    model = ""
+    projection = ""
 
     @property
     def layout(self) -> str:
-        """The layout the environment was read from (``source["layout"]``)."""
-        return self.source.get("layout", "latlong")
+        """The layout the environment was read from (``source.layout``)."""
+        return self.source.layout or "latlong"
 
     def radiance(self, dirs: np.ndarray) -> np.ndarray:  # pragma: no cover - protocol
         """The model's radiance function at unit directions.
@@ -224,6 +230,9 @@ class Layout:
     min_size: int = 1
     #: The model that samples the sphere: "latlong", "cube" or "angular".
     model: str = ""
+    #: Dimensions of the array this layout wraps (:func:`from_image`): an (H, W, 3) image, or
+    #: for a layout of several files the stack of them, (files, N, N, 3).
+    array_ndim: int = 3
 
     def fits(self, w: int, h: int) -> bool:
         """Whether a w×h image has this layout's shape (``--layout auto``)."""
@@ -282,7 +291,7 @@ class Layout:
         if len(paths) != self.files:
             raise InputError(f"{paths[0]}: {len(paths)} files for one {self.name} map")
         img = read_image(paths[0], layer=layer, max_pixels=max_pixels, check=check)
-        return self.unpack(img.pixels, dict(img.source, layout=self.name)), img.header
+        return self.unpack(img.pixels, img.source.with_(layout=self.name)), img.header
 
     def write(self, output, pixels: np.ndarray, attributes: dict, pixel_type: str) -> None:
         """Write this layout's pixels (atomically; several files as one set)."""
@@ -353,40 +362,12 @@ def detect(w: int, h: int, where: str, attributes: dict | None = None) -> tuple:
                      f"with layout={'|'.join(REGISTRY)}")
 
 
-def read(paths, layout: str = "auto", layer: str | None = None, max_pixels: int | None = None,
-         flip: bool = False, keep_header: bool = False):
-    """Read an environment from image files in any registered layout and format.
-
-    Parameters
-    ----------
-    paths : str, os.PathLike or list
-        One file (six for ``faces``, in the order px nx py ny pz nz).
-    layout : str
-        "auto" or a registered layout name.
-    layer : str, optional
-        An EXR layer.
-    max_pixels : int, optional
-        The pixel limit (default: the limit in force); six faces count together.
-    flip : bool
-        Cube faces are stored bottom row first.
-    keep_header : bool
-        Also return the first file's :class:`~shbake.images.Header`.
-
-    Returns
-    -------
-    Environment or tuple
-        The environment (and the header with ``keep_header``).
-
-    Raises
-    ------
-    InputError
-        An unreadable file, or one whose header fits no (or not this) layout.
-    UsageError
-        An unknown layout name, or ``flip`` for a non-cube layout.
-    """
+def _read(paths: list, layout: str = "auto", layer: str | None = None,
+          max_pixels: int | None = None, flip: bool = False, keep_header: bool = False):
+    """The files branch of :func:`open`: one file (six for ``faces``) read in ``layout``."""
     from . import REGISTRY, get
 
-    paths = [os.fspath(p) for p in ([paths] if isinstance(paths, (str, os.PathLike)) else paths)]
+    paths = [os.fspath(p) for p in paths]
     if not paths:
         raise InputError("no input file")
     if layout != "auto" and layout not in REGISTRY:
@@ -407,7 +388,7 @@ def read(paths, layout: str = "auto", layer: str | None = None, max_pixels: int 
 
         img = read_image(path, layer=layer, max_pixels=max_pixels, check=check)
         lay = get(chosen["name"])
-        src = dict(img.source, layout=lay.name, layout_chosen="auto", layout_by=chosen["how"])
+        src = img.source.with_(layout=lay.name, layout_chosen="auto", layout_by=chosen["how"])
         env, header = lay.unpack(img.pixels, src), img.header
     else:
         lay = get(layout)
@@ -419,7 +400,7 @@ def read(paths, layout: str = "auto", layer: str | None = None, max_pixels: int 
     return (env, header) if keep_header else env
 
 
-def from_image(image, layout: str, source: dict | None = None) -> Environment:
+def from_image(image, layout: str, source: Source | None = None) -> Environment:
     """Wrap a decoded image ((6, N, N, 3) for ``faces``) as the environment of ``layout``.
 
     Parameters
@@ -428,7 +409,7 @@ def from_image(image, layout: str, source: dict | None = None) -> Environment:
         The pixels, in the layout's packing.
     layout : str
         A registered layout name.
-    source : dict, optional
+    source : shbake.provenance.Source, optional
         The source record (default: an array).
 
     Returns
@@ -444,10 +425,10 @@ def from_image(image, layout: str, source: dict | None = None) -> Environment:
     from . import get
 
     lay = get(layout)
-    src = dict(source or {"array": "array"}, layout=layout)
+    src = (source or Source(array="array")).with_(layout=layout)
     img = np.asarray(image)
-    where = src.get("path", src.get("array", "array"))
-    if layout != "faces":
+    where = src.label
+    if lay.array_ndim == 3:  # the layouts of several files check their stack in unpack
         if img.ndim != 3 or img.shape[2] not in (3, 4):
             raise InputError(f"{where}: expected an (H, W, 3) array, got shape {img.shape}")
         if not np.issubdtype(img.dtype, np.floating):
@@ -455,6 +436,75 @@ def from_image(image, layout: str, source: dict | None = None) -> Environment:
         lay.check_size(img.shape[1], img.shape[0], where)
         img = np.ascontiguousarray(img[..., :3], dtype=np.float32)
     return lay.unpack(img, src)
+
+
+def open(source, layout: str = "auto", layer: str | None = None, max_pixels: int | None = None,
+         flip: bool = False, keep_header: bool = False):
+    """Any input as the environment of its layout's model: the one place an input is sorted by
+    what it is (an image file, the six files of a layout of several, an array, or an
+    environment already decoded).
+
+    Parameters
+    ----------
+    source : str, os.PathLike, list, array_like or Environment
+        An image path (six, in the order px nx py ny pz nz, for ``faces``), an array in a
+        layout's packing ((H, W, 3), or (6, N, N, 3) faces), or a decoded environment.
+    layout : str
+        "auto" or a registered layout name.
+    layer : str, optional
+        An EXR layer.
+    max_pixels : int, optional
+        The pixel limit (default: the limit in force); six faces count together.
+    flip : bool
+        Cube faces are stored bottom row first.
+    keep_header : bool
+        Also return the first file's :class:`~shbake.images.Header` (None for an array or an
+        environment).
+
+    Returns
+    -------
+    Environment or tuple
+        The environment (and the header with ``keep_header``).
+
+    Raises
+    ------
+    InputError
+        An unreadable file, one that fits no (or not this) layout, or an array of no layout's
+        shape.
+    UsageError
+        An unknown layout, ``flip`` for a non-cube layout, or a source of an unsupported type.
+    """
+    from . import REGISTRY, get
+
+    header = None
+    if isinstance(source, Environment):
+        env = flipped(source, flip)
+    elif isinstance(source, (str, os.PathLike)) or (
+            isinstance(source, (list, tuple)) and source
+            and all(isinstance(p, (str, os.PathLike)) for p in source)):
+        env, header = _read([source] if isinstance(source, (str, os.PathLike)) else source,
+                            layout, layer=layer, max_pixels=max_pixels, flip=flip,
+                            keep_header=True)
+    elif isinstance(source, (list, tuple)) and not source:
+        raise InputError("no input file")
+    elif isinstance(source, np.ndarray) or hasattr(source, "__array__"):
+        arr = np.asarray(source)
+        if layout == "auto":
+            stacked = [n for n in REGISTRY if get(n).array_ndim == arr.ndim != 3]
+            if stacked:
+                layout = stacked[0]
+            elif arr.ndim == 3:
+                layout = detect(arr.shape[1], arr.shape[0], "array")[0]
+            else:
+                raise InputError(f"array: expected an (H, W, 3) image or (6, N, N, 3) faces, got "
+                                 f"shape {arr.shape}")
+        env = flipped(from_image(arr, layout, Source(array="array", width=arr.shape[-2],
+                                                     height=arr.shape[-3])), flip)
+    else:
+        raise UsageError(f"source must be a path (or six, for faces), an (H, W, 3) image, "
+                         f"(6, N, N, 3) faces or a decoded environment, got "
+                         f"{type(source).__name__}")
+    return (env, header) if keep_header else env
 
 
 def flipped(env: Environment, flip: bool) -> Environment:
@@ -611,16 +661,16 @@ def convert(paths, to: str, output, size: int | None = None, layout: str = "auto
         shape = target.model_shape(int(size))
         check_pixels(int(np.prod(shape, dtype=object)),
                      f"size={size}: a {to} map of {'x'.join(map(str, shape))}")
-    env, header = read(paths, layout, layer=layer, flip=flip, keep_header=True)
-    src = dict(env.source)
+    env, header = open(paths, layout, layer=layer, flip=flip, keep_header=True)
+    src = env.source
     size = default_size(env, to) if size is None else int(size)
     img = resample(env, to, size)
     attrs = {k: v for k, v in header.attributes.items() if k not in _STRUCTURAL} \
         if header.format == "exr" else {}
-    if "converted_to" in src:  # back to the file's own primaries (resampling is linear)
+    if src.converted_to is not None:  # back to the file's own primaries (resampling is linear)
         chroma = header.attributes.get("chromaticities")
         img = (img @ np.linalg.inv(chroma_to_rec709(chroma)).T.astype(np.float32)).astype(np.float32)
         attrs["chromaticities"] = chroma
-    ptype = "float16" if src.get("pixel_type") == "float16" else "float32"
+    ptype = "float16" if src.pixel_type == "float16" else "float32"
     target.write(output, img, attrs, ptype)
-    return {"from": src.get("layout"), "to": to, "size": size, "pixel_type": ptype}
+    return {"from": src.layout, "to": to, "size": size, "pixel_type": ptype}

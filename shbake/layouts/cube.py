@@ -27,12 +27,16 @@ class CubeMap(Environment):
     ----------
     image : numpy.ndarray
         (6, N, N, 3) float32 faces +X, -X, +Y, -Y, +Z, -Z, row 0 at t = 0.
-    source : dict
+    source : shbake.provenance.Source
         Where it came from (path(s), format, layout).
     grid : {"box", "edge"}
         Texel centres: OpenGL's box texels, or OpenEXR's texels centred on the face edges
         (:func:`shbake.texels.texel_edges`).
     """
+
+    #: The model it is, and the projection that integrates it exactly (``source.projection``).
+    model = "cube"
+    projection = "exact-texel"
 
     grid: str = "box"
 
@@ -93,7 +97,7 @@ class CubeMap(Environment):
         Returns
         -------
         CubeMap
-            A new cube map; ``source["flip"]`` is True.
+            A new cube map; ``source.flip`` is True.
 
         Raises
         ------
@@ -101,7 +105,7 @@ class CubeMap(Environment):
             Every cube map can be flipped.
         """
         return dataclasses.replace(self, image=np.ascontiguousarray(self.image[:, ::-1]),
-                                   source=dict(self.source, flip=True))
+                                   source=self.source.with_(flip=True))
 
 
 def faces_from_cross(image: np.ndarray, layout: str) -> np.ndarray:
@@ -157,7 +161,7 @@ class CubeLayout(Layout):
 
     def cube(self, faces, source):
         return CubeMap(image=np.ascontiguousarray(faces, dtype=np.float32),
-                       source=dict(source, face_size=int(faces.shape[1])), grid=self.grid)
+                       source=source.with_(face_size=int(faces.shape[1])), grid=self.grid)
 
 
 class CrossLayout(CubeLayout):
@@ -177,6 +181,7 @@ class FacesLayout(CubeLayout):
 
     name = "faces"
     files = 6
+    array_ndim = 4
     min_size = 1
 
     def fits(self, w, h):
@@ -208,13 +213,13 @@ class FacesLayout(CubeLayout):
                                  f"SHBAKE_MAX_PIXELS)")
 
         imgs = [read_image(p, layer=layer, max_pixels=max_pixels, check=face_check) for p in paths]
-        src = dict(imgs[0].source, path=paths[0], faces=paths, layout="faces")
+        src = imgs[0].source.with_(path=paths[0], faces=paths, layout="faces")
         return self.unpack(np.stack([i.pixels for i in imgs]), src), imgs[0].header
 
     def unpack(self, pixels, source):
         img = np.asarray(pixels)
         if img.ndim != 4 or img.shape[0] != 6 or img.shape[1] != img.shape[2] or img.shape[3] != 3:
-            raise InputError(f"{source.get('path', 'array')}: faces must be (6, N, N, 3), got "
+            raise InputError(f"{source.label}: faces must be (6, N, N, 3), got "
                              f"{img.shape}")
         return self.cube(img, source)
 

@@ -24,9 +24,13 @@ class LatLong(Environment):
     ----------
     image : numpy.ndarray
         (H, W, 3) float32, C-contiguous, linear Rec.709; 2:1, H >= 3.
-    source : dict
+    source : shbake.provenance.Source
         Where it came from (path, format, layout, conversions).
     """
+
+    #: The model it is, and the projection that integrates it exactly (``source.projection``).
+    model = "latlong"
+    projection = "exact-bilinear"
 
     @property
     def width(self) -> int:
@@ -156,8 +160,8 @@ def from_array(image, name: str = "array") -> LatLong:
     """Wrap an (H, W, 3) float array already in shbake's lat-long mapping and Rec.709."""
     from .core import from_image
 
-    env = from_image(image, "latlong", {"array": name})
-    return dataclasses.replace(env, source=dict(env.source, width=env.width, height=env.height))
+    env = from_image(image, "latlong", Source(array=name))
+    return dataclasses.replace(env, source=env.source.with_(width=env.width, height=env.height))
 
 
 LAYOUTS = {"latlong": LatLongLayout()}
