@@ -40,6 +40,7 @@ References
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 
@@ -77,13 +78,52 @@ def nodes_per_texel(n: int, l_max: int) -> int:
     return min(32, math.ceil(2.5 + 0.9 * (l_max + 8) * (2.0 / n)))
 
 
+def _face_point(a, b, w):
+    """The canonical cube face (module docstring): plane point (sc, tc) → d = (sc, tc, 1)/ρ,
+    dω = dsc dtc / ρ³."""
+    import drjit as dr
+
+    inv = dr.rsqrt(1.0 + a * a + b * b)
+    return (a * inv, b * inv, inv), w * inv * inv * inv
+
+
+def _disc_point(a, b, w):
+    """The angular map [2]: (u, v) = (a, -b), θ = π r → d, dω = π sin(π r)/r du dv; no weight
+    outside the disc."""
+    import drjit as dr
+
+    u, v = a, -b
+    r = dr.sqrt(u * u + v * v)
+    s, c = dr.sincos(math.pi * dr.minimum(r, 1.0))
+    k = dr.select(r > 0, s / dr.maximum(r, 1e-300), math.pi)
+    return (u * k, v * k, c), dr.select(r <= 1.0, w * (math.pi * k), 0.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class Domain:
+    """A square domain of texels that maps onto (part of) the sphere: its ``point`` (plane
+    coordinates and node weights → unit directions and weights dω, traced in Dr.Jit), and
+    whether its node weights are scaled to each texel's closed-form solid angle (the cube
+    face) or its texels outside the unit disc are dropped (the angular map)."""
+
+    name: str
+    point: object
+    exact_solid_angle: bool
+    disc: bool
+
+
+#: The canonical cube face and the angular map: the two domains of :func:`_integrate`.
+CUBE_FACE = Domain("cube face", _face_point, exact_solid_angle=True, disc=False)
+ANGULAR = Domain("angular map", _disc_point, exact_solid_angle=False, disc=True)
+
+
 @backend.serialized
-def _integrate(kind: str, n: int, l_max: int, q: int, row0: int, rows: int, cols: int,
+def _integrate(domain: Domain, n: int, l_max: int, q: int, row0: int, rows: int, cols: int,
                grid: str = "box") -> tuple:
     """(T, Σw): T (N, rows, cols) the basis integrated over the texels in rows row0.. and
-    columns 0..cols-1 of the canonical cube face (kind "cube") or of an angular map
-    ("angular"), and the node weights' sums (rows, cols).  One Dr.Jit Float64 kernel; the
-    per-texel sums are block sums (no atomics: deterministic)."""
+    columns 0..cols-1 of the ``domain`` (the canonical cube face, or an angular map), and the
+    node weights' sums (rows, cols).  One Dr.Jit Float64 kernel; the per-texel sums are block
+    sums (no atomics: deterministic)."""
     t = backend.arrays()
     import drjit as dr
 
@@ -103,17 +143,7 @@ def _integrate(kind: str, n: int, l_max: int, q: int, row0: int, rows: int, cols
     a = dr.gather(t.Float64, e0, col) + dr.gather(t.Float64, gx, ka) * wa  # sc, or u
     b = dr.gather(t.Float64, e0, row) + dr.gather(t.Float64, gx, kb) * wb  # tc, or -v
     w = dr.gather(t.Float64, gw, ka) * dr.gather(t.Float64, gw, kb) * wa * wb
-    if kind == "cube":
-        inv = dr.rsqrt(1.0 + a * a + b * b)
-        x, y, z = a * inv, b * inv, inv
-        w = w * inv * inv * inv
-    else:
-        u, v = a, -b
-        r = dr.sqrt(u * u + v * v)
-        s, c = dr.sincos(math.pi * dr.minimum(r, 1.0))
-        k = dr.select(r > 0, s / dr.maximum(r, 1e-300), math.pi)
-        x, y, z = u * k, v * k, c
-        w = dr.select(r <= 1.0, w * (math.pi * k), 0.0)
+    (x, y, z), w = domain.point(a, b, w)
     ys = sh_eval(x, y, z, l_max)
     sums = [dr.block_sum(w * yk, qq, mode="evaluated") for yk in ys]
     wsum = dr.block_sum(w, qq, mode="evaluated")
@@ -122,7 +152,7 @@ def _integrate(kind: str, n: int, l_max: int, q: int, row0: int, rows: int, cols
     return table, np.asarray(wsum, dtype=np.float64).reshape(rows, cols)
 
 
-def _table_rows(kind: str, n: int, l_max: int, grid: str = "box"):
+def _table_rows(domain: Domain, n: int, l_max: int, grid: str = "box"):
     """Yield (row slice, T (N, rows, n)) blocks covering the whole n×n table.
 
     Only the top-left quadrant is integrated: mirroring a column (sc or u → -sc) is x → -x and
@@ -131,16 +161,17 @@ def _table_rows(kind: str, n: int, l_max: int, grid: str = "box"):
     half = (n + 1) // 2
     per = max(1, _VALUES_PER_LAUNCH // (cv.n_coeffs(l_max) * half * q * q))
     sx, sy = mirror_signs("x", l_max), mirror_signs("y", l_max)
-    omega = cv.cube_texel_solid_angles(n, texel_edges(n, grid)) if kind == "cube" else None
-    if kind == "angular":
+    omega = cv.cube_texel_solid_angles(n, texel_edges(n, grid)) if domain.exact_solid_angle \
+        else None
+    if domain.disc:
         u, v = cv.angular_pixel_uv(n)
         outside = np.hypot(u[None, :], v[:, None]) > 1.0  # [row, column]
     for r0 in range(0, half, per):
         rows = min(per, half - r0)
-        table, wsum = _integrate(kind, n, l_max, q, r0, rows, half, grid)
-        if kind == "cube":  # node weights scaled to the closed-form solid angle of each texel
+        table, wsum = _integrate(domain, n, l_max, q, r0, rows, half, grid)
+        if domain.exact_solid_angle:  # node weights scaled to each texel's closed-form Ω
             table *= (omega[r0:r0 + rows, :half] / wsum)[None]
-        else:
+        if domain.disc:
             table[:, outside[r0:r0 + rows, :half]] = 0.0
         right = table[:, :, :n - half][:, :, ::-1] * sx[:, None, None]  # columns n-1-i
         top = np.concatenate([table, right], axis=2)
@@ -151,26 +182,26 @@ def _table_rows(kind: str, n: int, l_max: int, grid: str = "box"):
 
 
 @functools.lru_cache(maxsize=4)
-def _cached_table(kind: str, n: int, l_max: int, grid: str) -> np.ndarray:
+def _cached_table(domain: Domain, n: int, l_max: int, grid: str) -> np.ndarray:
     out = np.empty((cv.n_coeffs(l_max), n, n))
-    for rows, t in _table_rows(kind, n, l_max, grid):
+    for rows, t in _table_rows(domain, n, l_max, grid):
         out[:, rows] = t
     return out
 
 
-def _tables(kind: str, n: int, l_max: int, grid: str = "box"):
+def _tables(domain: Domain, n: int, l_max: int, grid: str = "box"):
     """(row slice, T) blocks: from the cache when the table is small enough."""
     if cv.n_coeffs(l_max) * n * n * 8 <= CACHE_BYTES:
-        yield slice(0, n), _cached_table(kind, n, l_max, grid)
+        yield slice(0, n), _cached_table(domain, n, l_max, grid)
     else:
-        yield from _table_rows(kind, n, l_max, grid)
+        yield from _table_rows(domain, n, l_max, grid)
 
 
 def angular_solid_angles(n: int) -> np.ndarray:
     """The solid angle of each pixel of an n×n angular map, (n, n) float64, as the projection
     integrates it: 2√π times its texel table's Y_00 row (0 for pixels whose centre is outside
     the circle)."""
-    (_, table), = _tables("angular", n, 0)
+    (_, table), = _tables(ANGULAR, n, 0)
     return 2.0 * math.sqrt(math.pi) * table[0]
 
 
@@ -206,7 +237,7 @@ def project_cube(faces: np.ndarray, l_max: int, grid: str = "box") -> np.ndarray
         raise UsageError(f"project_cube(): grid must be one of {', '.join(GRIDS)}, got {grid!r}")
     n = f.shape[1]
     per_face = np.zeros((cv.n_coeffs(l_max), 6, 3))
-    for rows, table in _tables("cube", n, l_max, grid):
+    for rows, table in _tables(CUBE_FACE, n, l_max, grid):
         block = f[:, rows].reshape(6, -1, 3).astype(np.float64)
         per_face += np.tensordot(table.reshape(len(table), -1), block, axes=([1], [1]))  # BLAS
     out = np.zeros((cv.n_coeffs(l_max), 3))
@@ -240,7 +271,7 @@ def project_angular(image: np.ndarray, l_max: int) -> np.ndarray:
     if img.ndim != 3 or img.shape[0] != img.shape[1] or img.shape[2] != 3:
         raise UsageError(f"project_angular(): image must have shape (n, n, 3), got {img.shape}")
     out = np.zeros((cv.n_coeffs(l_max), 3))
-    for rows, table in _tables("angular", img.shape[0], l_max):
+    for rows, table in _tables(ANGULAR, img.shape[0], l_max):
         block = img[rows].reshape(-1, 3).astype(np.float64)
         out += table.reshape(len(table), -1) @ block
     return out

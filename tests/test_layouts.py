@@ -175,12 +175,12 @@ def test_cube_constant_prefix_and_parity(rng):
 @pytest.mark.slow
 def test_nodes_per_texel_converge(rng):
     """The chosen rule agrees with twice the nodes (the fit behind nodes_per_texel)."""
-    from shbake.texels import _integrate
+    from shbake.texels import CUBE_FACE, _integrate
 
     for n, l_max in ((1, 2), (4, 8), (64, 16)):
         q = nodes_per_texel(n, l_max)
-        a, wa = _integrate("cube", n, l_max, q, 0, 1, n)
-        b, wb = _integrate("cube", n, l_max, min(2 * q, 48), 0, 1, n)
+        a, wa = _integrate(CUBE_FACE, n, l_max, q, 0, 1, n)
+        b, wb = _integrate(CUBE_FACE, n, l_max, min(2 * q, 48), 0, 1, n)
         assert np.abs(a - b).max() < 1e-10
 
 
