@@ -18,7 +18,7 @@ from .exr import write_exr
 from .jsonio import dumps
 from .frames import MIRROR_AXES, mirror_matrix, mirror_signs
 from .irradiance import a_hat_per_index
-from .provenance import InputPolicy
+from .provenance import InputPolicy, LightsReport, WindowReport
 from .result import SH
 
 
@@ -229,19 +229,21 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
     diag, info = None, None
     if spec.name != "none":
         info = windows.apply(spec, coeffs, rest)
-        coeffs = coeffs * cv.per_index(np.array(info["weights"]))[:, None]
+        coeffs = coeffs * cv.per_index(np.array(info.weights))[:, None]
     if diagnostics:
-        diag = dg.diagnose(high, l_max, None if info is None else np.array(info["weights"]),
+        diag = dg.diagnose(high, l_max, None if info is None else np.array(info.weights),
                            taken=taken, lights=kept)
         if info is not None:
             raw_e = rest[: cv.n_coeffs(l_max)] * a_hat_per_index(l_max)[:, None]
-            info["unwindowed_min_irradiance"] = dg.minimum(raw_e, lights=kept)[0]
+            info = dataclasses.replace(
+                info, unwindowed_min_irradiance=dg.minimum(raw_e, lights=kept)[0])
     if found is not None and diag is not None:
-        diag["lights"] = {"requested": want, "kept": len(kept), "tried": found.tried,
-                          "rule": lt.RULE}
+        diag = dataclasses.replace(diag, lights=LightsReport(
+            requested=want, kept=len(kept), tried=found.tried, rule=lt.RULE))
     src = src.with_(projection=env.projection, variant=variant())
     return SH(radiance=coeffs, source=src, lights=tuple(kept),
-              diagnostics=None if diag is None else dict(diag, window=info or {"type": "none"}))
+              diagnostics=None if diag is None else dataclasses.replace(
+                  diag, window=info or WindowReport(type="none")))
 
 
 def write_outputs(sh: SH, output: str | None, irradiance_map: str | None,

@@ -24,6 +24,7 @@ References
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 
@@ -34,6 +35,7 @@ from .basis import sh_eval
 from .color import luminance_coeffs
 from .conventions import L_MAX_LIMIT, per_index
 from .irradiance import a_hat_per_index
+from .provenance import Diagnostics, Figures
 from .reconstruct import basis_matrix, eval_sh
 
 
@@ -51,9 +53,13 @@ def diagnostic_order(l_max: int) -> int:
     return min(L_MAX_LIMIT, max(8, 2 * l_max + 4))
 
 
+#: What the figures measure (recorded with them).
+MEASURE = "luminance (Rec.709) for the RMS figures; per channel for min and negative fraction"
+
+
 def diagnose(high: np.ndarray, l_max: int, weights: np.ndarray | None = None,
-             taken: np.ndarray | None = None, lights=()) -> dict:
-    """The diagnostics dict of coefficients ``high`` (to l_high) used up to l_max with window
+             taken: np.ndarray | None = None, lights=()) -> Diagnostics:
+    """The :class:`~shbake.provenance.Diagnostics` of coefficients ``high`` (to l_high) used up to l_max with window
     ``weights`` (None: no window).  With ``taken`` (the exact coefficients of radiance taken out
     as ``lights``, :mod:`shbake.lights`) the figures are those of SH of the rest plus the
     lights, and ``without_lights`` holds the plain figures beside them."""
@@ -65,19 +71,18 @@ def diagnose(high: np.ndarray, l_max: int, weights: np.ndarray | None = None,
     l_high = math.isqrt(len(high)) - 1
     trunc = split_error(high, high - rest, lights, l_max) if l_high > l_max else None
     reason = {} if trunc is not None or l_high <= l_max else {"truncation_rel_rmse_reason": NO_MEAN}
-    out = {"min_irradiance": mins, "min_direction": dirs, "negative_fraction": neg,
-           "truncation_rel_rmse": trunc, **reason,
-           "l_high": l_high, "measure": "luminance (Rec.709) for the RMS figures; per channel "
-                                        "for min and negative fraction"}
+    out = Diagnostics(min_irradiance=mins, min_direction=dirs, negative_fraction=neg,
+                      truncation_rel_rmse=trunc, **reason, l_high=l_high, measure=MEASURE)
     if taken is not None and not lights and not taken.any():  # nothing taken: the same map
-        out["without_lights"] = {k: out[k] for k in ("min_irradiance", "min_direction",
-                                                     "negative_fraction", "truncation_rel_rmse")}
+        out = dataclasses.replace(out, without_lights=Figures(
+            min_irradiance=mins, min_direction=dirs, negative_fraction=neg,
+            truncation_rel_rmse=trunc))
     elif taken is not None:
         p_min, p_dir, p_neg = minimum(high[: (l_max + 1) ** 2] * per_index(w)[:, None] * a)
-        out["without_lights"] = {"min_irradiance": p_min, "min_direction": p_dir,
-                                 "negative_fraction": p_neg,
-                                 "truncation_rel_rmse": window_cost(high, l_max, np.ones(l_max + 1))
-                                 if l_high > l_max else None}
+        out = dataclasses.replace(out, without_lights=Figures(
+            min_irradiance=p_min, min_direction=p_dir, negative_fraction=p_neg,
+            truncation_rel_rmse=window_cost(high, l_max, np.ones(l_max + 1))
+            if l_high > l_max else None))
     return out
 
 

@@ -31,6 +31,7 @@ import numpy as np
 
 from .conventions import per_index
 from .diagnostics import NO_MEAN, minimum, window_cost
+from .provenance import WindowReport
 from .errors import UsageError
 from .irradiance import a_hat_per_index
 
@@ -139,22 +140,19 @@ def parse(spec: str, l_max: int | None = None) -> Spec:
     return Spec(w, value)
 
 
-def apply(spec: Spec, coeffs: np.ndarray, high: np.ndarray) -> dict:
+def apply(spec: Spec, coeffs: np.ndarray, high: np.ndarray) -> WindowReport:
     """The window record of a bake: the weights for ``coeffs`` (``auto`` chooses λ from them)
     and the cost against the unwindowed ``high``-order E (module docstring)."""
     l_max = math.isqrt(len(coeffs)) - 1
-    chosen = spec
-    info = {"type": spec.name}
+    chosen, lam = spec, None
     if spec.name == "auto":
         lam = auto_lambda(coeffs)
         chosen = Spec(WINDOWS["sloan"], lam)
-        info["lambda"] = lam
     weights = chosen.window.weights(l_max, chosen.param)
     cost = window_cost(high, l_max, weights)
-    info.update(spec=chosen.text, weights=[float(w) for w in weights], cost_rel_rmse=cost)
-    if cost is None:
-        info["cost_rel_rmse_reason"] = NO_MEAN
-    return info
+    return WindowReport(type=spec.name, lambda_=lam, spec=chosen.text, weights=weights,
+                        cost_rel_rmse=cost, cost_rel_rmse_reason=None if cost is not None
+                        else NO_MEAN)
 
 
 def window_weights(spec: str, l_max: int) -> np.ndarray:

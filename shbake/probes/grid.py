@@ -155,9 +155,10 @@ class ProbeGrid:
         diag = diagnose(self.radiance[ix, iy, iz], self.l_max)
         if self.truncation is not None:
             t, noise = (float(a[ix, iy, iz]) for a in (self.truncation, self.truncation_noise))
-            diag.update(truncation_rel_rmse=None if math.isnan(t) else t,
-                        truncation_noise_rel_rmse=None if math.isnan(noise) else noise,
-                        l_high=self.meta.get("l_high"))
+            diag = dataclasses.replace(
+                diag, truncation_rel_rmse=None if math.isnan(t) else t,
+                truncation_noise_rel_rmse=None if math.isnan(noise) else noise,
+                l_high=self.meta.get("l_high"))
         # the grid's meta, less what holds per probe (the grid-wide back-face fractions and
         # l_high, which is a diagnostic): this probe's own fraction and inside flag instead
         meta = {k: v for k, v in self.meta.items() if k not in ("backface_fraction", "l_high")}

@@ -108,11 +108,12 @@ def probes_from_coefficients(coeffs, positions, back, meta, l_max: int,
         mean = per.mean(axis=0)
         se = per.std(axis=0, ddof=1) / math.sqrt(per.shape[0])
         diag = dg.diagnose(per_high.mean(axis=0), l_max) if diagnostics else None
-        if diag is not None and diag["l_high"] > l_max:
+        if diag is not None and diag.l_high > l_max:
             trunc, noise = dg.noisy_truncation(per_high, l_max)
-            diag.update(truncation_rel_rmse=trunc, truncation_noise_rel_rmse=noise,
-                        truncation_estimator="bands l_max+1..l_high of the batches' mean, their "
-                                             "variance taken out (shbake.diagnostics.noisy_truncation)")
+            diag = dataclasses.replace(
+                diag, truncation_rel_rmse=trunc, truncation_noise_rel_rmse=noise,
+                truncation_estimator="bands l_max+1..l_high of the batches' mean, their variance "
+                                     "taken out (shbake.diagnostics.noisy_truncation)")
         src = dict(meta, position=[float(v) for v in positions[p]],
                    backface_fraction=float(back[p]), inside=bool(back[p] > INSIDE_FRACTION))
         out.append(Probe(sh=SH(radiance=mean, std_error=se, source=src, diagnostics=diag),
