@@ -9,10 +9,15 @@ All metrics are on luminance (Rec.709 Y) of the masked pixels:
 Identical images always pass (every metric at its best value).  A reference whose mean (for
 rel-rmse) or peak (for psnr) luminance is not positive has no scale to be relative to: the
 metric refuses it with a message, instead of dividing by it.
+
+The regression check is :func:`diff_files`: the tolerance rule (:func:`check_tol`: each
+metric's default, never a negative one for an error metric), the metric of two files and the
+verdict, as a :class:`Diff`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 
@@ -56,8 +61,45 @@ def metric(a: np.ndarray, b: np.ndarray, name: str = "rel-rmse", mask=None) -> f
     return float(np.max(np.abs(la - lb) / np.maximum(np.abs(lb), floor)))
 
 
+_metric = metric  # for diff_files, whose parameter of that name hides the function
+
+
 def passes(value: float, name: str, tol: float) -> bool:
+    """Whether ``value`` of metric ``name`` passes ``tol``: psnr at or above, the errors at or
+    below."""
     return value >= tol if name == "psnr" else value <= tol
+
+
+def check_tol(metric: str = "rel-rmse", tol: float | None = None) -> float:
+    """The tolerance a check of ``metric`` uses: ``tol``, or the metric's :data:`DEFAULT_TOL`.
+
+    Raises
+    ------
+    UsageError
+        An unknown metric, a tolerance that is not a finite number, or a negative one for an
+        error metric (rel-rmse and max-rel are never negative; psnr in dB may be).
+    """
+    if metric not in METRICS:
+        raise UsageError(f"metric must be one of {', '.join(METRICS)}, got {metric!r}")
+    if tol is None:
+        return DEFAULT_TOL[metric]
+    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not math.isfinite(tol):
+        raise UsageError(f"tol must be a finite number, got {tol!r}")
+    if metric != "psnr" and tol < 0:
+        raise UsageError(f"tol= for metric={metric} must be >= 0 (an error never is negative), "
+                         f"got {tol:g}")
+    return float(tol)
+
+
+@dataclasses.dataclass(frozen=True)
+class Diff:
+    """A regression check's verdict: ``metric``'s ``value`` against ``tol``, and whether it
+    ``passed`` (:func:`passes`)."""
+
+    metric: str
+    value: float
+    tol: float
+    passed: bool
 
 
 def mask_from_image(img: np.ndarray) -> np.ndarray:
@@ -65,27 +107,32 @@ def mask_from_image(img: np.ndarray) -> np.ndarray:
     return luminance(img) > 0.5
 
 
-def diff_files(image, reference, name: str = "rel-rmse", mask=None, diff_image=None):
-    """(metric value, images) of two image files, as ``shbake diff`` compares them.
+def diff_files(image, reference, metric: str = "rel-rmse", mask=None, diff_image=None,
+               tol: float | None = None) -> Diff:
+    """The regression check of two image files, as ``shbake diff`` runs it.
 
     Parameters
     ----------
     image, reference : str or os.PathLike
         Image files of one size (any registered format).
-    name : str
+    metric : str
         A name in :data:`METRICS`.
     mask : str or os.PathLike, optional
         An image whose pixels with luminance > 0.5 are compared.
     diff_image : str or os.PathLike, optional
         Write IMAGE - REFERENCE here (atomically).
+    tol : float, optional
+        The threshold (default: the metric's :data:`DEFAULT_TOL`; :func:`check_tol`).
 
     Returns
     -------
-    tuple
-        (value, (image pixels, reference pixels)).
+    Diff
+        The metric's value, the tolerance and the verdict.
 
     Raises
     ------
+    UsageError
+        A bad ``metric`` or ``tol`` (before any file is read).
     InputError
         Unreadable files, or sizes that differ.
     OutputError
@@ -94,6 +141,7 @@ def diff_files(image, reference, name: str = "rel-rmse", mask=None, diff_image=N
     from .atomic import check_distinct, check_writable
     from .images import read_image
 
+    tol = check_tol(metric, tol)
     if diff_image is not None:
         check_distinct({"diff_image=": diff_image}, [image, reference, mask])
         check_writable(diff_image)
@@ -105,11 +153,12 @@ def diff_files(image, reference, name: str = "rel-rmse", mask=None, diff_image=N
             raise InputError(f"{mask}: mask is {m.shape[1]}x{m.shape[0]}, images are "
                              f"{a.shape[1]}x{a.shape[0]}")
     try:
-        value = metric(a, b, name, m)
+        value = _metric(a, b, metric, m)
     except InputError as e:
         raise InputError(f"{os.fspath(reference)}: {e}") from None
     if diff_image is not None:
         from .exr import write_exr
 
         write_exr(diff_image, a - b)
-    return value, (a, b)
+    return Diff(metric=metric, value=value, tol=tol, passed=passes(value, metric, tol))
+

@@ -1,6 +1,7 @@
 """Ground truth: Mitsuba renders of diffuse convex objects against the SH reconstruction, with
 the Monte-Carlo noise measured from independent passes (tolerances are stated against it)."""
 
+import dataclasses
 import json
 import math
 import os
@@ -173,6 +174,29 @@ def test_diff_cli(tmp_path, rng):
     small = write_exr(tmp_path / "s.exr", {"RGB": a[:10]})
     r = run_cli("diff", small, pa)
     assert r.returncode == 2 and "differ in size" in r.stderr
+
+
+def test_diff_files_rule_and_verdict(tmp_path, rng):
+    """The tolerance rule is the library's: each metric's default, never a negative one for an
+    error metric (refused naming tol= before any file is read), and the verdict as a Diff."""
+    from shbake.imagediff import DEFAULT_TOL, Diff, check_tol, diff_files, metric
+
+    assert check_tol("rel-rmse") == DEFAULT_TOL["rel-rmse"] and check_tol("psnr", -3) == -3.0
+    missing = tmp_path / "missing.exr"  # never opened: the rule is checked first
+    with pytest.raises(shbake.UsageError, match=r"^tol= for metric=max-rel must be >= 0 .*got -1$"):
+        diff_files(missing, missing, "max-rel", tol=-1)
+    with pytest.raises(shbake.UsageError, match="tol must be a finite number"):
+        diff_files(missing, missing, tol=float("nan"))
+    with pytest.raises(shbake.UsageError, match="metric must be one of rel-rmse, psnr, max-rel"):
+        diff_files(missing, missing, "rmse")
+    a = rng.uniform(0.5, 1.0, (8, 12, 3)).astype(np.float32)
+    pa, pc = write_exr(tmp_path / "a.exr", {"RGB": a}), write_exr(tmp_path / "c.exr", {"RGB": a * 1.2})
+    d = diff_files(pc, pa)
+    assert isinstance(d, Diff) and d.metric == "rel-rmse" and d.tol == 0.01 and not d.passed
+    assert d.value == metric(a * 1.2, a) > 0.2
+    assert diff_files(pc, pa, "psnr", tol=10).passed and diff_files(pa, pa, "psnr").passed
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        d.passed = True
 
 
 def test_compare_sun_on_the_default_sky():

@@ -204,17 +204,13 @@ def cmd_compare(args) -> int:
 
 
 def cmd_diff(args) -> int:
-    from ..imagediff import DEFAULT_TOL, diff_files, passes
+    from ..imagediff import diff_files
     from . import report
 
-    tol = DEFAULT_TOL[args.metric] if args.tol is None else args.tol
-    if args.metric != "psnr" and tol < 0:  # before any file is read
-        raise UsageError(f"--tol for --metric {args.metric} must be >= 0 (an error never is "
-                         f"negative), got {tol:g}")
-    value, _ = diff_files(args.image, args.reference, args.metric, args.mask, args.diff_image)
-    ok = passes(value, args.metric, tol)
-    print(report.diff_line(args.metric, value, tol, ok))
-    return 0 if ok else EXIT_FAIL
+    result = diff_files(args.image, args.reference, args.metric, args.mask, args.diff_image,
+                        tol=args.tol)
+    print(report.diff_line(result))
+    return 0 if result.passed else EXIT_FAIL
 
 
 def cmd_probe(args) -> int:

@@ -130,8 +130,11 @@ def compare_failure(metrics: dict, tol: float) -> str | None:
             f"{tol:g} (rel_rmse {m['rel_rmse']:.4g}, noise {metrics['noise_rel_rmse']:.4g})")
 
 
-def diff_line(name: str, value: float, tol: float, ok: bool) -> str:
-    return f"{name} {value:.6g} ({'<=' if name != 'psnr' else '>='} {tol:g}): {'pass' if ok else 'FAIL'}"
+def diff_line(result) -> str:
+    """``shbake diff``'s verdict (an :class:`shbake.imagediff.Diff`)."""
+    r = result
+    return (f"{r.metric} {r.value:.6g} ({'<=' if r.metric != 'psnr' else '>='} {r.tol:g}): "
+            f"{'pass' if r.passed else 'FAIL'}")
 
 
 def probe_messages(probe, at, output: str | None) -> list:
