@@ -118,6 +118,44 @@ def test_malformed_coefficient_json(tmp_path, content, pattern):
     assert __import__("re").search(pattern, r.stderr) and not out.exists(), r.stderr
 
 
+def test_a_file_is_told_by_its_content_not_its_name(tmp_path, good):
+    """read_any (shbake info) reads a grid or coefficients by the file's first bytes: a grid
+    renamed .json is a grid, coefficients named .npz are coefficients, and anything else is
+    one line naming the file."""
+    from shbake.filekind import kind, read_any
+
+    grid = shbake.ProbeGrid(bbox=(0, 0, 0, 1, 1, 1), res=(1, 1, 2), radiance=np.ones((1, 1, 2, 9, 3)),
+                            std_error=np.zeros((1, 1, 2, 9, 3)), inside=np.zeros((1, 1, 2), bool),
+                            meta={"spp": 4})
+    shbake.save_grid(grid, tmp_path / "g.npz")
+    os.replace(tmp_path / "g.npz", tmp_path / "grid.json")
+    shbake.write_json(shbake.SH(radiance=np.ones((9, 3))), tmp_path / "c.json")
+    os.replace(tmp_path / "c.json", tmp_path / "coeffs.npz")
+    assert kind(tmp_path / "grid.json") == "grid" and kind(tmp_path / "coeffs.npz") == "coeffs"
+    g = read_any(tmp_path / "grid.json")
+    assert isinstance(g, shbake.ProbeGrid) and g.res == (1, 1, 2) and g.meta["spp"] == 4
+    sh = read_any(tmp_path / "coeffs.npz")
+    assert isinstance(sh, shbake.SH) and np.array_equal(sh.radiance, np.ones((9, 3)))
+    r = run_cli("info", tmp_path / "grid.json")
+    assert r.returncode == 0 and "probe grid 1x1x2" in r.stdout, r.stderr
+    r = run_cli("info", tmp_path / "coeffs.npz")
+    assert r.returncode == 0 and "l_max 2" in r.stdout, r.stderr
+    assert kind(good[0]) == "image"
+    with pytest.raises(shbake.InputError, match="is an image, not coefficients: bake it first"):
+        read_any(good[0])
+    (tmp_path / "notes.txt").write_text("hello")
+    (tmp_path / "empty.json").write_bytes(b"")
+    for path, message in ((tmp_path / "notes.txt", "neither a coefficient file"),
+                          (tmp_path / "empty.json", "empty file"),
+                          (tmp_path / "missing.json", "no such file"),
+                          (tmp_path, "is a directory")):
+        with pytest.raises(shbake.InputError, match=message) as e:
+            read_any(path)
+        assert str(e.value).startswith(f"{path}: ") and "\n" not in str(e.value)
+        r = run_cli("info", path)
+        assert r.returncode == 2 and r.stderr.count("\n") == 1 and message in r.stderr, r.stderr
+
+
 def test_debug_shows_traceback(tmp_path):
     r = run_process("bake", tmp_path / "missing.exr", "--debug")  # the console script prints it
     assert r.returncode != 0 and "Traceback" in r.stderr

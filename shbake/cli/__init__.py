@@ -262,15 +262,13 @@ def cmd_convert(args) -> int:
 
 
 def cmd_info(args) -> int:
-    from .. import jsonio
+    from ..filekind import read_any
+    from ..result import SH
     from . import report
 
-    if str(args.input).lower().endswith(".npz"):  # a probe grid (shbake grid)
-        from ..probes import load_grid
-
-        sys.stdout.write(report.grid_info_text(load_grid(args.input), args.input))
-    else:
-        sys.stdout.write(report.info_text(jsonio.read_json(args.input), args.input))
+    what = read_any(args.input)  # by content: coefficients or a probe grid
+    text = report.info_text if isinstance(what, SH) else report.grid_info_text
+    sys.stdout.write(text(what, args.input))
     return 0
 
 
@@ -429,7 +427,8 @@ def _convert_args(cv_) -> None:
 
 
 def _info_args(inf) -> None:
-    inf.add_argument("input", help="coefficient JSON (shbake.sh/1) or probe grid (.npz)")
+    inf.add_argument("input", help="coefficient JSON (shbake.sh/1) or probe grid (.npz), told "
+                                   "apart by content")
 
 
 def _export_args(ex) -> None:
