@@ -100,12 +100,47 @@ def test_interrupted_batch_leaves_the_old_set(tmp_path):
         assert os.listdir(out) == ["m000.json"] and (out / "m000.json").read_text() == "old"
 
 
+def test_the_plan_of_a_bake():
+    """One map or a batch is the library's decision (shbake.inputs.plan), made before any file
+    is read, and its refusals name parameters; the files per map are the registry's."""
+    from shbake.inputs import Plan, files_per_map, map_source, plan
+
+    faces = [f"{n}.exr" for n in shbake.conventions.CUBE_FILES]  # none of these exists
+    assert files_per_map() == 1 and files_per_map("faces") == 6 and files_per_map("hcross") == 1
+    assert plan([]) == Plan(batch=False, source=None)  # the default sky
+    assert plan(["a.exr"]) == Plan(batch=False, source="a.exr")
+    assert plan(faces, "faces") == Plan(batch=False, source=faces)
+    assert plan(["a.exr", "b.exr"], output="o") == Plan(batch=True, source=("a.exr", "b.exr"))
+    assert plan(["a.exr"], jobs=2, output="o").batch and plan(["a.exr"], scheduler="tcp://x:1",
+                                                              output="o").batch
+    refusals = {
+        "layout=faces takes 6 inputs (+X -X +Y -Y +Z -Z), got 2":
+            dict(inputs=faces[:2], layout="faces"),
+        "layout=faces bakes one map; jobs= and scheduler= are for several maps":
+            dict(inputs=faces, layout="faces", jobs=2),
+        "irradiance_map= takes one input":
+            dict(inputs=["a.exr", "b.exr"], output="o", irradiance_map="e.exr"),
+        "a rotation takes one input": dict(inputs=["a.exr", "b.exr"], output="o", rotation=object()),
+        "several inputs need output=OUTPUT_FOLDER": dict(inputs=["a.exr", "b.exr"]),
+        "layout must be one of": dict(inputs=["a.exr"], layout="octahedral"),
+    }
+    for message, kwargs in refusals.items():
+        with pytest.raises(shbake.UsageError, match=__import__("re").escape(message)):
+            plan(**kwargs)
+    assert map_source(["a.exr"], "latlong") == "a.exr"
+    with pytest.raises(shbake.UsageError, match=r"^convert takes 1 input for layout=auto, got 2 "
+                                                r"\(six with layout=faces\)$"):
+        map_source(["a.exr", "b.exr"], what="convert")
+
+
 def test_batch_usage_errors(maps, tmp_path):
     paths, _ = maps
     r = run_cli("bake", *paths[:2])
     assert r.returncode == 2 and "need -o OUTPUT_FOLDER" in r.stderr
     r = run_cli("bake", *paths[:2], "-o", tmp_path / "o", "--irradiance-map", tmp_path / "i.exr")
     assert r.returncode == 2 and "--irradiance-map takes one input" in r.stderr
+    r = run_cli("bake", *paths[:2], "-o", tmp_path / "o", "--euler-zyz", "0,90,0")
+    assert r.returncode == 2 and "a rotation takes one input" in r.stderr
     same = tmp_path / "dup"
     same.mkdir()
     dup = write_exr(same / "m0.exr", {"RGB": sun_map(16)})

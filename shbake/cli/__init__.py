@@ -44,7 +44,7 @@ PARAMETER_FLAGS = {
     "specular_size": "--specular-size", "height": "--height", "batches": "--batches",
     "res": "--res", "threads": "--threads", "variant": "--variant", "scheduler": "--scheduler",
     "window": "--window", "lights": "--lights", "frame": "--frame", "seed": "--seed",
-    "to": "--to", "irradiance_map": "--irradiance-map",
+    "to": "--to", "irradiance_map": "--irradiance-map", "jobs": "--jobs", "output": "-o",
 }
 _PARAMETER = re.compile(r"\b(" + "|".join(sorted(PARAMETER_FLAGS, key=len, reverse=True))
                         + r")=(True\b| ?)")
@@ -84,13 +84,6 @@ def _rotation(args, required: bool):
     return opt.rotation(args.axis, args.angle, args.euler_zyz, args.matrix, required=required)
 
 
-def _files_per_map(layout: str) -> int:
-    """How many input files one map of ``layout`` takes (the registry's ``files``)."""
-    from .. import layouts
-
-    return 1 if layout == "auto" else layouts.get(layout).files
-
-
 def _check_output(*paths, inputs=(), names=None) -> None:
     """Fail before any work if an output cannot be written (missing folder, no permission, not
     a regular file), is also an input, or shares its path with another output."""
@@ -113,23 +106,17 @@ def _bake_options(args) -> dict:
             "mirror": args.mirror, "lights": args.lights}
 
 
-def cmd_bake_many(args) -> int:
+def cmd_bake_many(args, inputs) -> int:
     from .. import batch
     from . import report
 
-    if args.irradiance_map:
-        raise UsageError("--irradiance-map takes one input")
-    if _rotation(args, required=False) is not None:
-        raise UsageError("rotation options take one input (rotate the JSON files afterwards)")
-    if not args.output:
-        raise UsageError("several inputs need -o OUTPUT_FOLDER")
     bar = None
     if not args.quiet and sys.stderr.isatty():
         from tqdm import tqdm
 
         tqdm.monitor_interval = 0  # no monitor thread: workers can then be forked (batch.start_method)
-        bar = tqdm(total=len(args.input), desc="maps", unit="map", leave=False)
-    results = batch.bake_many(args.input, args.output, jobs=args.jobs, scheduler=args.scheduler,
+        bar = tqdm(total=len(inputs), desc="maps", unit="map", leave=False)
+    results = batch.bake_many(inputs, args.output, jobs=args.jobs, scheduler=args.scheduler,
                               options=_bake_options(args),
                               progress=(lambda r: bar.update(1)) if bar else None)
     if bar is not None:
@@ -143,27 +130,23 @@ def cmd_bake_many(args) -> int:
 
 
 def cmd_bake(args) -> int:
+    from ..inputs import plan
+
+    rot = _rotation(args, required=False)
+    todo = plan(args.input, args.layout, jobs=args.jobs, scheduler=args.scheduler,
+                output=args.output, irradiance_map=args.irradiance_map, rotation=rot)
+    if todo.batch:
+        return cmd_bake_many(args, todo.source)
     from ..baking import bake, write_outputs
     from . import report
 
-    files = _files_per_map(args.layout)
-    if files > 1 and len(args.input) != files:
-        raise UsageError(f"--layout {args.layout} takes {files} inputs (+X -X +Y -Y +Z -Z), got "
-                         f"{len(args.input)}")
-    if files > 1 and (args.jobs != 1 or args.scheduler):
-        raise UsageError(f"--layout {args.layout} bakes one map; --jobs and --scheduler are for "
-                         f"several maps")
-    if (len(args.input) > 1 and files == 1) or args.jobs != 1 or args.scheduler:
-        return cmd_bake_many(args)
-    source = args.input if files > 1 else args.input[0] if args.input else None
-    rot = _rotation(args, required=False)
     _check_output(args.output, args.irradiance_map, inputs=args.input)
     if args.irradiance_map:
         from ..settings import check_pixels
 
         check_pixels(args.size[0] * args.size[1], f"--size {args.size[0]}x{args.size[1]}: an "
                                                   f"irradiance map")
-    sh = bake(source, **_bake_options(args))
+    sh = bake(todo.source, **_bake_options(args))
     if rot is not None:
         sh = sh.rotated(rot)
     write_outputs(sh, args.output, args.irradiance_map, args.size)
@@ -245,17 +228,14 @@ def cmd_grid(args) -> int:
 
 def cmd_convert(args) -> int:
     from .. import layouts
+    from ..inputs import files_per_map, map_source
     from . import report
 
-    files = _files_per_map(args.layout)
-    if len(args.input) != files:
-        raise UsageError(f"convert takes {files} input{'s' * (files > 1)} for --layout "
-                         f"{args.layout}, got {len(args.input)} (six with --layout faces)")
-    if layouts.get(args.to).files == 1:  # several files go into a folder, made by the layout
+    source = map_source(args.input, args.layout, what="convert")
+    if files_per_map(args.to) == 1:  # several files go into a folder, made by the layout
         _check_output(args.output, inputs=args.input)
-    info = layouts.convert(args.input if files > 1 else args.input[0], args.to,
-                           args.output, size=args.size, layout=args.layout, layer=args.layer,
-                           flip=args.flip)
+    info = layouts.convert(source, args.to, args.output, size=args.size, layout=args.layout,
+                           layer=args.layer, flip=args.flip)
     signals.commit()
     _say(args, report.convert_message(info, args.output))
     return 0
