@@ -1,13 +1,13 @@
-"""What a shbake file is, told by its content: a probe grid or a coefficient file.
+r"""What a shbake file is, told by its content: a probe grid or a coefficient file.
 
 ==============  =========================================  ===================================
 kind            told by                                    read by
 ==============  =========================================  ===================================
-``grid``        a zip archive (``.npz``: ``PK\\x03\\x04``)  :func:`shbake.probes.load_grid`
+``grid``        a zip archive (``.npz``: ``PK\x03\x04``)   :func:`shbake.probes.load_grid`
 ``coeffs``      JSON text (``{`` or ``[`` first, after     :func:`shbake.jsonio.read_json`
                 whitespace and a UTF-8 byte-order mark)
 ``image``       an image format's magic                    :func:`shbake.jsonio.read_json`,
-                (:data:`shbake.images.FORMATS`)             which says to bake it first
+                (:data:`shbake.images.FORMATS`)            which says to bake it first
 ==============  =========================================  ===================================
 
 The extension plays no part: a grid renamed ``.json`` is a grid, a coefficient file named

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import os
 
 import numpy as np
@@ -83,7 +84,7 @@ def check_tol(metric: str = "rel-rmse", tol: float | None = None) -> float:
         raise UsageError(f"metric must be one of {', '.join(METRICS)}, got {metric!r}")
     if tol is None:
         return DEFAULT_TOL[metric]
-    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not math.isfinite(tol):
+    if isinstance(tol, bool) or not isinstance(tol, numbers.Real) or not math.isfinite(tol):
         raise UsageError(f"tol must be a finite number, got {tol!r}")
     if metric != "psnr" and tol < 0:
         raise UsageError(f"tol= for metric={metric} must be >= 0 (an error never is negative), "
