@@ -10,6 +10,8 @@ from __future__ import annotations
 import inspect
 import types
 
+import shbake
+
 
 def signature(obj) -> str:
     """``(a, b=1, *, c=None)``: the parameters and defaults, without annotations."""
@@ -27,8 +29,6 @@ def _summary(obj) -> str:
 
 def markdown() -> str:
     """The API section (Markdown): ``name(signature)`` and its docstring's summary, per name."""
-    import shbake
-
     rows = []
     for name in shbake.__all__:
         obj = getattr(shbake, name)

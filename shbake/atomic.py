@@ -22,7 +22,7 @@ import os
 import stat
 import tempfile
 
-from .errors import OutputError
+from .errors import OutputError, UsageError
 
 
 def _kind(mode: int) -> str:
@@ -69,8 +69,6 @@ def check_distinct(outputs, inputs=()) -> None:
     UsageError
         The message names the options and the path.
     """
-    from .errors import UsageError
-
     def key(p):
         return os.path.realpath(os.fspath(p))
 

@@ -14,10 +14,15 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import os
+import re
 import threading
 from types import SimpleNamespace
+
+from . import settings as st
+from .errors import UsageError
 
 #: Lowest libLLVM major version Dr.Jit 1.5 is known to work with here (14-16 abort).
 MIN_LLVM_MAJOR = 19
@@ -64,9 +69,7 @@ def variant() -> str:
     """
     global _variant
     if _variant is None:
-        from .settings import current
-
-        _variant = _resolve(current().variant)
+        _variant = _resolve(st.current().variant)
     return _variant
 
 
@@ -109,15 +112,9 @@ def configure(settings=None, **changes):
     BackendError
         Another variant after the first kernel has run.
     """
-    import dataclasses
-
-    from . import settings as st
-
     new = settings if settings is not None else dataclasses.replace(
         st.current(), **{k: v for k, v in changes.items() if v is not None})
     if not isinstance(new, st.Settings):
-        from .errors import UsageError
-
         raise UsageError(f"configure(): settings must be a shbake.Settings, got "
                          f"{type(new).__name__}")
     _apply(new)
@@ -166,8 +163,6 @@ HINT = ("install libLLVM 19 (Debian/Ubuntu: apt-get install libllvm19; Dr.Jit fi
 
 def _named_llvm_major(path: str) -> int | None:
     """The major version in a libLLVM file name (libLLVM-14.so.1, libLLVM.so.15, ...), if any."""
-    import re
-
     m = re.search(r"libLLVM[-.](?:so\.)?(\d+)", os.path.basename(path))
     return int(m.group(1)) if m else None
 
@@ -221,12 +216,10 @@ def arrays() -> SimpleNamespace:
                     raise BackendError(f"variant {name} needs a CUDA GPU and driver, and Dr.Jit "
                                        f"found none; use llvm_ad_rgb")
                 import drjit.cuda.ad as mod
-            from .settings import current
-
-            if current().threads:
+            if st.current().threads:
                 import drjit as dr
 
-                dr.set_thread_count(current().threads)
+                dr.set_thread_count(st.current().threads)
             _arrays = SimpleNamespace(Float=mod.Float, Float64=mod.Float64, UInt32=mod.UInt32,
                                       Int32=mod.Int32, Bool=mod.Bool, Array3f=mod.Array3f,
                                       TensorXf=mod.TensorXf, module=mod)

@@ -11,14 +11,19 @@ import numpy as np
 
 from . import conventions as cv
 from . import diagnostics as dg
+from . import layouts
+from . import lights as lt
 from . import windows
 from . import atomic
+from .backend import start_while_decoding, variant
 from .errors import InputError, UsageError
 from .exr import write_exr
 from .jsonio import dumps
 from .frames import MIRROR_AXES, mirror_matrix, mirror_signs
 from .irradiance import a_hat_per_index
+from .layouts.core import count_negatives
 from .result import SH
+from .sky import default_sky
 
 
 class NegativePixelsWarning(UserWarning):
@@ -58,11 +63,7 @@ def load(source, layer: str | None = None, max_pixels: int | None = None, layout
     UsageError
         An unknown layout, or a source of an unsupported type.
     """
-    from . import layouts
-
     if source is None:
-        from .sky import default_sky
-
         return default_sky()
     if isinstance(source, layouts.Environment):
         return layouts.flipped(source, flip)
@@ -131,8 +132,6 @@ def condition(env, nan: str = "refuse", clamp: float | None = None,
             img = np.minimum(img, np.float32(clamp))
     env = dataclasses.replace(env, image=np.ascontiguousarray(img), source=src)
     if negatives:
-        from .layouts.core import count_negatives
-
         env = negative_policy(env, count_negatives(env.image), clamp_negative, stacklevel=4)
     return env
 
@@ -213,9 +212,6 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
     BackendError
         The Dr.Jit backend cannot run here.
     """
-    from . import lights as lt
-    from .backend import start_while_decoding, variant
-
     l_max = cv.check_l_max(l_max, "bake()")
     spec = windows.parse(window, l_max)  # validated before any work
     want = lt.parse_count(lights)

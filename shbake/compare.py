@@ -47,10 +47,12 @@ from . import atomic, sheet
 from .baking import bake, load
 from .color import luminance
 from .diagnostics import high_order, window_cost
-from .errors import InputError
+from .errors import InputError, UsageError
 from .exr import write_exr
 from .jsonio import strict_dumps
+from .lights import parse_count
 from .render import default_scene, load_scene, render_aov, render_passes
+from .settings import check_pixels
 
 NORMAL_COHERENCE = 0.9985  # |mean normal| >= this: normals spread < ~3° within the pixel
 FACING = math.cos(math.radians(10.0))  # a light is marked on the pixel facing it within 10°
@@ -116,16 +118,11 @@ def compare(source=None, scene=None, l_max: int = 2, spp: int = 256, size: int =
     UsageError
         Bad spp/passes/size.
     """
-    from .errors import UsageError
-    from .lights import parse_count
-
     want = parse_count(lights, "compare(): lights")
     if passes < 2 or spp < passes or spp % passes:
         raise UsageError(f"spp={spp} must be a multiple of passes={passes}, and passes >= 2")
     if size < 8:
         raise UsageError(f"size={size} is too small: at least 8")
-    from .settings import check_pixels
-
     check_pixels(size * size * passes, f"size={size}, passes={passes}: {passes} renders of "
                                        f"{size}x{size}")
     scene = default_scene() if scene is None else scene

@@ -27,12 +27,16 @@ from __future__ import annotations
 
 import errno
 import os
+import struct
 
 import numpy as np
 
 from .atomic import atomic_path
-from .color import check_chromaticities, chroma_to_rec709, is_rec709
+from .backend import decoding, mitsuba
+from .color import REC709, check_chromaticities, chroma_to_rec709, is_rec709, rgb_to_xyz
 from .errors import InputError, UsageError
+from .images import Header, Image, read_image, sniff
+from .settings import current
 
 MAGIC = (b"\x76\x2f\x31\x01",)
 
@@ -50,8 +54,6 @@ def _yc_to_rgb(y, ry, by, chroma) -> np.ndarray:
     ``YCAtoRGB``), which is how Mitsuba reads such files: R = (RY + 1) Y, B = (BY + 1) Y,
     G = (Y − R·w_R − B·w_B) / w_G with the luminance weights w of the file's primaries
     (``computeYw``: the Y row of RGBtoXYZ, normalized), and grey where RY = BY = 0."""
-    from .color import REC709, rgb_to_xyz
-
     m = rgb_to_xyz(REC709 if chroma is None else chroma)
     w = m[1] / m[1].sum()
     y, ry, by = (np.asarray(c, dtype=np.float32) for c in (y, ry, by))
@@ -117,8 +119,6 @@ def _check_chunks(path: str) -> None:
     prints such errors on stderr, and a library must not redirect the process's descriptors to
     hide them.  Single-part scanline files with a known compression are scanned (offset, y and
     size of every chunk: 8 bytes read per chunk); anything else is left to the decoder."""
-    import struct
-
     with open(path, "rb") as fh:
         head = fh.read(SCAN_HEADER_BYTES)
         size = os.fstat(fh.fileno()).st_size
@@ -210,8 +210,6 @@ def read(path, layer: str | None = None, check=None):
     """
     import OpenEXR
 
-    from .images import Header, Image
-
     path = os.fspath(path)
 
     def decode(header_only: bool):
@@ -244,8 +242,6 @@ def read(path, layer: str | None = None, check=None):
     if chroma is not None:
         chroma = check_chromaticities(chroma, path)
     _check_chunks(path)  # what the decoder would print about, found first
-    from .backend import decoding
-
     decoding()  # the decode runs without the GIL: a first bake's Dr.Jit start overlaps it
     attrs, channels = decode(header_only=False)
     pixels, used = _channels_to_rgb(path, channels, layer, chroma)
@@ -287,8 +283,6 @@ def read_exr(path, layer: str | None = None, max_pixels: int | None = None):
     InputError
         A missing, corrupt, multi-part or unsupported file, or one over the pixel limit.
     """
-    from .images import read_image, sniff
-
     if sniff(path) != "exr":
         raise InputError(f"{os.fspath(path)}: not an OpenEXR file (bad magic number)")
     return read_image(path, layer=layer, max_pixels=max_pixels)
@@ -296,8 +290,6 @@ def read_exr(path, layer: str | None = None, max_pixels: int | None = None):
 
 def threads() -> int:
     """Decoder threads: the configured thread count, or -1 (OpenEXR's default)."""
-    from .settings import current
-
     return current().threads or -1
 
 
@@ -352,7 +344,5 @@ def write(path, pixels, attributes: dict | None = None, pixel_type: str = "float
 
 def to_bitmap(image: np.ndarray):
     """A ``mi.Bitmap`` of the same float32 array (for an ``envmap`` emitter's ``bitmap``)."""
-    from .backend import mitsuba
-
     mi = mitsuba()
     return mi.Bitmap(np.ascontiguousarray(image, dtype=np.float32))

@@ -49,6 +49,7 @@ import numpy as np
 from .basis import sh_eval_np, sphere_rule
 from .conventions import check_l_max, n_coeffs
 from .errors import UsageError
+from .reconstruct import basis_matrix
 
 #: Tolerance for accepting a matrix as orthogonal (and, for a rotation, det +1).
 ORTHOGONAL_TOL = 1e-4
@@ -354,8 +355,6 @@ def band_matrices(matrix, l_max: int) -> list:
 
 
 def _batched_blocks(m: np.ndarray, l_max: int) -> list:
-    from .reconstruct import basis_matrix
-
     d, _ = _rule(l_max)
     pts = np.einsum("rij,qj->rqi", m, d).reshape(-1, 3)  # M σ_q for every matrix
     y = basis_matrix(pts, l_max).reshape(len(m), len(d), -1)  # all of them in one kernel

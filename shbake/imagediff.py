@@ -18,8 +18,11 @@ import os
 
 import numpy as np
 
+from .atomic import check_distinct, check_writable
 from .color import luminance
 from .errors import InputError, UsageError
+from .exr import write_exr
+from .images import read_image
 
 METRICS = ("rel-rmse", "psnr", "max-rel")
 DEFAULT_TOL = {"rel-rmse": 0.01, "psnr": 40.0, "max-rel": 0.05}
@@ -91,9 +94,6 @@ def diff_files(image, reference, name: str = "rel-rmse", mask=None, diff_image=N
     OutputError
         ``diff_image`` cannot be written.
     """
-    from .atomic import check_distinct, check_writable
-    from .images import read_image
-
     if diff_image is not None:
         check_distinct({"diff_image=": diff_image}, [image, reference, mask])
         check_writable(diff_image)
@@ -109,7 +109,5 @@ def diff_files(image, reference, name: str = "rel-rmse", mask=None, diff_image=N
     except InputError as e:
         raise InputError(f"{os.fspath(reference)}: {e}") from None
     if diff_image is not None:
-        from .exr import write_exr
-
         write_exr(diff_image, a - b)
     return value, (a, b)

@@ -23,6 +23,7 @@ import importlib
 import os
 
 from .errors import InputError, UsageError
+from .settings import max_pixels as limit_in_force
 
 #: name -> (module, file extensions, magic prefixes)
 FORMATS = {
@@ -117,8 +118,6 @@ def read_image(path, layer: str | None = None, max_pixels: int | None = None,
     InputError
         A missing, unreadable, corrupt or unsupported file, or one over the pixel limit.
     """
-    from .settings import max_pixels as limit_in_force
-
     path = os.fspath(path)
     fmt = sniff(path)
     limit = limit_in_force() if max_pixels is None else int(max_pixels)

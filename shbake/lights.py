@@ -42,7 +42,10 @@ import math
 
 import numpy as np
 
+from .color import luminance, luminance_coeffs
+from .diagnostics import split_error
 from .errors import UsageError
+from .reconstruct import basis_matrix
 
 #: The first cap's radius in texel pitches at the peak, the growth per step, the largest cap.
 R0 = 1.5
@@ -130,8 +133,6 @@ class Light:
         None
             Pure arithmetic.
         """
-        from .reconstruct import basis_matrix
-
         return basis_matrix(self.direction[None], l_max)[0][:, None] * self.irradiance[None]
 
     def transformed(self, m: np.ndarray) -> "Light":
@@ -198,9 +199,6 @@ def _direction(coeffs: np.ndarray) -> np.ndarray | None:
     """The unit first moment of the luminance of radiance SH (bands 0..1), or None if zero.
 
     Y_1m(d) is linear in d: Y_1(d) = Bᵀ d with B[a] = Y_1(e_a), so L_1 = Bᵀ ∫ L ω dω."""
-    from .color import luminance_coeffs
-    from .reconstruct import basis_matrix
-
     b = basis_matrix(np.eye(3), 1)[:, 1:4]  # [axis, m]
     moment = np.linalg.solve(b.T, luminance_coeffs(coeffs[1:4]))
     norm = float(np.linalg.norm(moment))
@@ -222,10 +220,6 @@ def _candidates(env, work: np.ndarray, high: np.ndarray, light_coeffs: np.ndarra
                 l_max: int):
     """Score the caps around the brightest texel of ``work``; the best as (error, light, its
     texels' flat indices, the fill) or None when the map has no positive peak."""
-    from .color import luminance
-    from .reconstruct import basis_matrix
-    from .diagnostics import split_error
-
     flat = work.reshape(-1, 3)
     lum = luminance(flat)
     peak = int(np.argmax(lum))
@@ -293,8 +287,6 @@ def extract(env, high: np.ndarray, l_max: int, count) -> Extraction:
     UsageError
         A bad count.
     """
-    from .diagnostics import split_error
-
     count = parse_count(count)
     limit = MAX_LIGHTS if count == "auto" else count
     light_coeffs = np.zeros_like(high)

@@ -10,9 +10,12 @@ import numpy as np
 
 from . import conventions as cv
 from .errors import UsageError
+from .frames import check_rotation, rotate_coeffs
 from .irradiance import irradiance_coeffs
+from .lights import Light, irradiance_of
 from .provenance import Diagnostics, Source, plain
 from .reconstruct import as_directions, eval_sh
+from .settings import check_pixels
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -64,8 +67,6 @@ class SH:
     lights: tuple = ()
 
     def __post_init__(self):
-        from .lights import Light
-
         lights = tuple(self.lights)
         if not all(isinstance(x, Light) for x in lights):
             raise UsageError("SH(): lights must be shbake.lights.Light values")
@@ -137,8 +138,6 @@ class SH:
         n = as_directions(normals, "SH.irradiance_at()")
         e = eval_sh(irradiance_coeffs(self.radiance), n)
         if self.lights:
-            from .lights import irradiance_of
-
             e = e + irradiance_of(self.lights, n)
         return e
 
@@ -163,8 +162,6 @@ class SH:
         if width < 1 or height < cv.MIN_ROWS:
             raise UsageError(f"SH.irradiance_map(): size must be at least 1x{cv.MIN_ROWS}, "
                              f"got {width}x{height}")
-        from .settings import check_pixels
-
         check_pixels(width * height, f"SH.irradiance_map(): {width}x{height}")
         return self.irradiance_at(cv.latlong_directions(width, height)).astype(np.float32)
 
@@ -190,8 +187,6 @@ class SH:
         UsageError
             ``r`` is not a rotation.
         """
-        from .frames import check_rotation, rotate_coeffs
-
         m = check_rotation(r, "SH.rotated()")
         if m.ndim != 2:
             raise UsageError(f"SH.rotated(): R must have shape (3, 3), got {m.shape}")

@@ -35,7 +35,9 @@ import warnings
 
 import numpy as np
 
+from .atomic import atomic_path
 from .errors import InputError, UsageError
+from .images import Header, Image
 
 MAGIC = (b"#?RADIANCE", b"#?RGBE")
 #: Largest header, in bytes, read before the resolution line.
@@ -73,8 +75,6 @@ def _parse_header(path: str, raw: bytes):
 
 def read(path, layer: str | None = None, check=None):
     """Decode an RGBE file header first (the :mod:`shbake.images` format protocol)."""
-    from .images import Header, Image
-
     path = os.fspath(path)
     if layer is not None:
         raise InputError(f"{path}: RGBE files have no layers (layer={layer})")
@@ -148,8 +148,6 @@ def _decode(path: str, data: np.ndarray, w: int, h: int):
 
 def write(path, pixels, attributes: dict | None = None, pixel_type: str = "float32") -> None:
     """Write (H, W, 3) pixels as a flat RGBE file, atomically (``float2rgbe`` of [2])."""
-    from .atomic import atomic_path
-
     img = np.asarray(pixels, dtype=np.float32)
     if img.ndim != 3 or img.shape[2] != 3:
         raise UsageError(f"rgbe.write(): image must have shape (H, W, 3), got {img.shape}")

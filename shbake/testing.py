@@ -32,6 +32,7 @@ import os
 import numpy as np
 import pytest
 
+from .atomic import atomic_path
 from .color import luminance
 from .exr import read_exr, write_exr
 from .errors import InputError, UsageError
@@ -56,8 +57,6 @@ def write_reference(path, image: np.ndarray, noise: float) -> None:
     import OpenEXR
 
     half = np.ascontiguousarray(np.asarray(image, np.float32).astype(np.float16))
-    from .atomic import atomic_path
-
     with atomic_path(path, suffix=".exr") as tmp:
         header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage,
                   NOISE_KEY: f"{float(noise):.6g}"}

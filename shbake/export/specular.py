@@ -36,11 +36,15 @@ References
 from __future__ import annotations
 
 import math
+import os
+import tempfile
 
 import numpy as np
 
 from .. import backend
+from .. import conventions as cv
 from ..errors import UsageError
+from ..layouts.core import resample
 
 #: The smallest mip the extension wants (about 16×16, for roughness 1).
 LOWEST_MIP = 16
@@ -69,8 +73,6 @@ def mip_alphas(size: int) -> list:
 
 def face_directions(n: int) -> np.ndarray:
     """(6, n, n, 3) unit directions of the texel centres of an n×n cube (OpenGL face table)."""
-    from .. import conventions as cv
-
     c = cv.cube_texel_centres(n)
     face, tc, sc = np.meshgrid(np.arange(6), c, c, indexing="ij")  # [face, row (t), column (s)]
     return cv.cube_to_dir(face, sc, tc)
@@ -125,8 +127,6 @@ def _box_mip(emitter, n: int, k: int, to_source: np.ndarray) -> np.ndarray:
     face directions by the OpenGL face table (``conventions.cube_face_matrix``)."""
     mi = backend.mitsuba()
     import drjit as dr
-
-    from .. import conventions as cv
 
     per = k * k
     mats = np.stack([to_source @ cv.cube_face_matrix(f) for f in range(6)]).reshape(6, 9)
@@ -185,8 +185,6 @@ def prefilter(env, size: int, matrix: np.ndarray, to_file: np.ndarray | None = N
     UsageError
         A bad size.
     """
-    from ..layouts.core import resample
-
     size = check_size(size)
     to_file = np.eye(3) if to_file is None else np.asarray(to_file, np.float64)
     q = to_file @ np.asarray(matrix, np.float64).T  # stored frame -> world -> file
@@ -227,9 +225,6 @@ def from_rgbd(data: np.ndarray) -> np.ndarray:
 
 def png_bytes(rgba: np.ndarray) -> bytes:
     """An 8-bit RGBA PNG of (H, W, 4) uint8 pixels, written by Mitsuba's Bitmap."""
-    import os
-    import tempfile
-
     mi = backend.mitsuba()
     with tempfile.TemporaryDirectory(prefix="shbake-") as tmp:
         path = os.path.join(tmp, "face.png")

@@ -13,6 +13,7 @@ import numpy as np
 
 from .. import conventions as cv
 from ..errors import InputError
+from ..texels import angular_solid_angles, project_angular
 from .core import Environment, Layout, bilinear
 
 
@@ -46,15 +47,11 @@ class AngularMap(Environment):
                         weight=(~outside_mask(n)).astype(np.float64))
 
     def texels(self):
-        from ..texels import angular_solid_angles
-
         u, v = cv.angular_pixel_uv(self.size)
         uu, vv = np.meshgrid(u, v)
         return cv.angular_to_dir(uu, vv), angular_solid_angles(self.size)
 
     def project(self, l_max: int) -> np.ndarray:
-        from ..texels import project_angular
-
         return project_angular(self.image, l_max)
 
 

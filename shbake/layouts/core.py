@@ -36,7 +36,12 @@ import os
 import numpy as np
 
 from .. import conventions as cv
+from ..color import chroma_to_rec709
 from ..errors import InputError, UsageError
+from ..frames import mirror_signs
+from ..images import format_for_output, read_image, write_image
+from ..settings import check_pixels
+from . import REGISTRY, get
 
 
 @dataclasses.dataclass(frozen=True)
@@ -242,8 +247,6 @@ class Layout:
                              f"got {w}x{h}")
 
     def shape_text(self) -> str:
-        from . import REGISTRY
-
         return REGISTRY[self.name][1]
 
     def size_of(self, w: int, h: int) -> int:
@@ -277,8 +280,6 @@ class Layout:
     def read(self, paths: list, layer=None, max_pixels=None, check=None):
         """(Environment, header) of one file (six for ``faces``); ``check(header)`` runs on
         each header before its pixels are read."""
-        from ..images import read_image
-
         if len(paths) != self.files:
             raise InputError(f"{paths[0]}: {len(paths)} files for one {self.name} map")
         img = read_image(paths[0], layer=layer, max_pixels=max_pixels, check=check)
@@ -286,8 +287,6 @@ class Layout:
 
     def write(self, output, pixels: np.ndarray, attributes: dict, pixel_type: str) -> None:
         """Write this layout's pixels (atomically; several files as one set)."""
-        from ..images import format_for_output, write_image
-
         attrs = dict(attributes)
         if self.envmap and format_for_output(output) == "exr":
             import OpenEXR
@@ -331,8 +330,6 @@ def detect(w: int, h: int, where: str, attributes: dict | None = None) -> tuple:
     InputError
         No layout (or more than one) fits, or the ``envmap`` attribute contradicts the shape.
     """
-    from . import REGISTRY, get
-
     env = _envmap_attribute(attributes or {})
     if env is not None:
         by_attr = [n for n in REGISTRY if get(n).envmap == env]
@@ -384,8 +381,6 @@ def read(paths, layout: str = "auto", layer: str | None = None, max_pixels: int 
     UsageError
         An unknown layout name, or ``flip`` for a non-cube layout.
     """
-    from . import REGISTRY, get
-
     paths = [os.fspath(p) for p in ([paths] if isinstance(paths, (str, os.PathLike)) else paths)]
     if not paths:
         raise InputError("no input file")
@@ -403,8 +398,6 @@ def read(paths, layout: str = "auto", layer: str | None = None, max_pixels: int 
             chosen["name"], chosen["how"] = detect(header.width, header.height, path,
                                                    header.attributes)
             get(chosen["name"]).check_size(header.width, header.height, path)
-        from ..images import read_image
-
         img = read_image(path, layer=layer, max_pixels=max_pixels, check=check)
         lay = get(chosen["name"])
         src = dict(img.source, layout=lay.name, layout_chosen="auto", layout_by=chosen["how"])
@@ -441,8 +434,6 @@ def from_image(image, layout: str, source: dict | None = None) -> Environment:
     InputError
         The image does not have the layout's shape.
     """
-    from . import get
-
     lay = get(layout)
     src = dict(source or {"array": "array"}, layout=layout)
     img = np.asarray(image)
@@ -477,8 +468,6 @@ def radiance(env: Environment, dirs) -> np.ndarray:
 
 def mirror(coeffs: np.ndarray, axis: str) -> np.ndarray:
     """Coefficients of the lighting reflected in ``axis`` (x → -x etc.): L'(d) = L(M d)."""
-    from ..frames import mirror_signs
-
     return coeffs * mirror_signs(axis, math.isqrt(coeffs.shape[0]) - 1)[:, None]
 
 
@@ -508,8 +497,6 @@ def bilinear(img: np.ndarray, col, row, weight=None) -> np.ndarray:
 # ----------------------------------------------------------------------------------------------
 def default_size(env: Environment, layout: str) -> int:
     """A target size in ``layout`` with about as many pixels as ``env``."""
-    from . import get
-
     return get(layout).default_size(env.image[..., 0].size)
 
 
@@ -535,8 +522,6 @@ def resample(env: Environment, layout: str, size: int | None = None) -> np.ndarr
     UsageError
         An unknown layout or a size below the layout's minimum.
     """
-    from . import get
-
     lay = get(layout)
     size = default_size(env, layout) if size is None else int(size)
     if size < lay.min_size:
@@ -601,11 +586,6 @@ def convert(paths, to: str, output, size: int | None = None, layout: str = "auto
     OutputError
         The output cannot be written.
     """
-    from ..color import chroma_to_rec709
-    from . import get
-
-    from ..settings import check_pixels
-
     target = get(to)
     if size is not None:  # before the input is read
         shape = target.model_shape(int(size))

@@ -16,6 +16,9 @@ import numpy as np
 from .. import conventions as cv
 from .. import atomic
 from ..errors import InputError
+from ..images import read_image, write_image
+from ..settings import max_pixels as limit_in_force
+from ..texels import project_cube, texel_edges
 from .core import Environment, Layout, bilinear
 
 
@@ -72,8 +75,6 @@ class CubeMap(Environment):
         return out
 
     def texels(self):
-        from ..texels import texel_edges
-
         n, e = self.size, texel_edges(self.size, self.grid)
         c = 0.5 * (e[1:] + e[:-1]) if self.grid == "box" else (
             np.linspace(-1.0, 1.0, n) if n > 1 else np.zeros(1))
@@ -83,8 +84,6 @@ class CubeMap(Environment):
         return dirs, omega
 
     def project(self, l_max: int) -> np.ndarray:
-        from ..texels import project_cube
-
         return project_cube(self.image, l_max, self.grid)
 
     def flipped(self) -> "CubeMap":
@@ -141,8 +140,6 @@ class CubeLayout(Layout):
         return max(1, round(math.sqrt(pixels / 6)))
 
     def target(self, size, k, rows):
-        from ..texels import texel_edges
-
         n = size
         off = (np.arange(k) + 0.5) / k
         e = texel_edges(n, self.grid)
@@ -187,9 +184,6 @@ class FacesLayout(CubeLayout):
             raise InputError(f"{where}: a cube face is square, got {w}x{h}")
 
     def read(self, paths, layer=None, max_pixels=None, check=None):
-        from ..images import read_image
-        from ..settings import max_pixels as limit_in_force
-
         if len(paths) != 6:
             raise InputError(f"layout=faces takes 6 files (+X -X +Y -Y +Z -Z), got {len(paths)}")
         limit = limit_in_force() if max_pixels is None else int(max_pixels)
@@ -219,8 +213,6 @@ class FacesLayout(CubeLayout):
         return self.cube(img, source)
 
     def write(self, output, pixels, attributes, pixel_type):
-        from ..images import write_image
-
         folder = os.fspath(output)
         paths = {name: os.path.join(folder, f"{name}.exr") for name in cv.CUBE_FILES}
         with atomic.files(paths, folder=folder) as staged:  # one set: six new faces or the old ones

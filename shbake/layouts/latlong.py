@@ -13,7 +13,8 @@ import numpy as np
 
 from .. import conventions as cv
 from ..errors import InputError
-from .core import Environment, Layout
+from ..project import project_latlong
+from .core import Environment, Layout, _near, from_image
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,13 +42,9 @@ class LatLong(Environment):
         return cv.latlong_lookup(self.image, d[..., 0], d[..., 1], d[..., 2])
 
     def project(self, l_max: int) -> np.ndarray:
-        from ..project import project_latlong
-
         return project_latlong(self.image, l_max)
 
     def project_counting(self, l_max: int, luminance_above: int | None = None) -> tuple:
-        from ..project import project_latlong
-
         negatives = []
         coeffs = project_latlong(self.image, l_max, negatives, luminance_above)
         return coeffs, negatives[0]
@@ -90,8 +87,6 @@ class LatLong(Environment):
         return np.array(cv.uv_to_dir(u, v), np.float64), float(self.row_solid_angles([j])[0])
 
     def texels_near(self, direction, radius):
-        from .core import _near
-
         h, w = self.height, self.width
         theta0 = math.acos(max(-1.0, min(1.0, float(direction[1]))))
         j0 = max(0, int(math.floor((theta0 - radius) / math.pi * (h - 1))) - 1)
@@ -154,8 +149,6 @@ class LatLongLayout(Layout):
 
 def from_array(image, name: str = "array") -> LatLong:
     """Wrap an (H, W, 3) float array already in shbake's lat-long mapping and Rec.709."""
-    from .core import from_image
-
     env = from_image(image, "latlong", {"array": name})
     return dataclasses.replace(env, source=dict(env.source, width=env.width, height=env.height))
 
