@@ -11,7 +11,9 @@
   traceback and a request for a bug report, never a line that looks like bad input.
 * Settings are explicit: ``--variant`` reaches ``--jobs`` workers and Dask workers even when
   their environment says otherwise; every JSON records the variant that baked it.
-* No import cycle among shbake's modules, subpackages' included (function-level imports too).
+* No import cycle among shbake's modules, subpackages' included (function-level imports too);
+  a library module imports shbake's modules at its top (the lazy package faces and the
+  command line excepted).
 """
 
 import ast
@@ -224,20 +226,30 @@ def test_settings_reach_dask_workers(tmp_path, monkeypatch):
     assert not any(o.ok for o in small) and "over the limit of 100" in small[0].error
 
 
-def _import_graph() -> dict:
-    """Module → the shbake modules it imports, function-level imports included, over every
-    module of the package and its subpackages (layouts/, cli/)."""
-    pkg = os.path.join(ROOT, "shbake")
+def _modules() -> dict:
+    """Module name → its file, over the package and its subpackages (layouts/, cli/, ...)."""
     mods = {}
-    for dp, _, files in os.walk(pkg):
+    for dp, _, files in os.walk(os.path.join(ROOT, "shbake")):
         for f in files:
             if f.endswith(".py"):
                 rel = os.path.relpath(os.path.join(dp, f), ROOT)[:-3].replace(os.sep, ".")
                 mods[rel[:-9] if rel.endswith(".__init__") else rel] = os.path.join(dp, f)
+    return mods
+
+
+def _parse(path: str) -> ast.Module:
+    with open(path, encoding="utf-8") as fh:
+        return ast.parse(fh.read())
+
+
+def _import_graph() -> dict:
+    """Module → the shbake modules it imports, function-level imports included, over every
+    module of the package and its subpackages (layouts/, cli/)."""
+    mods = _modules()
     graph = {m: set() for m in mods}
     for m, path in mods.items():
         base = m.split(".") if path.endswith("__init__.py") else m.split(".")[:-1]
-        for node in ast.walk(ast.parse(open(path, encoding="utf-8").read())):
+        for node in ast.walk(_parse(path)):
             if isinstance(node, ast.ImportFrom):
                 stem = ".".join((base[:len(base) - node.level + 1] if node.level else [])
                                 + ([node.module] if node.module else []))
@@ -283,6 +295,45 @@ def test_no_import_cycles():
         if v not in state and visit(v, [v]):
             break
     assert not cycle, " -> ".join(cycle)
+
+
+#: Where shbake's own modules may be imported inside a function: the lazy package faces
+#: (``import shbake`` and the layout registry load nothing heavy) and the command line (its
+#: ``--version`` stays fast and ``bake`` never loads the export targets or the report code).
+LAZY_FACES = ("shbake", "shbake.layouts")
+
+
+def _function_level_imports(mods: dict) -> list:
+    """``module:line`` of every import of a shbake module inside a function or class body, over
+    the library modules of ``mods`` (the lazy faces and the command line left out)."""
+    found = []
+    for m, path in sorted(mods.items()):
+        if m in LAZY_FACES or m == "shbake.cli" or m.startswith("shbake.cli."):
+            continue
+        inner = set()
+        for scope in ast.walk(_parse(path)):
+            if isinstance(scope, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                inner |= {(node.lineno, ast.unparse(node)) for node in ast.walk(scope)
+                          if isinstance(node, ast.ImportFrom) and (node.level or (
+                              node.module or "").split(".")[0] == "shbake")
+                          or isinstance(node, ast.Import) and any(
+                              a.name.split(".")[0] == "shbake" for a in node.names)}
+        found += [f"{m}:{line} {text}" for line, text in sorted(inner)]
+    return found
+
+
+def test_the_library_imports_its_modules_at_the_top(tmp_path):
+    """A library module imports shbake's modules at its top, never inside a function: there
+    the import hides a dependency (and a cycle) until the function runs.  A cycle is broken by
+    moving the function to its concept's module or by importing the module, not the name.
+    Heavy third-party modules (Dr.Jit, Mitsuba, OpenEXR, Pillow, Dask, tqdm) may stay lazy."""
+    mods = _modules()
+    assert not _function_level_imports(mods)
+    bad = tmp_path / "bad.py"  # the check sees both spellings, in a method too
+    bad.write_text("import numpy\n\n\nclass C:\n    def f(self):\n        from .errors import "
+                   "UsageError\n\n\ndef g():\n    import shbake.frames\n", encoding="utf-8")
+    assert [f.split(" ")[0] for f in _function_level_imports({"shbake.bad": str(bad)})] == [
+        "shbake.bad:6", "shbake.bad:10"]
 
 
 def test_the_library_never_imports_the_command_line():
