@@ -26,7 +26,6 @@ from .errors import UsageError
 
 #: Lowest libLLVM major version Dr.Jit 1.5 is known to work with here (14-16 abort).
 MIN_LLVM_MAJOR = 19
-DEFAULT_VARIANT = "auto"
 VARIANTS = ("llvm_ad_rgb", "cuda_ad_rgb")
 
 #: Serializes every call that records or launches Dr.Jit kernels.

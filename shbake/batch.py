@@ -187,7 +187,7 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise UsageError(f"bake_many(): jobs must be an integer >= 1, got {jobs!r}")
     make_folder(out_dir)  # only once the arguments are known good: nothing left behind
-    done = progress or (lambda outcome: None)
+    done = progress or (lambda _: None)
     jobs = min(jobs, len(paths), os.cpu_count() or 1)  # no idle workers: capped at inputs and cores
     # the batch is one set: every JSON goes to a staged file, and the baked ones are renamed
     # into place together at the end; an interrupt or a crash leaves the old files, all of them

@@ -111,11 +111,9 @@ from .errors import UsageError
 BASIS = "real-orthonormal-condon-shortley"
 ORDER = "l(l+1)+m"
 FRAME = "mitsuba-world-y-up"
-LATLONG = "mitsuba-envmap"
 FORMAT = "shbake.sh/1"
 
-#: Quantities a coefficient set can hold.
-RADIANCE = "radiance"
+#: The irradiance quantity's name (a coefficient set holds radiance unless it says so).
 IRRADIANCE = "irradiance"
 
 #: Fewest rows of a lat-long map (see the table above).

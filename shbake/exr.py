@@ -38,7 +38,6 @@ from .errors import InputError, UsageError
 from .images import Header, Image, read_image, sniff
 from .settings import current
 
-MAGIC = (b"\x76\x2f\x31\x01",)
 
 def _layers(names) -> list:
     """Layer names of channel names ("diffuse.R" → "diffuse"), in order of appearance."""

@@ -53,20 +53,12 @@ from .reconstruct import basis_matrix
 
 #: Tolerance for accepting a matrix as orthogonal (and, for a rotation, det +1).
 ORTHOGONAL_TOL = 1e-4
-#: Kept for callers of the rotation API: a rotation is orthogonal to this tolerance.
-ROTATION_TOL = ORTHOGONAL_TOL
 
 #: Named frames of engines and tools, as maps from shbake's world (x, y, z) to theirs.
 FRAMES = {
     "y-up": np.eye(3),                                               # shbake's, Mitsuba's world
     "y-up-left": np.diag([1.0, 1.0, -1.0]),                          # left-handed, +y up
     "z-up": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]),  # (x, -z, y)
-}
-#: One line per named frame (help text and README).
-FRAME_HELP = {
-    "y-up": "shbake's own frame: Mitsuba's world, right-handed, +y up (identity)",
-    "y-up-left": "left-handed, +y up: z -> -z",
-    "z-up": "right-handed, +z up: (x, y, z) -> (x, -z, y)",
 }
 #: Axes a mirror can reflect.
 MIRROR_AXES = ("x", "y", "z")

@@ -11,9 +11,9 @@ hdr         .hdr, .pic    ``#?RADIANCE``,       :mod:`shbake.rgbe` (Radiance RGB
 Every format reads the same way, as Mitsuba's ``mi.Bitmap`` reads it when an ``envmap`` loads
 the file: linear Rec.709 RGB, float32, row 0 at the top.  Reading is header-first: the header
 is parsed and shown to ``check`` (the layout's size rules, :mod:`shbake.layouts`) and to the
-pixel limit before any pixel is allocated.  A new format is one module with ``MAGIC``,
+pixel limit before any pixel is allocated.  A new format is one module with
 ``read(path, layer, limit, check)`` and ``write(path, pixels, attributes, pixel_type)``, plus its
-line in :data:`FORMATS`.
+line in :data:`FORMATS` (its extensions and magic prefixes).
 """
 
 from __future__ import annotations

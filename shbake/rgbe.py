@@ -39,7 +39,6 @@ from .atomic import atomic_path
 from .errors import InputError, UsageError
 from .images import Header, Image
 
-MAGIC = (b"#?RADIANCE", b"#?RGBE")
 #: Largest header, in bytes, read before the resolution line.
 MAX_HEADER = 1 << 16
 _RESOLUTION = re.compile(rb"^([-+])([XY]) (\d+) ([-+])([XY]) (\d+)$")

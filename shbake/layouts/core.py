@@ -38,7 +38,6 @@ import numpy as np
 from .. import conventions as cv
 from ..color import chroma_to_rec709
 from ..errors import InputError, UsageError
-from ..frames import mirror_signs
 from ..images import format_for_output, read_image, write_image
 from ..settings import check_pixels
 from . import REGISTRY, get
@@ -76,7 +75,7 @@ class Environment:
         Raises
         ------
         None
-            Directions are not checked here (:func:`shbake.layouts.radiance` is the public way).
+            Directions are not checked here.
         """
         raise NotImplementedError
 
@@ -451,24 +450,6 @@ def from_image(image, layout: str, source: dict | None = None) -> Environment:
 def flipped(env: Environment, flip: bool) -> Environment:
     """``env`` with its cube faces read bottom row first when ``flip`` (cube layouts only)."""
     return env.flipped() if flip else env
-
-
-# ----------------------------------------------------------------------------------------------
-# Projection, mirroring, radiance
-# ----------------------------------------------------------------------------------------------
-def project(env: Environment, l_max: int) -> np.ndarray:
-    """Exact world-frame radiance coefficients (N, 3) of any environment (its model's rule)."""
-    return env.project(l_max)
-
-
-def radiance(env: Environment, dirs) -> np.ndarray:
-    """The environment's radiance function (bilinear) at unit directions (..., 3), float64."""
-    return env.radiance(np.asarray(dirs, dtype=np.float64))
-
-
-def mirror(coeffs: np.ndarray, axis: str) -> np.ndarray:
-    """Coefficients of the lighting reflected in ``axis`` (x → -x etc.): L'(d) = L(M d)."""
-    return coeffs * mirror_signs(axis, math.isqrt(coeffs.shape[0]) - 1)[:, None]
 
 
 def bilinear(img: np.ndarray, col, row, weight=None) -> np.ndarray:

@@ -14,7 +14,7 @@ import numpy as np
 from .. import conventions as cv
 from ..errors import InputError
 from ..project import project_latlong
-from .core import Environment, Layout, _near, from_image
+from .core import Environment, Layout, _near
 
 
 @dataclasses.dataclass(frozen=True)
@@ -145,12 +145,6 @@ class LatLongLayout(Layout):
         vv = np.broadcast_to(v[:, None, :, None], (len(j), w, k, k))
         d = np.stack(cv.uv_to_dir(uu, vv), -1).reshape(len(j), w, k * k, 3)
         return d, np.ones(d.shape[:-1], bool)
-
-
-def from_array(image, name: str = "array") -> LatLong:
-    """Wrap an (H, W, 3) float array already in shbake's lat-long mapping and Rec.709."""
-    env = from_image(image, "latlong", {"array": name})
-    return dataclasses.replace(env, source=dict(env.source, width=env.width, height=env.height))
 
 
 LAYOUTS = {"latlong": LatLongLayout()}

@@ -51,7 +51,7 @@ def coefficients(scene, positions, spp, height, batches, seed, l_max, scheduler=
     rays_per_map = 2 * height * height * (spp // batches)
     runs = chunks(len(positions) * batches, rays_per_map)
     out = np.empty((len(positions) * batches, cv.n_coeffs(l_max), 3))
-    done = progress or (lambda rays: None)
+    done = progress or (lambda _: None)
     if scheduler is None:
         for first, count in runs:
             out[first:first + count] = chunk_coefficients(scene, positions, spp, height, batches,
