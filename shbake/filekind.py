@@ -21,6 +21,7 @@ import os
 from . import jsonio
 from .errors import InputError
 from .images import FORMATS
+from .probes.gridio import load_grid
 
 #: The first bytes of a zip archive, which an ``.npz`` file is.
 NPZ_MAGIC = b"PK\x03\x04"
@@ -72,7 +73,5 @@ def read_any(path):
         the kind it is (named, in one line).
     """
     if kind(path) == "grid":
-        from .probes.gridio import load_grid  # the probe modules, for a grid only
-
         return load_grid(path)
     return jsonio.read_json(path)  # coefficients; an image, it says to bake it first

@@ -11,9 +11,9 @@ hdr         .hdr, .pic    ``#?RADIANCE``,       :mod:`shbake.rgbe` (Radiance RGB
 Every format reads the same way, as Mitsuba's ``mi.Bitmap`` reads it when an ``envmap`` loads
 the file: linear Rec.709 RGB, float32, row 0 at the top.  Reading is header-first: the header
 is parsed and shown to ``check`` (the layout's size rules, :mod:`shbake.layouts`) and to the
-pixel limit before any pixel is allocated.  A new format is one module with ``MAGIC``,
+pixel limit before any pixel is allocated.  A new format is one module with
 ``read(path, layer, limit, check)`` and ``write(path, pixels, attributes, pixel_type)``, plus its
-line in :data:`FORMATS`.
+line in :data:`FORMATS` (its extensions and magic prefixes).
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ import os
 
 from .errors import InputError, UsageError
 from .provenance import Source
+from .settings import max_pixels as limit_in_force
 
 #: name -> (module, file extensions, magic prefixes)
 FORMATS = {
@@ -118,8 +119,6 @@ def read_image(path, layer: str | None = None, max_pixels: int | None = None,
     InputError
         A missing, unreadable, corrupt or unsupported file, or one over the pixel limit.
     """
-    from .settings import max_pixels as limit_in_force
-
     path = os.fspath(path)
     fmt = sniff(path)
     limit = limit_in_force() if max_pixels is None else int(max_pixels)

@@ -36,8 +36,12 @@ import os
 import numpy as np
 
 from .. import conventions as cv
+from ..color import chroma_to_rec709
 from ..errors import InputError, UsageError
+from ..images import format_for_output, read_image, write_image
+from ..settings import check_pixels
 from ..provenance import Source
+from . import REGISTRY, get
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,7 +81,7 @@ class Environment:
         Raises
         ------
         None
-            Directions are not checked here (:func:`shbake.layouts.radiance` is the public way).
+            Directions are not checked here.
         """
         raise NotImplementedError
 
@@ -251,8 +255,6 @@ class Layout:
                              f"got {w}x{h}")
 
     def shape_text(self) -> str:
-        from . import REGISTRY
-
         return REGISTRY[self.name][1]
 
     def size_of(self, w: int, h: int) -> int:
@@ -286,8 +288,6 @@ class Layout:
     def read(self, paths: list, layer=None, max_pixels=None, check=None):
         """(Environment, header) of one file (six for ``faces``); ``check(header)`` runs on
         each header before its pixels are read."""
-        from ..images import read_image
-
         if len(paths) != self.files:
             raise InputError(f"{paths[0]}: {len(paths)} files for one {self.name} map")
         img = read_image(paths[0], layer=layer, max_pixels=max_pixels, check=check)
@@ -295,8 +295,6 @@ class Layout:
 
     def write(self, output, pixels: np.ndarray, attributes: dict, pixel_type: str) -> None:
         """Write this layout's pixels (atomically; several files as one set)."""
-        from ..images import format_for_output, write_image
-
         attrs = dict(attributes)
         if self.envmap and format_for_output(output) == "exr":
             import OpenEXR
@@ -340,8 +338,6 @@ def detect(w: int, h: int, where: str, attributes: dict | None = None) -> tuple:
     InputError
         No layout (or more than one) fits, or the ``envmap`` attribute contradicts the shape.
     """
-    from . import REGISTRY, get
-
     env = _envmap_attribute(attributes or {})
     if env is not None:
         by_attr = [n for n in REGISTRY if get(n).envmap == env]
@@ -365,8 +361,6 @@ def detect(w: int, h: int, where: str, attributes: dict | None = None) -> tuple:
 def _read(paths: list, layout: str = "auto", layer: str | None = None,
           max_pixels: int | None = None, flip: bool = False, keep_header: bool = False):
     """The files branch of :func:`open`: one file (six for ``faces``) read in ``layout``."""
-    from . import REGISTRY, get
-
     paths = [os.fspath(p) for p in paths]
     if not paths:
         raise InputError("no input file")
@@ -384,8 +378,6 @@ def _read(paths: list, layout: str = "auto", layer: str | None = None,
             chosen["name"], chosen["how"] = detect(header.width, header.height, path,
                                                    header.attributes)
             get(chosen["name"]).check_size(header.width, header.height, path)
-        from ..images import read_image
-
         img = read_image(path, layer=layer, max_pixels=max_pixels, check=check)
         lay = get(chosen["name"])
         src = img.source.with_(layout=lay.name, layout_chosen="auto", layout_by=chosen["how"])
@@ -422,8 +414,6 @@ def from_image(image, layout: str, source: Source | None = None) -> Environment:
     InputError
         The image does not have the layout's shape.
     """
-    from . import get
-
     lay = get(layout)
     src = (source or Source(array="array")).with_(layout=layout)
     img = np.asarray(image)
@@ -474,7 +464,6 @@ def open(source, layout: str = "auto", layer: str | None = None, max_pixels: int
     UsageError
         An unknown layout, ``flip`` for a non-cube layout, or a source of an unsupported type.
     """
-    from . import REGISTRY, get
 
     header = None
     if isinstance(source, Environment):
@@ -512,26 +501,6 @@ def flipped(env: Environment, flip: bool) -> Environment:
     return env.flipped() if flip else env
 
 
-# ----------------------------------------------------------------------------------------------
-# Projection, mirroring, radiance
-# ----------------------------------------------------------------------------------------------
-def project(env: Environment, l_max: int) -> np.ndarray:
-    """Exact world-frame radiance coefficients (N, 3) of any environment (its model's rule)."""
-    return env.project(l_max)
-
-
-def radiance(env: Environment, dirs) -> np.ndarray:
-    """The environment's radiance function (bilinear) at unit directions (..., 3), float64."""
-    return env.radiance(np.asarray(dirs, dtype=np.float64))
-
-
-def mirror(coeffs: np.ndarray, axis: str) -> np.ndarray:
-    """Coefficients of the lighting reflected in ``axis`` (x → -x etc.): L'(d) = L(M d)."""
-    from ..frames import mirror_signs
-
-    return coeffs * mirror_signs(axis, math.isqrt(coeffs.shape[0]) - 1)[:, None]
-
-
 def bilinear(img: np.ndarray, col, row, weight=None) -> np.ndarray:
     """Bilinear lookup at continuous pixel coordinates, clamped to the image; with ``weight``
     (H, W), texels are weighted by it and the weights renormalized (0 where all are 0)."""
@@ -558,8 +527,6 @@ def bilinear(img: np.ndarray, col, row, weight=None) -> np.ndarray:
 # ----------------------------------------------------------------------------------------------
 def default_size(env: Environment, layout: str) -> int:
     """A target size in ``layout`` with about as many pixels as ``env``."""
-    from . import get
-
     return get(layout).default_size(env.image[..., 0].size)
 
 
@@ -585,8 +552,6 @@ def resample(env: Environment, layout: str, size: int | None = None) -> np.ndarr
     UsageError
         An unknown layout or a size below the layout's minimum.
     """
-    from . import get
-
     lay = get(layout)
     size = default_size(env, layout) if size is None else int(size)
     if size < lay.min_size:
@@ -651,11 +616,6 @@ def convert(paths, to: str, output, size: int | None = None, layout: str = "auto
     OutputError
         The output cannot be written.
     """
-    from ..color import chroma_to_rec709
-    from . import get
-
-    from ..settings import check_pixels
-
     target = get(to)
     if size is not None:  # before the input is read
         shape = target.model_shape(int(size))
