@@ -16,8 +16,7 @@ file baked by shbake and rendered by Mitsuba describe the same lighting:
 * Nothing is redirected: the damage OpenEXR's C library would print about on stderr (a
   truncated file, a corrupt offset table or chunk leader) is found first from the file layout
   (:func:`_check_chunks`), and the binding's exceptions become one-line InputErrors.
-* The file is decoded once; the same float32 array feeds the projection and, where a render
-  needs it, Mitsuba (:func:`to_bitmap`).
+* The file is decoded once; the same float32 array feeds the projection.
 
 Pitfall: the OpenEXR binding writes non-contiguous arrays (``img[..., :3]``) as garbage, so every
 array is made C-contiguous before it is written.
@@ -32,7 +31,7 @@ import struct
 import numpy as np
 
 from .atomic import atomic_path
-from .backend import decoding, mitsuba
+from .backend import decoding
 from .color import REC709, check_chromaticities, chroma_to_rec709, is_rec709, rgb_to_xyz
 from .errors import InputError, UsageError
 from .images import Header, Image, read_image, sniff
@@ -340,9 +339,3 @@ def write_exr(path, image: np.ndarray, compression: str = "ZIP", attributes: dic
 def write(path, pixels, attributes: dict | None = None, pixel_type: str = "float32") -> None:
     """The :mod:`shbake.images` format protocol's writer: a ZIP-compressed EXR."""
     write_exr(path, pixels, attributes=attributes, pixel_type=pixel_type)
-
-
-def to_bitmap(image: np.ndarray):
-    """A ``mi.Bitmap`` of the same float32 array (for an ``envmap`` emitter's ``bitmap``)."""
-    mi = mitsuba()
-    return mi.Bitmap(np.ascontiguousarray(image, dtype=np.float32))

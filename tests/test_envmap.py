@@ -8,7 +8,7 @@ import pytest
 
 import shbake
 from shbake.color import chroma_to_rec709
-from shbake.exr import read_exr, to_bitmap, write_exr
+from shbake.exr import read_exr, write_exr
 from tests.helpers import huge_header_file as _huge_header_file
 from tests.helpers import write_exr as raw_write
 
@@ -74,10 +74,6 @@ def test_write_noncontiguous_array_roundtrips(tmp_path, img):
     assert not view.flags["C_CONTIGUOUS"]
     write_exr(tmp_path / "v.exr", view)
     assert np.array_equal(read_exr(tmp_path / "v.exr").pixels, img)
-
-
-def test_bitmap_is_the_same_array(mi, img):
-    assert np.array_equal(np.asarray(to_bitmap(img)), img)
 
 
 def test_bake_path_equals_bake_array(tmp_path, img):
