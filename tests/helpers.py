@@ -14,6 +14,7 @@ import contextlib
 import dataclasses
 import io
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -137,3 +138,12 @@ def emitter_eval(mi, image, dirs):
     si = dr.zeros(mi.SurfaceInteraction3f, d.shape[0])
     si.wi = mi.Vector3f(-d[:, 0], -d[:, 1], -d[:, 2])  # eval() looks along -wi
     return np.asarray(em.eval(si)).T.astype(np.float64)
+
+
+def snippet(path: str, name: str) -> str:
+    """The fenced block after ``<!-- snippet: name -->`` in ``path`` (relative to the root)."""
+    with open(os.path.join(ROOT, path), encoding="utf-8") as fh:
+        text = fh.read()
+    found = re.findall(rf"<!-- snippet: {re.escape(name)} -->\n```[\w-]*\n(.*?)^```", text, re.S | re.M)
+    assert len(found) == 1, f"{path}: {len(found)} snippets named {name!r}"
+    return found[0]

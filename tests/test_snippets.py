@@ -13,7 +13,6 @@ reader's own specular cube to); everything after that is the snippet's.
 import glob
 import json
 import os
-import re
 import shlex
 import shutil
 import subprocess
@@ -23,19 +22,10 @@ import pytest
 
 import shbake
 from shbake import export
-from tests.helpers import PROCESS_TIMEOUT, ROOT, run_cli, sun_map
+from tests.helpers import PROCESS_TIMEOUT, ROOT, run_cli, snippet, sun_map
 
 ENGINES = os.path.join(ROOT, "tests", "engines")
 FRAME_MIRROR_Z = np.diag([1.0, 1.0, -1.0])  # y-up-left: Babylon's left-handed world axes
-
-
-def snippet(path: str, name: str) -> str:
-    """The fenced block after ``<!-- snippet: name -->`` in ``path`` (relative to the root)."""
-    with open(os.path.join(ROOT, path), encoding="utf-8") as fh:
-        text = fh.read()
-    found = re.findall(rf"<!-- snippet: {re.escape(name)} -->\n```[\w-]*\n(.*?)^```", text, re.S | re.M)
-    assert len(found) == 1, f"{path}: {len(found)} snippets named {name!r}"
-    return found[0]
 
 
 def test_every_export_target_has_a_loading_snippet():
@@ -63,7 +53,7 @@ def _run_shell_lines(text, cwd):
         assert argv[0] == "shbake", line
         args = [a for arg in argv[1:] for a in (sorted(glob.glob(str(cwd / arg))) if "*" in arg else [arg])]
         r = run_cli(*args, cwd=cwd)
-        assert r.rc == 0, (line, r.stderr)
+        assert r.returncode == 0, (line, r.stderr)
 
 
 def test_readme_recipes_run(tmp_path, monkeypatch):
