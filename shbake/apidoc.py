@@ -1,7 +1,7 @@
-"""The README's API section, generated from the docstrings ``help()`` shows.
+"""The API list of ``docs/api.md``, generated from the docstrings ``help()`` shows.
 
-``python -m shbake.apidoc`` prints it; ``tests/test_docs.py`` checks that the README holds
-exactly this text, so the README cannot drift from the code.  One line per public name of
+``python -m shbake.apidoc`` prints it; ``tests/test_docs.py`` checks that ``docs/api.md`` holds
+exactly this text, so the page cannot drift from the code.  One line per public name of
 :data:`shbake.__all__`: its signature and the first line of its docstring.
 """
 
@@ -28,7 +28,7 @@ def _summary(obj) -> str:
 
 
 def markdown() -> str:
-    """The API section (Markdown): ``name(signature)`` and its docstring's summary, per name."""
+    """The API list (Markdown): ``name(signature)`` and its docstring's summary, per name."""
     rows = []
     for name in shbake.__all__:
         obj = getattr(shbake, name)
