@@ -1,6 +1,6 @@
 """The house rules: one home per concept, iterated everywhere.
 
-* The command line's choices, its help and the README's tables come from the registries
+* The command line's choices, its help and the docs' tables come from the registries
   (layouts, export targets, frames, windows, variants), so a registered entry shows up
   everywhere and a removed one nowhere.
 * Frame algebra: the one band-matrix implementation, numpy (one matrix, cached) and Dr.Jit (a
@@ -55,10 +55,15 @@ def test_cli_choices_are_the_registries():
         assert spec in text
 
 
-def test_readme_tables_are_the_registries():
-    readme = open(os.path.join(ROOT, "README.md"), encoding="utf-8").read()
-    assert layouts.table() in readme, "README's layout table differs from layouts.table()"
-    assert export.table() in readme, "README's export table differs from export.table()"
+def test_docs_tables_are_the_registries():
+    def page(name):
+        with open(os.path.join(ROOT, "docs", name), encoding="utf-8") as fh:
+            return fh.read()
+
+    assert layouts.table() in page("conventions.md"), \
+        "docs/conventions.md's layout table differs from layouts.table()"
+    assert export.table() in page("engines.md"), \
+        "docs/engines.md's export table differs from export.table()"
 
 
 def test_every_registered_layout_reads_writes_and_projects(tmp_path):
