@@ -43,8 +43,9 @@ def babylon_polynomial(rad) -> dict:
     Â_l), divided by π (``convertIrradianceToLambertianRadiance``), and then turned into a
     polynomial by ``SphericalPolynomial.FromHarmonics``, whose constants apply the kernel a
     second time (and divide by π).  So band 1 holds 2/3 and band 2 1/4 of the physical E/π:
-    Babylon's convention,
-    which its default PBR path renders; shbake writes the same numbers Babylon computes.
+    Babylon's convention, which its polynomial shader path renders as stored
+    (``brdf.useSphericalHarmonics = false``); its default harmonics path recovers E/π from it
+    (``SphericalHarmonics.FromPolynomial``).  shbake writes the same numbers Babylon computes.
     """
     h = irradiance_coeffs(rad) / math.pi  # what Babylon's SphericalHarmonics hold
     c = {k: v / math.pi for k, v in _BAB_C.items()}  # updateFromHarmonics ends with 1/π
