@@ -1,5 +1,7 @@
-"""Shared test helpers and oracles: input files made on the fly, the command line run in this
-process or in a fresh one, and Mitsuba's own emitter as the reference for a map's radiance.
+"""Shared test helpers and oracles: input files and synthetic maps made on the fly, the command
+line run in this process or in a fresh one, and the independent references several test files
+check against (Mitsuba's own emitter for a map's radiance, an exact sphere quadrature, brute-force
+cosine integration for a map's irradiance).
 
 Test modules import from here (never from one another).  The command line runs in-process
 (:func:`run_cli`: ``shbake.cli.main``, with its settings, signal handlers, working folder and
@@ -13,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import io
+import math
 import os
 import signal
 import subprocess
@@ -137,3 +140,70 @@ def emitter_eval(mi, image, dirs):
     si = dr.zeros(mi.SurfaceInteraction3f, d.shape[0])
     si.wi = mi.Vector3f(-d[:, 0], -d[:, 1], -d[:, 2])  # eval() looks along -wi
     return np.asarray(em.eval(si)).T.astype(np.float64)
+
+
+def sphere_rule(n):
+    """Gauss–Legendre in z × uniform φ: exact for polynomials of degree <= 2n-1 on the sphere.
+    Returns unit directions (2n², 3) and their weights (sum 4π)."""
+    zn, zw = np.polynomial.legendre.leggauss(n)
+    phi = (np.arange(2 * n) + 0.5) * math.pi / n
+    z = np.repeat(zn, 2 * n)
+    r = np.sqrt(1 - z * z)
+    d = np.stack([r * np.tile(np.cos(phi), n), r * np.tile(np.sin(phi), n), z], -1)
+    return d, np.repeat(zw, 2 * n) * (math.pi / n)
+
+
+def brute_force_irradiance(img, normals, n_theta=512, chunk=32):
+    """E(n) = ∫ L(ω) max(0, n·ω) dω with L the map's bilinear interpolant (Mitsuba's envmap),
+    by the midpoint rule on an n_theta × 2 n_theta grid: independent of the projection, the
+    basis and the lights code.  Normals (n, 3) → E (n, 3); a matrix product in chunks."""
+    from shbake.conventions import angles_to_dir, latlong_lookup
+
+    normals = np.asarray(normals, float)
+    th = (np.arange(n_theta) + 0.5) * math.pi / n_theta
+    ph = (np.arange(2 * n_theta) + 0.5) * math.pi / n_theta
+    t, p = np.meshgrid(th, ph, indexing="ij")
+    d = np.stack(angles_to_dir(t, p), -1).reshape(-1, 3)
+    lw = latlong_lookup(img, *d.T).reshape(-1, 3) * (np.sin(t).ravel() * (math.pi / n_theta) ** 2)[:, None]
+    out = np.empty((len(normals), 3))
+    for k in range(0, len(normals), chunk):
+        out[k:k + chunk] = np.maximum(normals[k:k + chunk] @ d.T, 0.0) @ lw
+    return out
+
+
+def sunny(height=128):
+    """A sky gradient plus a sun of ~1.2° (σ = 0.02 rad, a few texels at 128 rows) carrying
+    most of the irradiance: the case nine terms cannot follow.  Returns (map, sun direction)."""
+    from shbake.conventions import latlong_directions
+
+    d = latlong_directions(2 * height, height)
+    s = np.array([0.5, 0.55, -0.67])
+    s /= np.linalg.norm(s)
+    sky = (0.3 + 0.2 * d[..., 1:2]) * np.array([0.55, 0.75, 1.0])
+    sun = 3000.0 * np.exp((d @ s - 1.0) / 0.02 ** 2)[..., None] * np.array([1.0, 0.92, 0.8])
+    return np.ascontiguousarray(sky + sun, np.float32), s
+
+
+def interior(height=96):
+    """A dim room (floor darker than ceiling) lit by four small lamps of unequal power."""
+    from shbake.conventions import latlong_directions
+
+    d = latlong_directions(2 * height, height)
+    img = (0.08 + 0.04 * d[..., 1:2]) * np.ones(3)
+    lamps = [((0.3, 0.9, 0.2), 60.0), ((-0.6, 0.7, -0.3), 45.0), ((0.7, 0.2, -0.7), 35.0),
+             ((-0.2, 0.6, 0.8), 25.0)]
+    for s, power in lamps:
+        s = np.array(s) / np.linalg.norm(s)
+        img = img + power * np.exp((d @ s - 1.0) / 0.03 ** 2)[..., None] * np.array([1.0, 0.85, 0.7])
+    return np.ascontiguousarray(img, np.float32)
+
+
+def sun_over_dark_ground(height=32):
+    """A small bright sun over a dark ground (sun_map, σ = 0.08, power 400; the lower half
+    × 0.05): the 9-term E rings below zero on the far side."""
+    from shbake.conventions import latlong_directions
+
+    img = sun_map(height, sigma=0.08, power=400.0)
+    d = latlong_directions(2 * height, height)
+    img[d[..., 1] < 0] *= 0.05
+    return np.ascontiguousarray(img)

@@ -9,6 +9,7 @@ import pytest
 from shbake import backend
 from shbake.basis import K, sh_eval, sh_eval_np
 from shbake.conventions import n_coeffs, sh_index
+from tests.helpers import sphere_rule
 
 F32 = 2e-6  # float32 evaluation of values of size ~1
 
@@ -55,16 +56,6 @@ def test_against_drjit_sh_eval(rng):
     ours = sh_eval_np(d, 9)
     for k, r in enumerate(ref):
         assert np.abs(np.broadcast_to(np.asarray(r), (2000,)) - ours[:, k]).max() < F32, k
-
-
-def sphere_rule(n):
-    """Gauss–Legendre in z × uniform φ: exact for polynomials of degree <= 2n-1 on the sphere."""
-    zn, zw = np.polynomial.legendre.leggauss(n)
-    phi = (np.arange(2 * n) + 0.5) * math.pi / n
-    z = np.repeat(zn, 2 * n)
-    r = np.sqrt(1 - z * z)
-    d = np.stack([r * np.tile(np.cos(phi), n), r * np.tile(np.sin(phi), n), z], -1)
-    return d, np.repeat(zw, 2 * n) * (math.pi / n)
 
 
 @pytest.mark.parametrize("l_max", [4, 12, 32])

@@ -12,7 +12,7 @@ import shbake
 from shbake.compare import compare
 from shbake.diagnostics import high_order, window_cost
 from shbake.render import SCENES
-from tests.helpers import ROOT, run_cli, sun_map, write_exr
+from tests.helpers import ROOT, run_cli, sphere_rule, sun_map, write_exr
 
 REFS = os.path.join(ROOT, "tests", "references")
 
@@ -71,8 +71,6 @@ def test_mask_excludes_silhouette(reports):
 
 def test_sphere_prediction_formula_against_brute_force(sunny):
     """Σ Â_l² |L_lm|² / 4π equals the mean over the sphere of (E_high - E_lmax)² (luminance)."""
-    from tests.test_basis import sphere_rule
-
     high = shbake.bake(sunny, l_max=high_order(2))
     d, w = sphere_rule(high.l_max + 1)
     lum = np.array([0.2126, 0.7152, 0.0722])

@@ -27,7 +27,7 @@ import pytest
 
 import shbake
 from shbake import export
-from tests.helpers import PROCESS_TIMEOUT, ROOT, sun_map
+from tests.helpers import PROCESS_TIMEOUT, ROOT, interior, sun_map, sunny
 
 ENGINES = os.path.join(ROOT, "tests", "engines")
 pytestmark = pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed")
@@ -153,8 +153,6 @@ def test_shaders_compile_with_glslang(tmp_path, target):
     """The GLSL snippet in a GLSL 4.50 fragment shader and the HLSL one through glslang's HLSL
     front end, both to SPIR-V, a directional light's term included; a shader with an error fails
     the same command (the control)."""
-    from tests.test_lights import sunny
-
     sh = shbake.bake(sunny(32)[0], lights=1)  # with its sun: the light's added term compiles too
     text = export.export(sh, target)
     assert len(sh.lights) == 1 and "max(dot(n, " in text
@@ -222,8 +220,6 @@ def test_directional_lights_as_the_engines_load_them(node, tmp_path):
     photometric scale (1e-9; three decodes an sRGB percentage string), and the scripts check
     in the engines' shipped shader text that a direct light meets the same Lambert 1/π as the
     SH ambient.  gltf-validator reports no error or warning for KHR_lights_punctual."""
-    from tests.test_lights import interior
-
     path = tmp_path / "room.exr"
     shbake.write_exr(path, interior(48), compression="NO")
     sh = shbake.bake(str(path), l_max=2, lights=2)

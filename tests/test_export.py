@@ -13,7 +13,7 @@ import pytest
 
 import shbake
 from shbake import export
-from tests.helpers import run_cli, sun_map
+from tests.helpers import interior, run_cli, sun_map
 
 
 @pytest.fixture(scope="module")
@@ -173,7 +173,6 @@ def test_every_target_carries_the_lights(normals, tmp_path):
     value, × π where the engine shows albedo·E/π) gives the SH part (Babylon: in its band
     convention) plus Σ E⊥ max(0, n·s) in every frame; and the units as each file states them."""
     from shbake import frames
-    from tests.test_lights import interior
 
     shbake.write_exr(tmp_path / "room.exr", interior(32))  # a file: glTF carries its specular cube
     sh = shbake.bake(str(tmp_path / "room.exr"), l_max=2, lights=2)

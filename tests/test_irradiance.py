@@ -10,6 +10,7 @@ import shbake
 from shbake import conventions as cv
 from shbake.irradiance import (C1, C2, C3, C4, C5, a_hat, eval_quadratic_form, irradiance_coeffs,
                                quadratic_form)
+from tests.helpers import brute_force_irradiance
 
 
 def test_a_hat_published_values():
@@ -61,18 +62,6 @@ def test_hemisphere_closed_form():
         for ny in (1.0, -1.0):
             e = sh.irradiance_at([[0, ny, 0]])[0]
             assert np.allclose(e, math.pi * (1 + ny) / 2, atol=math.pi * delta ** 2)
-
-
-def brute_force_irradiance(img, normals, n_theta=512):
-    """E(n) = ∫ L(ω) max(0, n·ω) dω with L the map's bilinear interpolant (midpoint rule)."""
-    th = (np.arange(n_theta) + 0.5) * math.pi / n_theta
-    ph = (np.arange(2 * n_theta) + 0.5) * math.pi / n_theta
-    T, P = np.meshgrid(th, ph, indexing="ij")
-    d = np.stack(cv.angles_to_dir(T, P), -1)
-    L = cv.latlong_lookup(img, *np.moveaxis(d, -1, 0))
-    dw = np.sin(T) * (math.pi / n_theta) ** 2
-    cos = np.maximum(0.0, np.einsum("abk,nk->nab", d, normals))
-    return np.einsum("nab,ab,abc->nc", cos, dw, L)
 
 
 @pytest.mark.slow

@@ -11,10 +11,10 @@ import pytest
 
 import shbake
 from shbake import lights as lt
-from shbake.conventions import latlong_directions, latlong_lookup, angles_to_dir
+from shbake.conventions import latlong_directions
 from shbake.project import project_latlong_reference
 from shbake.diagnostics import fibonacci_sphere
-from tests.helpers import run_cli
+from tests.helpers import brute_force_irradiance, interior, run_cli, sunny
 
 LUM = np.array([0.2126, 0.7152, 0.0722])
 
@@ -24,47 +24,10 @@ def default_sky_env():
     return shbake.load(None)
 
 
-def brute_e(img, normals, n_theta=512, chunk=32):
-    """E(n) = ∫ L(ω) max(0, n·ω) dω, L the map's bilinear interpolant, midpoint rule on an
-    n_theta × 2 n_theta grid (as tests/test_irradiance.py, as a matrix product in chunks)."""
-    th = (np.arange(n_theta) + 0.5) * math.pi / n_theta
-    ph = (np.arange(2 * n_theta) + 0.5) * math.pi / n_theta
-    t, p = np.meshgrid(th, ph, indexing="ij")
-    d = np.stack(angles_to_dir(t, p), -1).reshape(-1, 3)
-    lw = latlong_lookup(img, *d.T).reshape(-1, 3) * (np.sin(t).ravel() * (math.pi / n_theta) ** 2)[:, None]
-    out = np.empty((len(normals), 3))
-    for k in range(0, len(normals), chunk):
-        out[k:k + chunk] = np.maximum(normals[k:k + chunk] @ d.T, 0.0) @ lw
-    return out
-
-
 def rel_rmse(e, ref):
     """RMS over the sphere of the luminance error, relative to mean E (as the diagnostics)."""
     a, b = e @ LUM, ref @ LUM
     return math.sqrt(np.mean((a - b) ** 2)) / b.mean()
-
-
-def sunny(height=128):
-    """A sky gradient plus a sun of ~1.2° (σ = 0.02 rad, a few texels at 128 rows) carrying
-    most of the irradiance: the case nine terms cannot follow."""
-    d = latlong_directions(2 * height, height)
-    s = np.array([0.5, 0.55, -0.67])
-    s /= np.linalg.norm(s)
-    sky = (0.3 + 0.2 * d[..., 1:2]) * np.array([0.55, 0.75, 1.0])
-    sun = 3000.0 * np.exp((d @ s - 1.0) / 0.02 ** 2)[..., None] * np.array([1.0, 0.92, 0.8])
-    return np.ascontiguousarray(sky + sun, np.float32), s
-
-
-def interior(height=96):
-    """A dim room (floor darker than ceiling) lit by four small lamps of unequal power."""
-    d = latlong_directions(2 * height, height)
-    img = (0.08 + 0.04 * d[..., 1:2]) * np.ones(3)
-    lamps = [((0.3, 0.9, 0.2), 60.0), ((-0.6, 0.7, -0.3), 45.0), ((0.7, 0.2, -0.7), 35.0),
-             ((-0.2, 0.6, 0.8), 25.0)]
-    for s, power in lamps:
-        s = np.array(s) / np.linalg.norm(s)
-        img = img + power * np.exp((d @ s - 1.0) / 0.03 ** 2)[..., None] * np.array([1.0, 0.85, 0.7])
-    return np.ascontiguousarray(img, np.float32)
 
 
 def smooth(height=64):
@@ -116,7 +79,7 @@ def test_sun_figures_against_brute_force(case, default_sky_env):
     0.22 %; a brute force of 1024 or 1536 rows changes the latter by < 5 %)."""
     img = sunny()[0] if case == "sunny" else default_sky_env.image
     n = fibonacci_sphere(1500)
-    ref = brute_e(img, n)
+    ref = brute_force_irradiance(img, n)
     plain = shbake.bake(img, l_max=2)
     sun = shbake.bake(img, l_max=2, lights=1)
     assert len(sun.lights) == 1
@@ -138,7 +101,7 @@ def test_interior_keeps_lamps_and_is_never_worse():
     one light is never worse either (2.51 %), and E ≥ 0 with either."""
     img = interior()
     n = fibonacci_sphere(1500)
-    ref = brute_e(img, n, n_theta=384)
+    ref = brute_force_irradiance(img, n, n_theta=384)
     plain = rel_rmse(shbake.bake(img, l_max=2).irradiance_at(n), ref)
     auto = shbake.bake(img, l_max=2, lights="auto")
     one = shbake.bake(img, l_max=2, lights=1)

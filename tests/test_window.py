@@ -54,7 +54,7 @@ def test_minimum_against_a_million_random_normals(sunny, rng):
 
 
 def brute_force_e(img, normals, n_theta=256):
-    from tests.test_irradiance import brute_force_irradiance
+    from tests.helpers import brute_force_irradiance
 
     return brute_force_irradiance(img, normals, n_theta)
 
