@@ -1,6 +1,7 @@
-"""Diagnostics and deringing windows against brute force: the minimum of E (vs a million
-random normals), the negative fraction (vs random sampling), the truncation and window costs
-(vs brute-force cosine integration of the map), and the windows' definitions."""
+"""Diagnostics (shbake.diagnostics), what every bake records about its E(n), against brute
+force: the minimum of E (vs a million random normals), the negative fraction (vs random
+sampling), the truncation and window costs (vs brute-force cosine integration of the map); and
+how they are written (JSON, strict even where a figure is undefined) and shown (``shbake info``)."""
 
 import json
 import math
@@ -9,33 +10,13 @@ import numpy as np
 import pytest
 
 import shbake
-from shbake import diagnostics, windows
-from shbake.conventions import per_index
-from tests.helpers import run_cli, sun_map
+from shbake import diagnostics
+from tests.helpers import brute_force_irradiance, run_cli, sun_over_dark_ground, write_exr
 
 
 @pytest.fixture(scope="module")
 def sunny():
-    """A small bright sun over a dark ground: the 9-term E rings below zero on the far side."""
-    img = sun_map(32, sigma=0.08, power=400.0)
-    d = shbake.latlong_directions(64, 32)
-    img[d[..., 1] < 0] *= 0.05
-    return np.ascontiguousarray(img)
-
-
-def test_unwindowed_sun_map_goes_negative_and_auto_does_not(sunny):
-    raw = shbake.bake(sunny, l_max=2)
-    assert min(raw.diagnostics.min_irradiance) < 0
-    auto = shbake.bake(sunny, l_max=2, window="auto")
-    assert min(auto.diagnostics.min_irradiance) >= -1e-9
-    lam = auto.diagnostics.window.lambda_
-    # the weakest: 3 % less smoothing is negative again
-    weaker = shbake.bake(sunny, l_max=2, window=f"sloan:{0.97 * lam}")
-    assert min(weaker.diagnostics.min_irradiance) < 0
-    # any l_max, not only 3 bands
-    for l in (4, 6):
-        a = shbake.bake(sunny, l_max=l, window="auto")
-        assert min(a.diagnostics.min_irradiance) >= -1e-9
+    return sun_over_dark_ground(32)
 
 
 def test_minimum_against_a_million_random_normals(sunny, rng):
@@ -53,18 +34,12 @@ def test_minimum_against_a_million_random_normals(sunny, rng):
     assert np.allclose(sh.diagnostics.negative_fraction, frac, atol=3e-3)
 
 
-def brute_force_e(img, normals, n_theta=256):
-    from tests.helpers import brute_force_irradiance
-
-    return brute_force_irradiance(img, normals, n_theta)
-
-
 def test_truncation_and_window_cost_against_brute_force(sunny):
     """The reported RMS (over the sphere, relative to mean E, luminance) of E_{<=l_max} and of
     the windowed E against the map's exact irradiance from brute-force cosine integration at
     400 evenly spread normals (their sphere average is good to a few %)."""
     n = diagnostics.fibonacci_sphere(400)
-    exact = brute_force_e(sunny, n) @ np.array([0.2126, 0.7152, 0.0722])
+    exact = brute_force_irradiance(sunny, n, n_theta=256) @ np.array([0.2126, 0.7152, 0.0722])
     for window in ("none", "hann", "auto"):
         sh = shbake.bake(sunny, l_max=2, window=window)
         e = sh.irradiance_at(n) @ np.array([0.2126, 0.7152, 0.0722])
@@ -74,32 +49,7 @@ def test_truncation_and_window_cost_against_brute_force(sunny):
         assert reported == pytest.approx(rms, rel=0.05), window
 
 
-def test_window_definitions():
-    l = np.arange(5)
-    assert np.allclose(windows.window_weights("hann", 4), 0.5 * (1 + np.cos(np.pi * l / 5)))
-    assert np.allclose(windows.window_weights("lanczos", 4)[1:], np.sin(np.pi * l[1:] / 5) / (np.pi * l[1:] / 5))
-    assert np.allclose(windows.window_weights("sloan:0.5", 4), 1 / (1 + 0.5 * l ** 2 * (l + 1) ** 2))
-    assert np.array_equal(windows.window_weights("none", 4), np.ones(5))
-    for bad in ("sloan:-1", "sloan:x", "gauss"):
-        with pytest.raises(ValueError, match="window"):
-            windows.window_weights(bad, 2)
-
-
-def test_window_is_per_band_and_commutes_with_rotation(sunny):
-    """Windows scale whole bands, so windowing and rotating commute."""
-    raw = shbake.bake(sunny, l_max=4, diagnostics=False)
-    w = per_index(windows.window_weights("lanczos", 4))[:, None]
-    r = shbake.axis_angle([0.3, 1, 0.2], 71)
-    a = shbake.SH(radiance=raw.radiance * w).rotated(r).radiance
-    b = raw.rotated(r).radiance * w
-    assert np.allclose(a, b, atol=1e-12)
-    hann = shbake.bake(sunny, l_max=4, window="hann")
-    assert np.allclose(hann.radiance, raw.radiance * per_index(windows.window_weights("hann", 4))[:, None])
-
-
 def test_diagnostics_in_json_and_info(tmp_path, sunny):
-    from tests.helpers import write_exr
-
     env = write_exr(tmp_path / "sun.exr", {"RGB": sunny})
     out = tmp_path / "e.json"
     assert run_cli("bake", env, "-o", out, "--window", "auto", "-q").returncode == 0
@@ -119,8 +69,6 @@ def test_maps_without_positive_mean_write_strict_json(tmp_path, value):
     """An all-zero or all-negative map has no mean irradiance to be relative to: the truncation
     figure is null with its reason, and the file is strict JSON (no NaN), through the CLI too."""
     import warnings
-
-    from tests.helpers import write_exr
 
     img = np.full((8, 16, 3), value, np.float32)
     with warnings.catch_warnings():
