@@ -1,5 +1,6 @@
-"""EXR reading and writing: channel layouts, pixel types, compressions, chromaticities (against
-mi.Bitmap, which is what Mitsuba's envmap loads), the non-contiguous-array pitfall, bad files."""
+"""OpenEXR files (shbake.exr; chromaticities through shbake.color): reading and writing,
+channel layouts, pixel types, compressions, chromaticities (against mi.Bitmap, which is what
+Mitsuba's envmap loads), the non-contiguous-array pitfall, bad files."""
 
 import os
 

@@ -1,5 +1,6 @@
-"""Rotation of coefficients: meaning (Mitsuba's envmap with to_world = R), closed form of
-bands 0-1, group properties on random rotations (fixed seed), Euler helpers, batching."""
+"""Rotations of coefficients (shbake.frames): meaning (Mitsuba's envmap with to_world = R),
+closed form of bands 0-1, group properties on random rotations (fixed seed), Euler helpers,
+batching."""
 
 import math
 
