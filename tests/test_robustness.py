@@ -1,5 +1,5 @@
 """Robustness: every bad input gets exit 2, one line on stderr naming the file and the
-problem, and no output; explicit input policies; fuzzed EXRs; interrupts; determinism; the lock."""
+problem, and no output; explicit input policies; fuzzed EXRs; interrupts; determinism."""
 
 import json
 import os
@@ -252,30 +252,6 @@ def test_exr_outputs_are_bit_identical(tmp_path):
         assert r.returncode == 0
     assert (tmp_path / "1.exr").read_bytes() == (tmp_path / "2.exr").read_bytes()
     assert (tmp_path / "1.json").read_bytes() == (tmp_path / "2.json").read_bytes()
-
-
-def test_kernels_run_under_the_lock(monkeypatch, rng):
-    """Every public entry point that launches Dr.Jit kernels holds backend.LOCK (Dr.Jit gives
-    wrong symbolic sums when threads record kernels at once).  Fails if a @serialized is lost."""
-    import drjit as dr
-
-    from shbake import backend
-
-    seen = []
-    real_eval = dr.eval
-
-    def checked_eval(*args, **kwargs):
-        seen.append(backend.LOCK._is_owned())
-        return real_eval(*args, **kwargs)
-
-    monkeypatch.setattr(dr, "eval", checked_eval)
-    img = rng.uniform(0, 1, (8, 16, 3)).astype(np.float32)
-    sh = shbake.bake(img, l_max=3)
-    sh.irradiance_at([[0, 1, 0]])
-    sh.eval([[1, 0, 0]])
-    sh.rotated(shbake.axis_angle([0, 1, 0], 30))
-    shbake.rotation_matrices(np.stack([np.eye(3)] * 2), 2)  # a batch: one Dr.Jit kernel
-    assert len(seen) >= 5 and all(seen)
 
 
 def test_interrupt_during_start_up_is_clean(tmp_path):

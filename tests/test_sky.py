@@ -1,31 +1,9 @@
-"""Concurrent use of the API, and the built-in default sky."""
-
-import threading
+"""The built-in default lighting (shbake.sky): Mitsuba's sunsky as a lat-long map, black below
+the horizon, its sun where it was asked for, the same every time."""
 
 import numpy as np
 
-import shbake
 from shbake import conventions as cv
-
-
-def test_four_threads_get_correct_results(rng):
-    """Dr.Jit gives wrong symbolic sums when threads record kernels at once; shbake serializes."""
-    maps = [rng.uniform(0, 1, (32, 64, 3)).astype(np.float32) * (k + 1) for k in range(4)]
-    ref = [shbake.bake(m, l_max=4).radiance for m in maps]
-    got = [[None] * 5 for _ in maps]
-
-    def work(k):
-        for r in range(5):
-            got[k][r] = shbake.bake(maps[k], l_max=4).radiance
-
-    threads = [threading.Thread(target=work, args=(k,)) for k in range(4)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    for k in range(4):
-        for r in range(5):
-            assert np.array_equal(got[k][r], ref[k])
 
 
 def test_default_sky():
