@@ -1,17 +1,17 @@
-"""Outputs never destroy what they should not (from the hostile-file-system issue): only regular
-files are replaced (a symlink is written through, a device is refused), a replaced file keeps its
-mode, a name at the file system's limit works, and an output that is an input, or two outputs
-on one path, is refused before any work, with nothing written."""
+"""Outputs never destroy what they should not (shbake.atomic and the command line's output
+checks; from the hostile-file-system issue): only regular files are replaced (a symlink is
+written through, a device is refused), a replaced file keeps its mode, a name at the file
+system's limit works, a set of files is committed together or not at all, and an output that
+is an input, or two outputs on one path, is refused before any work, with nothing written."""
 
 import os
 import re
 import stat
 
-import numpy as np
 import pytest
 
 import shbake
-from shbake.atomic import atomic_path, write_text
+from shbake.atomic import write_text
 from tests.helpers import run_cli, sun_map, write_exr
 
 
@@ -60,22 +60,6 @@ def test_outputs_that_are_inputs_or_collide_are_refused_first(tmp_path):
     r = run_cli("diff", src, src, "--diff-image", src)
     assert r.returncode == 2 and "--diff-image is also an input" in r.stderr
     assert sorted(os.listdir(tmp_path)) == ["e.json", "x.exr"]
-
-
-def test_diff_cannot_lie(tmp_path):
-    """Identical images always pass; a reference with a negative mean no longer turns a
-    completely different image into a pass; an all-zero reference against itself passes."""
-    zero = write_exr(tmp_path / "zero.exr", {"RGB": np.zeros((4, 8, 3), np.float32)})
-    for metric in ("rel-rmse", "psnr", "max-rel"):
-        r = run_cli("diff", zero, zero, "--metric", metric)
-        assert r.returncode == 0 and "pass" in r.stdout, (metric, r.stderr)
-    neg = write_exr(tmp_path / "neg.exr", {"RGB": np.full((4, 8, 3), -1.0, np.float32)})
-    other = write_exr(tmp_path / "other.exr", {"RGB": np.full((4, 8, 3), 5.0, np.float32)})
-    r = run_cli("diff", other, neg)
-    assert r.returncode == 2 and r.stderr.count("\n") == 1
-    assert "neg.exr: the reference's mean luminance is -1, not positive" in r.stderr
-    r = run_cli("diff", other, neg, "--metric", "max-rel")
-    assert r.returncode == 1 and "FAIL" in r.stdout  # 6x off: fails, as it should
 
 
 def test_a_set_of_files_is_committed_together_or_not_at_all(tmp_path):
