@@ -58,7 +58,8 @@ def test_interrupt_leaves_no_partial_file_and_keeps_the_old_one(tmp_path):
             assert p.returncode == 0, (sig, p.returncode, err)
             assert shbake.read_json(keep).l_max == 32 and shbake.read_exr(out / "irr.exr").header.height > 0
             assert sorted(os.listdir(out)) == ["env.json", "irr.exr"]
-        start = min(start + 1, len(sizes) - 1)  # more margin for the next signal
+        if p.returncode != 130:  # it won the race: more margin for the next signal
+            start = min(start + 1, len(sizes) - 1)
     assert 130 in outcomes, outcomes
 
 
