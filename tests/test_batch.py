@@ -51,6 +51,7 @@ def test_cli_batch_jobs_and_failures(maps, tmp_path):
     assert ok.returncode == 0 and ok.stdout == ""
 
 
+@pytest.mark.slow  # spawned workers, each starting Dr.Jit
 def test_spawned_workers_give_the_same_files(maps, tmp_path):
     """This process has loaded Dr.Jit, so its workers are spawned (the command line above forks
     them): both start methods must write the same bytes as the in-process bake."""
@@ -71,6 +72,7 @@ def test_start_method_forks_only_a_process_without_drjit_or_threads():
     assert r.stdout.split() == ["fork", "spawn", "spawn"], r.stderr
 
 
+@pytest.mark.slow  # 300 maps, two --jobs 2 processes
 def test_interrupted_batch_leaves_the_old_set(tmp_path):
     """SIGINT/SIGTERM to a --jobs 2 batch after some maps were baked: exit 130, and the batch,
     committed as a set, leaves the folder as it was: the old JSON byte for byte, nothing new,
@@ -126,6 +128,7 @@ def test_dask_tasks_share_their_hosts_cores():
     assert task_threads({}, "inproc://x/1/2", cpus=8) == 8  # unknown host: one slot
 
 
+@pytest.mark.slow  # a 2-process Dask cluster, each starting Dr.Jit
 def test_dask_local_cluster_identical(maps, tmp_path):
     distributed = pytest.importorskip("distributed", reason="the shbake[dask] extra is not installed")
     paths, bad = maps

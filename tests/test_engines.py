@@ -76,6 +76,7 @@ def _err(got, want):
     return float(np.abs(got - want).max() / np.abs(want).max())
 
 
+@pytest.mark.slow  # node: three.js, four runs
 def test_threejs_latlong_lines_up_with_exrloader_and_equirect_mapping(node, files):
     errs = []
     for h in (32, 64, 128):
@@ -91,6 +92,7 @@ def test_threejs_latlong_lines_up_with_exrloader_and_equirect_mapping(node, file
     assert _err(world["e_probe"], world["e_view"]) > 0.5  # the finding: not aligned
 
 
+@pytest.mark.slow  # node: three.js
 def test_threejs_cube_faces_line_up_with_cubetextureloader(node, files):
     sh = shbake.bake([str(f) for f in files["faces"]], layout="faces")
     out = node("three_view.mjs", "cube", *files["faces"], _write(files, sh, "threejs"), files["normals"])
@@ -118,6 +120,7 @@ def test_babylon_latlong_default_path_lines_up_with_exrcubetexture(node, files):
     assert errs[2] < 2e-2 and errs[0] > errs[1] > errs[2], errs  # Babylon's nearest sampling
 
 
+@pytest.mark.slow  # node: Babylon, two runs
 def test_babylon_cube_faces_both_paths(node, files):
     sh = shbake.bake([str(f) for f in files["faces"]], layout="faces")
     out = node("babylon_view.mjs", "cube", *files["faces"], _write(files, sh, "babylon"), files["normals"])

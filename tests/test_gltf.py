@@ -66,6 +66,7 @@ def test_file_is_complete(gltf):
                for mip in light["specularImages"] for i in mip)
 
 
+@pytest.mark.slow  # node: the Khronos validator
 @node_only
 def test_gltf_validator_reports_no_error(gltf):
     report = _node("gltf_validate.mjs", gltf["file"])

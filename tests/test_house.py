@@ -187,6 +187,7 @@ def _no_cuda():
     return not dr.has_backend(dr.JitBackend.CUDA)
 
 
+@pytest.mark.slow  # two --jobs 2 processes, their workers starting Dr.Jit
 @pytest.mark.skipif("not _no_cuda()", reason="with a GPU, SHBAKE_VARIANT=cuda_ad_rgb would work")
 def test_variant_reaches_jobs_workers(tmp_path):
     """The workers' environment says CUDA (which cannot run here); --variant says LLVM.  The
@@ -205,6 +206,7 @@ def test_variant_reaches_jobs_workers(tmp_path):
     assert r.returncode != 0 and "CUDA" in r.stderr
 
 
+@pytest.mark.slow  # a Dask cluster process starting Dr.Jit
 @pytest.mark.skipif("not _no_cuda()", reason="with a GPU, SHBAKE_VARIANT=cuda_ad_rgb would work")
 def test_settings_reach_dask_workers(tmp_path, monkeypatch):
     distributed = pytest.importorskip("distributed", reason="the shbake[dask] extra is not installed")

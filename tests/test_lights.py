@@ -95,6 +95,7 @@ def test_sun_figures_against_brute_force(case, default_sky_env):
     assert pred <= 1.15 * b and pred >= (0.85 * b if case == "default" else 0.3 * b)
 
 
+@pytest.mark.slow  # brute-force reference: 1500 normals × 384×768 nodes
 def test_interior_keeps_lamps_and_is_never_worse():
     """Point 3: a room lit by four lamps: auto keeps more than one, and SH + lights is never
     worse than plain by brute force (measured: 4 lights, 3.24 % → 0.43 %, 0.13×); asking for

@@ -135,6 +135,7 @@ def test_roundtrip_band_limited_map_converges_second_order():
     assert 3.0 < errs[0] / errs[1] < 5.0 and 3.0 < errs[1] / errs[2] < 5.0
 
 
+@pytest.mark.slow  # a 4096×2048 map, and its float64 reference sum
 def test_large_map_float32_accumulation(rng):
     """4096×2048: Dr.Jit's float32 partial sums stay within the 1e-4·|L00| target."""
     img = (rng.uniform(0, 1, (2048, 4096, 3)) ** 8 * 50).astype(np.float32)
