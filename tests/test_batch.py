@@ -68,6 +68,7 @@ def test_start_method_forks_only_a_process_without_drjit_or_threads():
     code = ("import threading, sys; from shbake.batch import start_method; a = start_method(); "
             "t = threading.Thread(target=lambda: __import__('time').sleep(0.5)); t.start(); "
             "b = start_method(); t.join(); import drjit; print(a, b, start_method())")
+    # a process: start_method() of one that has not loaded Dr.Jit yet (this one has)
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=PROCESS_TIMEOUT)
     assert r.stdout.split() == ["fork", "spawn", "spawn"], r.stderr
 
@@ -85,6 +86,7 @@ def test_interrupted_batch_leaves_the_old_set(tmp_path):
         out = tmp_path / f"out{sig}"
         out.mkdir()
         (out / "m000.json").write_text("old")
+        # a process: it gets the signals
         p = subprocess.Popen([sys.executable, os.path.join(ROOT, "cli.py"), "bake", *paths, "-o",
                               str(out), "--jobs", "2", "-q"], stderr=subprocess.PIPE, text=True)
         deadline = time.time() + 60

@@ -110,6 +110,7 @@ def _libllvm(versions: str):
 def test_old_libllvm_gives_a_message_not_an_abort(tmp_path):
     """Dr.Jit loads libLLVM 15/16 and reports its version; with them its kernels abort the
     process.  shbake asks drjit.detail.llvm_version() first and stops with a message."""
+    # a process: a backend that cannot load, and DRJIT_LIBLLVM_PATH is read at start-up
     r = run_process("bake", env={"DRJIT_LIBLLVM_PATH": _libllvm("1[56]")})
     assert r.returncode == 3, (r.returncode, r.stderr)  # an abort would be -6 / 134
     assert "found libLLVM 1" in r.stderr and "libllvm19" in r.stderr
@@ -119,18 +120,21 @@ def test_old_libllvm_gives_a_message_not_an_abort(tmp_path):
 def test_libllvm_named_older_than_15_refused_before_loading(tmp_path):
     fake = tmp_path / "libLLVM-14.so.1"  # never loaded: the name is enough
     fake.write_bytes(b"")
+    # a process: the libLLVM path is read at start-up
     r = run_process("bake", env={"DRJIT_LIBLLVM_PATH": str(fake)})
     assert r.returncode == 3 and "is libLLVM 14" in r.stderr and r.stderr.count("\n") == 1
 
 
 def test_missing_libllvm_gives_a_message(tmp_path):
+    # a process: a backend that cannot load
     r = run_process("bake", env={"DRJIT_LIBLLVM_PATH": str(tmp_path / "libLLVM-none.so")})
     assert r.returncode == 3 and "could not load libLLVM" in r.stderr
 
 
 @pytest.mark.skipif(shutil.which("shbake") is None, reason="package not installed (pip install -e .)")
 def test_console_script():
-    r = subprocess.run(["shbake", "--version"], capture_output=True, text=True)
+    # a process: the installed console script
+    r = subprocess.run(["shbake", "--version"], capture_output=True, text=True, timeout=PROCESS_TIMEOUT)
     assert r.returncode == 0 and r.stdout.strip() == f"shbake {shbake.__version__}"
 
 
@@ -145,6 +149,7 @@ def test_console_script_exits_without_teardown_but_flushed(tmp_path):
     assert run_cli("info").returncode == 2
     read, write = os.pipe()
     os.close(read)  # nobody reads: the first flush gets EPIPE
+    # processes: the console script's own exit (os._exit, its flush into a closed pipe, cProfile's)
     p = subprocess.run([sys.executable, os.path.join(ROOT, "cli.py"), "info", str(out)],
                        stdout=write, stderr=subprocess.PIPE, text=True, timeout=PROCESS_TIMEOUT)
     os.close(write)
@@ -183,7 +188,9 @@ def test_a_file_bake_loads_only_what_it_needs(env_exr, tmp_path):
             f"rc = main(['bake', {str(path)!r}, '-q', '-o', {str(tmp_path / 'o.json')!r}]); "
             "print(rc, sorted(m for m in ('mitsuba', 'shbake.export', 'shbake.imagediff', "
             "'shbake.compare', 'shbake.sheet', 'PIL', 'tqdm') if m in sys.modules))")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    # a process: the modules a fresh one imports (this one has imported them all)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                       timeout=PROCESS_TIMEOUT)
     assert r.returncode == 0, r.stderr
     assert r.stdout.split("\n")[-2] == "0 []", r.stdout
 
@@ -198,14 +205,17 @@ def test_a_file_bake_starts_dr_jit_while_it_decodes(env_exr, tmp_path):
             "first = b._loader; "
             f"f = shbake.bake({str(path)!r}).radiance; "
             "print(first is None, b._loader is None, np.array_equal(a, f))")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    # processes: the first bake in one that has not loaded Dr.Jit (this one has)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                       timeout=PROCESS_TIMEOUT)
     assert r.returncode == 0, r.stderr
     assert r.stdout.split() == ["True", "True", "True"]  # the array bake had loaded it already
     code = ("import numpy as np, shbake, shbake.backend as b; "
             f"f = shbake.bake({str(path)!r}).radiance; "
             f"a = shbake.bake(np.asarray({img.tolist()!r}, np.float32)).radiance; "
             "print(b._loader is not None, not b._loader.is_alive(), np.array_equal(a, f))")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                       timeout=PROCESS_TIMEOUT)
     assert r.returncode == 0, r.stderr
     assert r.stdout.split() == ["True", "True", "True"]
 
@@ -214,6 +224,7 @@ def test_a_file_bake_still_names_a_missing_libllvm(env_exr, tmp_path):
     """With the backend started beside the decode, a libLLVM Dr.Jit cannot load is still one
     message and exit status 3 (raised where the projection needs the backend)."""
     path, _ = env_exr
+    # a process: a backend that cannot load
     r = run_process("bake", path, "-o", tmp_path / "o.json",
                     env={"DRJIT_LIBLLVM_PATH": str(tmp_path / "libLLVM-none.so")})
     assert r.returncode == 3 and "could not load libLLVM" in r.stderr, r.stderr

@@ -39,6 +39,7 @@ def node():
         pytest.fail("the engines' npm packages are missing: run `npm ci --prefix tests/engines`")
 
     def run(script, *args):
+        # a process: the engines' own code, in node
         r = subprocess.run(["node", script, *map(str, args)], capture_output=True, text=True,
                            cwd=ENGINES, timeout=PROCESS_TIMEOUT)
         assert r.returncode == 0, r.stderr[-3000:]
@@ -170,11 +171,14 @@ def test_shaders_compile_with_glslang(tmp_path, target):
         src.write_text(text + "float4 main(float3 n : TEXCOORD0) : SV_Target "
                               "{ return float4(shbake_irradiance(normalize(n)), 1.0); }\n")
         cmd = ["glslangValidator", "-D", "-V", "-e", "main", "-S", "frag"]
-    r = subprocess.run(cmd + [str(src), "-o", str(tmp_path / "t.spv")], capture_output=True, text=True)
+    # a process: Khronos's compiler
+    r = subprocess.run(cmd + [str(src), "-o", str(tmp_path / "t.spv")], capture_output=True, text=True,
+                       timeout=PROCESS_TIMEOUT)
     assert r.returncode == 0, r.stdout + r.stderr
     assert (tmp_path / "t.spv").stat().st_size > 0
     src.write_text(src.read_text().replace("n.x", "n.q", 1))  # a swizzle out of range
-    assert subprocess.run(cmd + [str(src), "-o", str(tmp_path / "u.spv")], capture_output=True).returncode != 0
+    assert subprocess.run(cmd + [str(src), "-o", str(tmp_path / "u.spv")], capture_output=True,
+                          timeout=PROCESS_TIMEOUT).returncode != 0
 
 
 @pytest.mark.slow

@@ -37,6 +37,7 @@ node_only = pytest.mark.skipif(shutil.which("node") is None, reason="node is not
 def _node(script, *args):
     if not os.path.isdir(os.path.join(ENGINES, "node_modules", "@babylonjs")):
         pytest.fail("the engines' npm packages are missing: run `npm ci --prefix tests/engines`")
+    # a process: the validator's and Babylon's own code, in node
     r = subprocess.run(["node", script, *map(str, args)], capture_output=True, text=True,
                        cwd=ENGINES, timeout=PROCESS_TIMEOUT)
     assert r.returncode == 0, r.stderr[-3000:]

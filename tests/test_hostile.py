@@ -318,6 +318,7 @@ def test_a_failed_write_is_one_line_and_the_old_output_stays(tmp_path, command):
     out.write_bytes(b"old output")
     argv = ["bake", src, "-o", out] if command == "bake" else \
         ["convert", src, "--to", "latlong", "--size", "64", "-o", out]
+    # a process: the file-size limit (RLIMIT_FSIZE) would hit pytest's own writes here
     r = subprocess.run([sys.executable, os.path.join(ROOT, "cli.py"), *map(str, argv)],
                        capture_output=True, text=True, timeout=PROCESS_TIMEOUT, preexec_fn=_limited(1024))
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
@@ -465,6 +466,7 @@ def test_a_batch_write_that_fails_names_the_output_and_leaves_the_old_set(tmp_pa
     maps, out = _batch_with_old_outputs(tmp_path, 2)
     code = ("import sys; from shbake.batch import bake_many\n"
             "for r in bake_many(sys.argv[2:], sys.argv[1]): print(r.ok, r.error)")
+    # a process: the file-size limit (RLIMIT_FSIZE) would hit pytest's own writes here
     r = subprocess.run([sys.executable, "-c", code, str(out), *map(str, maps)], cwd=ROOT,
                        capture_output=True, text=True, timeout=PROCESS_TIMEOUT, preexec_fn=_limited(1024))
     assert r.returncode == 0, r.stderr

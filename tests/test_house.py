@@ -176,6 +176,7 @@ def test_user_errors_exit_2_and_internal_errors_exit_1_with_a_traceback(monkeypa
 
 def test_python_m_shbake_and_the_launcher():
     for cmd in ([sys.executable, "-m", "shbake", "--version"], [sys.executable, "cli.py", "--version"]):
+        # processes: the launchers themselves
         r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=PROCESS_TIMEOUT)
         assert r.returncode == 0 and r.stdout.strip() == f"shbake {shbake.__version__}", r
     assert open(os.path.join(ROOT, "cli.py")).read().count("\n") == 2  # a two-line launcher

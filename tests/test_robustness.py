@@ -118,7 +118,8 @@ def test_malformed_coefficient_json(tmp_path, content, pattern):
 
 
 def test_debug_shows_traceback(tmp_path):
-    r = run_process("bake", tmp_path / "missing.exr", "--debug")  # the console script prints it
+    # a process: with --debug main() raises, and the console script's exit prints the traceback
+    r = run_process("bake", tmp_path / "missing.exr", "--debug")
     assert r.returncode != 0 and "Traceback" in r.stderr
 
 
@@ -189,6 +190,8 @@ def test_fuzzed_exrs_bake_or_fail_cleanly(tmp_path, rng):
     img = rng.uniform(0.1, 2.0, (16, 32, 3)).astype(np.float32)
     path = write_exr(tmp_path / "seed.exr", {"RGB": img})
     code = FUZZ.format(root=ROOT, path=path, tmp=str(tmp_path))
+    # a process: a crash in OpenEXR's C++ decoder on a mutated file must fail this test, not
+    # end the whole run
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=PROCESS_TIMEOUT)
     assert r.returncode == 0, r.stderr[-2000:]
     ok, bad = map(int, r.stdout.split()[-2:])

@@ -74,7 +74,8 @@ def test_interrupt_during_start_up_is_clean(tmp_path):
     starts = []
     for _ in range(3):
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-c", "import shbake.cli"], check=True, cwd=ROOT)
+        subprocess.run([sys.executable, "-c", "import shbake.cli"], check=True, cwd=ROOT,
+                       timeout=PROCESS_TIMEOUT)
         starts.append(time.perf_counter() - t0)
     delay = sorted(starts)[1] + 0.1
     for sig in (signal.SIGINT, signal.SIGTERM):
