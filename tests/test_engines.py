@@ -27,7 +27,7 @@ import pytest
 
 import shbake
 from shbake import export
-from tests.helpers import PROCESS_TIMEOUT, ROOT, sun_map
+from tests.helpers import PROCESS_TIMEOUT, ROOT, interior, sun_map, sunny
 
 ENGINES = os.path.join(ROOT, "tests", "engines")
 pytestmark = pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed")
@@ -39,6 +39,7 @@ def node():
         pytest.fail("the engines' npm packages are missing: run `npm ci --prefix tests/engines`")
 
     def run(script, *args):
+        # a process: the engines' own code, in node
         r = subprocess.run(["node", script, *map(str, args)], capture_output=True, text=True,
                            cwd=ENGINES, timeout=PROCESS_TIMEOUT)
         assert r.returncode == 0, r.stderr[-3000:]
@@ -76,6 +77,7 @@ def _err(got, want):
     return float(np.abs(got - want).max() / np.abs(want).max())
 
 
+@pytest.mark.slow  # node: three.js, four runs
 def test_threejs_latlong_lines_up_with_exrloader_and_equirect_mapping(node, files):
     errs = []
     for h in (32, 64, 128):
@@ -91,6 +93,7 @@ def test_threejs_latlong_lines_up_with_exrloader_and_equirect_mapping(node, file
     assert _err(world["e_probe"], world["e_view"]) > 0.5  # the issue's finding: not aligned
 
 
+@pytest.mark.slow  # node: three.js
 def test_threejs_cube_faces_line_up_with_cubetextureloader(node, files):
     sh = shbake.bake([str(f) for f in files["faces"]], layout="faces")
     out = node("three_view.mjs", "cube", *files["faces"], _write(files, sh, "threejs"), files["normals"])
@@ -118,6 +121,7 @@ def test_babylon_latlong_default_path_lines_up_with_exrcubetexture(node, files):
     assert errs[2] < 2e-2 and errs[0] > errs[1] > errs[2], errs  # Babylon's nearest sampling
 
 
+@pytest.mark.slow  # node: Babylon, two runs
 def test_babylon_cube_faces_both_paths(node, files):
     sh = shbake.bake([str(f) for f in files["faces"]], layout="faces")
     out = node("babylon_view.mjs", "cube", *files["faces"], _write(files, sh, "babylon"), files["normals"])
@@ -153,8 +157,6 @@ def test_shaders_compile_with_glslang(tmp_path, target):
     """The GLSL snippet in a GLSL 4.50 fragment shader and the HLSL one through glslang's HLSL
     front end, both to SPIR-V, a directional light's term included; a shader with an error fails
     the same command (the control)."""
-    from tests.test_lights import sunny
-
     sh = shbake.bake(sunny(32)[0], lights=1)  # with its sun: the light's added term compiles too
     text = export.export(sh, target)
     assert len(sh.lights) == 1 and "max(dot(n, " in text
@@ -169,11 +171,14 @@ def test_shaders_compile_with_glslang(tmp_path, target):
         src.write_text(text + "float4 main(float3 n : TEXCOORD0) : SV_Target "
                               "{ return float4(shbake_irradiance(normalize(n)), 1.0); }\n")
         cmd = ["glslangValidator", "-D", "-V", "-e", "main", "-S", "frag"]
-    r = subprocess.run(cmd + [str(src), "-o", str(tmp_path / "t.spv")], capture_output=True, text=True)
+    # a process: Khronos's compiler
+    r = subprocess.run(cmd + [str(src), "-o", str(tmp_path / "t.spv")], capture_output=True, text=True,
+                       timeout=PROCESS_TIMEOUT)
     assert r.returncode == 0, r.stdout + r.stderr
     assert (tmp_path / "t.spv").stat().st_size > 0
     src.write_text(src.read_text().replace("n.x", "n.q", 1))  # a swizzle out of range
-    assert subprocess.run(cmd + [str(src), "-o", str(tmp_path / "u.spv")], capture_output=True).returncode != 0
+    assert subprocess.run(cmd + [str(src), "-o", str(tmp_path / "u.spv")], capture_output=True,
+                          timeout=PROCESS_TIMEOUT).returncode != 0
 
 
 @pytest.mark.slow
@@ -222,8 +227,6 @@ def test_directional_lights_as_the_engines_load_them(node, tmp_path):
     photometric scale (1e-9; three decodes an sRGB percentage string), and the scripts check
     in the engines' shipped shader text that a direct light meets the same Lambert 1/π as the
     SH ambient.  gltf-validator reports no error or warning for KHR_lights_punctual."""
-    from tests.test_lights import interior
-
     path = tmp_path / "room.exr"
     shbake.write_exr(path, interior(48), compression="NO")
     sh = shbake.bake(str(path), l_max=2, lights=2)

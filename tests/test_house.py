@@ -178,6 +178,7 @@ def test_user_errors_exit_2_and_internal_errors_exit_1_with_a_traceback(monkeypa
 
 def test_python_m_shbake_and_the_launcher():
     for cmd in ([sys.executable, "-m", "shbake", "--version"], [sys.executable, "cli.py", "--version"]):
+        # processes: the launchers themselves
         r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=PROCESS_TIMEOUT)
         assert r.returncode == 0 and r.stdout.strip() == f"shbake {shbake.__version__}", r
     assert open(os.path.join(ROOT, "cli.py")).read().count("\n") == 2  # a two-line launcher
@@ -189,6 +190,7 @@ def _no_cuda():
     return not dr.has_backend(dr.JitBackend.CUDA)
 
 
+@pytest.mark.slow  # two --jobs 2 processes, their workers starting Dr.Jit
 @pytest.mark.skipif("not _no_cuda()", reason="with a GPU, SHBAKE_VARIANT=cuda_ad_rgb would work")
 def test_variant_reaches_jobs_workers(tmp_path):
     """The workers' environment says CUDA (which cannot run here); --variant says LLVM.  The
@@ -207,6 +209,7 @@ def test_variant_reaches_jobs_workers(tmp_path):
     assert r.returncode != 0 and "CUDA" in r.stderr
 
 
+@pytest.mark.slow  # a Dask cluster process starting Dr.Jit
 @pytest.mark.skipif("not _no_cuda()", reason="with a GPU, SHBAKE_VARIANT=cuda_ad_rgb would work")
 def test_settings_reach_dask_workers(tmp_path, monkeypatch):
     distributed = pytest.importorskip("distributed", reason="the shbake[dask] extra is not installed")
