@@ -3,7 +3,7 @@
 * Luminance is Rec.709 Y: ``0.2126 R + 0.7152 G + 0.0722 B`` [1, item 3.2].
 * An image in other primaries (an EXR ``chromaticities`` attribute) goes to linear Rec.709 as
   Mitsuba does: RGB_file → XYZ → RGB_709 with OpenEXR's ``RGBtoXYZ`` matrices and **no**
-  chromatic adaptation [2] (checked against ``mi.Bitmap`` in ``tests/test_envmap.py``).
+  chromatic adaptation [2] (checked against ``mi.Bitmap`` in ``tests/test_exr.py``).
 
 References
 ----------

@@ -6,7 +6,7 @@ exponent E), each either flat or in the "new" run-length encoding (``02 02`` + t
 the four components one after the other, in runs: a count byte > 128 repeats the next byte
 count - 128 times, a count <= 128 is followed by that many literal bytes).
 
-What Mitsuba does, measured (``tests/test_images.py`` pins each point against ``mi.Bitmap``):
+What Mitsuba does, measured (``tests/test_rgbe.py`` pins each point against ``mi.Bitmap``):
 
 * value = mantissa · 2^(E - 136), and 0 when E = 0 (no +½ offset), in float32;
 * only the standard orientation ``-Y H +X W`` (row 0 at the top) is read; Mitsuba fails on the
