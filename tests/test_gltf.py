@@ -37,6 +37,7 @@ node_only = pytest.mark.skipif(shutil.which("node") is None, reason="node is not
 def _node(script, *args):
     if not os.path.isdir(os.path.join(ENGINES, "node_modules", "@babylonjs")):
         pytest.fail("the engines' npm packages are missing: run `npm ci --prefix tests/engines`")
+    # a process: the validator's and Babylon's own code, in node
     r = subprocess.run(["node", script, *map(str, args)], capture_output=True, text=True,
                        cwd=ENGINES, timeout=PROCESS_TIMEOUT)
     assert r.returncode == 0, r.stderr[-3000:]
@@ -66,6 +67,7 @@ def test_file_is_complete(gltf):
                for mip in light["specularImages"] for i in mip)
 
 
+@pytest.mark.slow  # node: the Khronos validator
 @node_only
 def test_gltf_validator_reports_no_error(gltf):
     report = _node("gltf_validate.mjs", gltf["file"])
