@@ -148,3 +148,11 @@ def test_readme_picture_is_a_small_png():
         assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
     assert os.path.getsize(path) < 200_000
     assert "](docs/sheet.png)" in _read("README.md")
+
+
+def test_test_files_the_docs_name_exist():
+    """A page that sends a reader to tests/test_x.py names a file that is there (test files
+    get renamed after the module they test)."""
+    for page in _pages():
+        for name in set(re.findall(r"\btest_[a-z0-9_]+\.py\b", _read(page))):
+            assert os.path.exists(os.path.join(ROOT, "tests", name)), f"{page} names {name}"

@@ -102,6 +102,7 @@ console.log(JSON.stringify({ isLightProbe: probe.isLightProbe, intensity: probe.
 """
 
 
+@pytest.mark.slow  # node: three.js
 def test_threejs_snippet_loads_the_probe_and_its_irradiance_is_shbakes(node_run, sky):
     run, n, d = node_run
     text = export.export(sky, "threejs", frame="y-up")
@@ -154,6 +155,7 @@ console.log(JSON.stringify({ stored: Object.fromEntries(KEYS.map((k) => [k, sp[k
 """
 
 
+@pytest.mark.slow  # node: Babylon
 def test_babylon_snippet_sets_the_polynomial_and_renders_e_over_pi(node_run, sky):
     """Babylon 9.37.1's PBR default is the harmonics path (SPHERICAL_HARMONICS), which renders
     E/π from the stored polynomial (its FromPolynomial undoes the doubled kernel); the polynomial
