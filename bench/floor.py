@@ -1,4 +1,4 @@
-"""The floor under issue 16's point 4: what a batch of maps costs before a bake's own work.
+"""The floor under the batch throughput target: what a batch of maps costs before a bake's own work.
 
     python bench/floor.py MAP...             # decode every map, start Dr.Jit once
     python bench/floor.py --kernels MAP...   # and run a default bake's two kernels on each

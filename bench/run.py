@@ -6,7 +6,7 @@
 Prints one table (work, shbake time, baseline, baseline time, ratio) and saves the raw numbers
 to ``bench/results/<date>.json``; ``bench/readme_table.py`` makes the README's table from it.
 Times are the median of the repeats after one warm-up run (which also fills Dr.Jit's kernel
-cache), so they measure steady-state work, not compilation; the rows with an issue-16 target
+cache), so they measure steady-state work, not compilation; the rows with a target
 time the work and its baselines alternately (:func:`alternated`), so that the shared machine's
 drift hits both.
 
@@ -51,8 +51,8 @@ def timed(fn, repeats: int) -> float:
 
 def alternated(fns, repeats: int) -> tuple:
     """The median time of each of ``fns``, called in turn ``repeats`` times after one warm-up
-    each: on a shared machine, drift then hits the work and its baselines alike (the issue-16
-    rows, whose targets are ratios of them)."""
+    each: on a shared machine, drift then hits the work and its baselines alike (the
+    rows whose targets are ratios of them)."""
     for f in fns:
         f()
     times = [[] for _ in fns]
@@ -196,7 +196,7 @@ def main(argv=None) -> int:
             t_np = timed(lambda: project_latlong_reference(img, 2), max(1, reps // 2))
             t_sum = timed(lambda: img.sum(), reps)
             row(f"exact projection {size}, l_max 2", t_dr, "numpy float64, same exact projection",
-                t_np, "ratio = speed-up; issue 2 asks >= 20x at 4096x2048")
+                t_np, "ratio = speed-up; target >= 20x at 4096x2048")
             row(f"exact projection {size}, l_max 2", t_dr, "np.sum over the array (memory floor)",
                 t_sum, "ratio < 1: shbake is this many floors")
         t8 = timed(lambda: project_latlong(img, 8), reps)
@@ -208,13 +208,13 @@ def main(argv=None) -> int:
                                    lambda: img.sum(), 2 * reps)
             row(f"default bake(array) {2 * big}x{big}, l_max {l} (diagnostics on)", t_bake,
                 "np.sum over the array (alternated with it)", t_sum,
-                "issue 16: <= 3x (l_max 2), <= 4x (l_max 8) one np.sum pass")
+                "target: <= 3x (l_max 2), <= 4x (l_max 8) one np.sum pass")
         small1k = make_map(512, rng)
         path1k = write_zip(os.path.join(tmp, "map1k.exr"), small1k)
         t_bake1k, t_dec1k = paired(lambda: shbake.bake(path1k, l_max=2), lambda: decode_only(path1k),
                                    3 * reps)
         row("default bake() of a ZIP 1024x512 EXR, in process", t_bake1k,
-            "decoding it alone (alternated with it)", t_dec1k, "issue 16: <= 1.3x the decode")
+            "decoding it alone (alternated with it)", t_dec1k, "target: <= 1.3x the decode")
         peer = peer_pyshtools(small1k, 2)
         if peer is not None:
             run_peer, theirs = peer
@@ -232,7 +232,7 @@ def main(argv=None) -> int:
         path = write_zip(os.path.join(tmp, "map.exr"), img)
         t_bake, t_dec = paired(lambda: shbake.bake(path, l_max=2), lambda: decode_only(path), reps)
         row(f"bake() of a ZIP {2 * big}x{big} EXR, in process", t_bake, "decoding it alone",
-            t_dec, "ratio >= 1/1.5 = 0.67 means bake <= 1.5x decode (issue 2)")
+            t_dec, "ratio >= 1/1.5 = 0.67 means bake <= 1.5x decode (target)")
 
         # the same lighting as a cube map (hcross, faces of about the same texel count)
         from shbake import layouts
@@ -257,11 +257,11 @@ def main(argv=None) -> int:
         t_cli, t_cdec = paired(lambda: run_subprocess(cli), lambda: run_subprocess(dec), reps)
         row("`shbake bake` of the same file, new process", t_cli,
             "python -c 'decode it' (new process, alternated)", t_cdec,
-            "issue 16: <= 1.25x; end to end, interpreter and imports included")
+            "target: <= 1.25x; end to end, interpreter and imports included")
         # VmHWM (peak RSS of this address space; ru_maxrss would inherit the parent's peak
         # across fork/exec), in kB, before and after the work.  The base is taken after a bake
         # of a 64x32 map, which pays the fixed JIT cost (LLVM, the thread pool, the kernels:
-        # they take the map size as a parameter, so a 4k bake reuses them): issue 16 counts
+        # they take the map size as a parameter, so a 4k bake reuses them): the memory target counts
         # the peak above "the decoded image plus the fixed JIT cost".
         mem = ("import re, sys, warnings; sys.path.insert(0, {root!r}); import numpy as np; "
                "import shbake, OpenEXR; "
@@ -282,7 +282,7 @@ def main(argv=None) -> int:
                      "baseline_s": peaks["decode"], "ratio": peaks["decode"] / peaks["bake"],
                      "note": f"bytes, not seconds; bake = {peaks['bake'] / decoded:.2f}x the "
                              f"decoded image ({decoded / 2**20:.0f} MiB) above the fixed JIT cost "
-                             f"({fixed / 2**20:.0f} MiB, a 64x32 bake first); issue 16: <= 1.3x",
+                             f"({fixed / 2**20:.0f} MiB, a 64x32 bake first); target: <= 1.3x",
                      "unit": "bytes", "decoded_bytes": decoded, "fixed_jit_bytes": fixed})
 
         from shbake.frames import rotate_coeffs
@@ -315,7 +315,7 @@ def main(argv=None) -> int:
                                  lambda: render_passes(sc, 256, 8), reps)
         split = rep["timings"]
         row("compare 128x128, 256 spp, l_max 2 (whole)", t_cmp, "the beauty render alone",
-            t_render, "issue 16: compare <= 1.25x the render (ratio >= 0.8); split: "
+            t_render, "target: compare <= 1.25x the render (ratio >= 0.8); split: "
             + ", ".join(f"{k[:-2]} {v * 1e3:.0f} ms" for k, v in split.items()))
 
         from shbake.probes import bake_grid, bake_probe
@@ -364,15 +364,15 @@ def main(argv=None) -> int:
              lambda: run_parallel([floor + ["--kernels", *maps]]), lambda: run_parallel([floor + maps])),
             reps)
         row(f"`shbake bake` {n_maps} maps 1024x512, --jobs 2", t2, "--jobs 1", t1,
-            "ratio = speed-up of 2 processes on 2 cores; issue 8 asks >= 1.6x (50 maps)")
+            "ratio = speed-up of 2 processes on 2 cores; target >= 1.6x (50 maps)")
         mb = sum(os.path.getsize(m_) for m_ in maps) / 1e6
         row(f"`shbake bake` {n_maps} maps, --jobs 2 (throughput)", t2,
             "2 decode-only processes, half the maps each (alternated)", t_dec2,
-            f"issue 16: >= 0.85; {n_maps / t2:.1f} maps/s, {mb / t2:.1f} MB/s against "
+            f"target: >= 0.85; {n_maps / t2:.1f} maps/s, {mb / t2:.1f} MB/s against "
             f"{n_maps / t_dec2:.1f} maps/s, {mb / t_dec2:.1f} MB/s")
         row(f"floor: {n_maps} maps decoded, one Dr.Jit start, a bake's two kernels", t_fk,
             "2 decode-only processes, half the maps each (alternated)", t_dec2,
-            "issue 16 point 4: a batch that bakes is slower than this (no header checks, "
+            "the batch target: a batch that bakes is slower than this (no header checks, "
             "diagnostics or JSON)")
         row(f"floor: {n_maps} maps decoded, one Dr.Jit start, no kernels", t_fs,
             "2 decode-only processes, half the maps each (alternated)", t_dec2,
@@ -393,7 +393,7 @@ def main(argv=None) -> int:
                                          lambda: run_parallel(dec2), reps)
             row(f"bake_many {n_maps} maps on a Dask LocalCluster (2 workers)", t_dask,
                 "2 decode-only processes, half the maps each (alternated)", t_dec2d,
-                f"issue 16: >= 0.85; {n_maps / t_dask:.1f} maps/s, {mb / t_dask:.1f} MB/s (warm cluster) "
+                f"target: >= 0.85; {n_maps / t_dask:.1f} maps/s, {mb / t_dask:.1f} MB/s (warm cluster) "
                 f"against {n_maps / t_dec2d:.1f} maps/s")
 
         one = [sys.executable, os.path.join(ROOT, "cli.py"), "bake", maps[0], "-q", "-o",
