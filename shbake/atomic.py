@@ -114,10 +114,33 @@ def stage(path, suffix: str = "") -> str:
     return tmp
 
 
-def commit(tmp: str, path) -> None:
+def same_bytes(a, b) -> bool:
+    """Whether two files hold the same bytes (a missing or unreadable one: False)."""
+    try:
+        if os.path.getsize(a) != os.path.getsize(b):
+            return False
+        with open(a, "rb") as fa, open(b, "rb") as fb:
+            while True:
+                ca, cb = fa.read(1 << 20), fb.read(1 << 20)
+                if ca != cb:
+                    return False
+                if not ca:
+                    return True
+    except OSError:
+        return False
+
+
+def commit(tmp: str, path, keep_identical: bool = False) -> bool:
     """Rename a staged file over ``path`` (a symbolic link is written through); a replaced
-    file keeps its permission bits, a new one gets the usual mode (mkstemp makes 0600)."""
+    file keeps its permission bits, a new one gets the usual mode (mkstemp makes 0600).
+
+    With ``keep_identical``, an existing file that already holds the staged bytes is left as it
+    is (same inode, same mtime: a pipeline that watches it sees nothing change) and the staged
+    file is removed.  Returns whether ``path`` was replaced."""
     path = target(path)
+    if keep_identical and same_bytes(tmp, path):
+        discard(tmp)
+        return False
     if os.path.isfile(path):
         mode = stat.S_IMODE(os.stat(path).st_mode)
     else:
@@ -126,6 +149,7 @@ def commit(tmp: str, path) -> None:
         mode = 0o666 & ~umask
     os.chmod(tmp, mode)
     os.replace(tmp, path)
+    return True
 
 
 def discard(tmp: str) -> None:
