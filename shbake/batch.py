@@ -12,14 +12,22 @@
   atomics).
 * The batch's JSON files are one set (:mod:`shbake.atomic`'s stage/commit): workers write staged
   files, and the baked ones are renamed into place together once all are done; an interrupt
-  leaves the old files.
+  leaves the old files.  A JSON that would get the bytes it already holds is not rewritten (its
+  mtime stays; :func:`shbake.atomic.commit` with ``keep_identical``), with or without
+  ``skip_unchanged``.
+* ``skip_unchanged``: a map whose input bytes, options, variant and shbake version are those of
+  its output's last bake is not baked at all (:mod:`shbake.fingerprints`: how that is known).
+* ``summary``: the batch's table, machine-readable (:func:`write_summary`: CSV or strict JSON).
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import csv
 import dataclasses
+import io
 import importlib
+import math
 import multiprocessing
 import os
 import sys
@@ -27,8 +35,9 @@ import threading
 import time
 import warnings
 
-from . import baking, jsonio, parallel
-from .atomic import commit, discard, fill, make_folder, stage
+from . import backend, baking, fingerprints, jsonio, parallel
+from .atomic import check_distinct, check_writable, commit, discard, fill, make_folder, stage, \
+    write_text
 from .errors import InputError, OutputError, UsageError
 from .settings import current
 
@@ -45,6 +54,8 @@ class Outcome:
     seconds: float = 0.0
     layout: str = ""
     lights: int = 0
+    skipped: bool = False  # ok, and not baked: the output was unchanged (skip_unchanged)
+    fingerprint: str = ""  # of what the output was baked from (skip_unchanged only)
 
 
 def _internal(path: str, e: BaseException) -> str:
@@ -67,7 +78,7 @@ def output_paths(paths, out_dir) -> list:
 
 
 def bake_file(path: str, output: str, options: dict, settings=None,
-              staged: str | None = None) -> Outcome:
+              staged: str | None = None, previous: dict | None = None) -> Outcome:
     """Bake one map and write its JSON; bad input becomes a failed Outcome, not an exception.
 
     Parameters
@@ -84,6 +95,10 @@ def bake_file(path: str, output: str, options: dict, settings=None,
     staged : str, optional
         Write the JSON here instead (a file :func:`shbake.atomic.stage` made for ``output``;
         :func:`bake_many` commits them together).
+    previous : dict, optional
+        The output's entry in its folder's :mod:`shbake.fingerprints` sidecar (``{}``: none):
+        given, the input is fingerprinted, and where the output is unchanged the map is not
+        baked (an Outcome with ``skipped``, its figures read from the output).
 
     Returns
     -------
@@ -93,7 +108,16 @@ def bake_file(path: str, output: str, options: dict, settings=None,
     if settings is not None:
         parallel.in_force(settings)
     t0 = time.perf_counter()
+    digest = None
     try:
+        if previous is not None:
+            digest = _content(path)
+            if digest and previous:
+                now = _fingerprint(path, digest, options, backend.variant())
+                if fingerprints.unchanged(output, previous, now):
+                    kept = _skipped(path, output, now, t0)
+                    if kept is not None:
+                        return kept
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # per-file warnings are recorded in the JSON
             sh = baking.bake(path, **options)
@@ -108,12 +132,41 @@ def bake_file(path: str, output: str, options: dict, settings=None,
     except Exception as e:  # noqa: BLE001 - a batch lists any one file's failure and goes on
         return Outcome(path=path, output=output, ok=False, seconds=time.perf_counter() - t0,
                        error=_internal(path, e))
+    fp = _fingerprint(path, digest, options, sh.source.variant or backend.variant()) \
+        if digest else ""
+    return _baked(path, output, sh, t0, fingerprint=fp)
+
+
+def _baked(path: str, output: str, sh, t0: float, **extra) -> Outcome:
+    """The Outcome of a map whose coefficients are ``sh``."""
     d = sh.diagnostics
     return Outcome(path=path, output=output, ok=True, l_max=sh.l_max,
                    min_irradiance=() if d is None else d.min_irradiance,
                    truncation_rel_rmse=None if d is None else d.truncation_rel_rmse,
                    seconds=time.perf_counter() - t0, layout=sh.source.layout or "",
-                   lights=len(sh.lights))
+                   lights=len(sh.lights), **extra)
+
+
+def _content(path: str) -> str | None:
+    """The SHA-256 of an input's bytes; None where it cannot be read (the bake says why)."""
+    try:
+        return fingerprints.file_sha256(path)
+    except OSError:
+        return None
+
+
+def _fingerprint(path: str, digest: str, options: dict, variant: str) -> str:
+    return fingerprints.fingerprint(path, digest, options, current().max_pixels, variant)
+
+
+def _skipped(path: str, output: str, fp: str, t0: float) -> Outcome | None:
+    """The Outcome of an unchanged output, with its figures; None if it cannot be read (it is
+    then baked again)."""
+    try:
+        sh = jsonio.read_json(output)
+    except InputError:
+        return None
+    return _baked(path, output, sh, t0, skipped=True, fingerprint=fp)
 
 
 #: What a worker imports to bake a file: pure Python and numpy, never Dr.Jit (a forked
@@ -146,7 +199,8 @@ def start_method() -> str:
 
 
 def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | None = None,
-              progress=None, settings=None) -> list:
+              progress=None, settings=None, skip_unchanged: bool = False,
+              summary=None) -> list:
     """Bake every map in ``paths`` into ``out_dir``, one JSON each.
 
     Parameters
@@ -165,6 +219,14 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
         ``progress(outcome)`` as each file finishes (in completion order).
     settings : shbake.Settings, optional
         The settings every worker bakes with (default: this process's, :func:`shbake.settings.current`).
+    skip_unchanged : bool
+        Leave alone (not baked, not written) every output whose input bytes, options, variant
+        and shbake version are those it was baked from, and record the fingerprints of the
+        others (:mod:`shbake.fingerprints`).  A JSON that a bake would give the same bytes is
+        never rewritten anyway, with or without this.
+    summary : str or os.PathLike, optional
+        Also write the outcomes here, as CSV or strict JSON by the extension
+        (:func:`write_summary`).
 
     Returns
     -------
@@ -176,9 +238,10 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
     InputError
         Two inputs with one output name.
     UsageError
-        A bad ``jobs``, or Dask missing for ``scheduler``.
+        A bad ``jobs``, Dask missing for ``scheduler``, a ``summary`` that is not .csv or
+        .json, or one that is an input or an output.
     OutputError
-        The output folder cannot be created.
+        The output folder cannot be created, or ``summary`` cannot be written.
     """
     options = dict(options or {})
     settings = settings or current()
@@ -186,33 +249,64 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
     outs = output_paths(paths, out_dir)
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise UsageError(f"bake_many(): jobs must be an integer >= 1, got {jobs!r}")
+    if summary is not None:
+        summary = os.fspath(summary)
+        summary_format(summary)
+        check_distinct({"summary=": summary}, paths)
+        if os.path.realpath(summary) in {os.path.realpath(o) for o in outs}:
+            raise UsageError(f"{summary}: summary= is also one of the batch's outputs; choose "
+                             f"another name")
+        if os.path.abspath(os.path.dirname(os.path.abspath(summary))) != os.path.abspath(out_dir) \
+                or os.path.isdir(out_dir):  # (in a folder this call makes: checked once made)
+            check_writable(summary)
     make_folder(out_dir)  # only once the arguments are known good: nothing left behind
     done = progress or (lambda _: None)
     jobs = min(jobs, len(paths), os.cpu_count() or 1)  # no idle workers: capped at inputs and cores
     # the batch is one set: every JSON goes to a staged file, and the baked ones are renamed
     # into place together at the end; an interrupt or a crash leaves the old files, all of them
+    known = fingerprints.read(out_dir) if skip_unchanged else None
+    previous = [None if known is None else known.get(os.path.basename(o), {}) for o in outs]
     staged = []
     try:
+        if summary is not None:
+            check_writable(summary)
         for o in outs:
             staged.append(stage(o, ".json"))
-        results = _bake_all(paths, outs, staged, options, jobs, scheduler, done, settings)
+        results = _bake_all(paths, outs, staged, options, jobs, scheduler, done, settings,
+                            previous)
         for r, tmp in zip(results, staged):
-            if r.ok:
-                commit(tmp, r.output)
+            if r.ok and not r.skipped:
+                commit(tmp, r.output, keep_identical=True)  # same bytes: the file stays as it is
     finally:
         for tmp in staged:
-            discard(tmp)  # the failed ones' (and, on an interrupt, all)
+            discard(tmp)  # the failed and skipped ones' (and, on an interrupt, all)
+    if known is not None:
+        _record(out_dir, known, results)
+    if summary is not None:
+        write_summary(results, summary)
     return results
 
 
-def _bake_all(paths, outs, staged, options, jobs, scheduler, done, settings) -> list:
+def _record(out_dir, known: dict, results) -> None:
+    """Update the folder's fingerprint sidecar with the outputs this batch baked or kept (the
+    entries of other outputs stay); not rewritten when nothing changed."""
+    entries = dict(known)
+    for r in results:
+        if r.ok and r.fingerprint:
+            entries[os.path.basename(r.output)] = {
+                "fingerprint": r.fingerprint, "output_sha256": fingerprints.file_sha256(r.output)}
+    if entries != known:
+        fingerprints.write(out_dir, entries)
+
+
+def _bake_all(paths, outs, staged, options, jobs, scheduler, done, settings, previous) -> list:
     """The outcomes of every file, baked into its staged file (in input order)."""
     if scheduler is not None:
-        return _on_dask(paths, outs, staged, options, scheduler, done, settings)
+        return _on_dask(paths, outs, staged, options, scheduler, done, settings, previous)
     if jobs == 1:
         results = []
-        for p, o, t in zip(paths, outs, staged):
-            results.append(bake_file(p, o, options, settings, t))
+        for p, o, t, known in zip(paths, outs, staged, previous):
+            results.append(bake_file(p, o, options, settings, t, known))
             done(results[-1])
         return results
     ctx = multiprocessing.get_context(start_method())
@@ -224,8 +318,8 @@ def _bake_all(paths, outs, staged, options, jobs, scheduler, done, settings) -> 
     worker = parallel.share(settings, jobs)  # each of jobs workers on its share of the cores
     with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=parallel.init_worker,
                                 initargs=(worker,)) as pool:
-        futures = {pool.submit(bake_file, p, o, options, worker, t): k
-                   for k, (p, o, t) in enumerate(zip(paths, outs, staged))}
+        futures = {pool.submit(bake_file, p, o, options, worker, t, known): k
+                   for k, (p, o, t, known) in enumerate(zip(paths, outs, staged, previous))}
         try:
             for f in cf.as_completed(futures):
                 k = futures[f]
@@ -242,13 +336,14 @@ def _bake_all(paths, outs, staged, options, jobs, scheduler, done, settings) -> 
     return results
 
 
-def _on_dask(paths, outs, staged, options, scheduler, done, settings) -> list:
+def _on_dask(paths, outs, staged, options, scheduler, done, settings, previous) -> list:
     n = len(paths)
     with parallel.dask_client(scheduler) as (client, as_completed):
         slots = parallel.host_slots(client)
         # settings=None: parallel.dask_task has put them in force, with the worker's share
         futures = client.map(parallel.dask_task, [settings] * n, [slots] * n, [bake_file] * n,
-                             paths, outs, [options] * n, [None] * n, staged, pure=False)
+                             paths, outs, [options] * n, [None] * n, staged, previous,
+                             pure=False)
         index = {f.key: k for k, f in enumerate(futures)}
         results = [None] * len(paths)
         for f in as_completed(futures):
@@ -260,3 +355,94 @@ def _on_dask(paths, outs, staged, options, scheduler, done, settings) -> list:
                                      error=_internal(paths[k], e))
             done(results[k])
         return results
+
+
+#: The summary formats, by extension (:func:`write_summary`).
+SUMMARY_FORMATS = (".csv", ".json")
+#: The summary's columns, one row per map, in input order.
+SUMMARY_COLUMNS = ("input", "output", "ok", "skipped", "error", "l_max", "layout",
+                   "min_irradiance", "truncation_rel_rmse", "lights", "seconds")
+
+
+def summary_format(path) -> str:
+    """The format of a summary file from its extension (``.csv`` or ``.json``).
+
+    Raises
+    ------
+    UsageError
+        Any other extension (the message names the allowed ones).
+    """
+    ext = os.path.splitext(os.fspath(path))[1].lower()
+    if ext not in SUMMARY_FORMATS:
+        raise UsageError(f"summary={os.fspath(path)}: the format comes from the extension, one "
+                         f"of {', '.join(SUMMARY_FORMATS)}; got {ext or 'none'}")
+    return ext[1:]
+
+
+def summary_rows(results) -> list:
+    """One dict per outcome (:data:`SUMMARY_COLUMNS`); a failed map's figures are None."""
+    rows = []
+    for r in results:
+        baked = r.ok
+        rows.append({"input": r.path, "output": r.output, "ok": r.ok, "skipped": r.skipped,
+                     "error": r.error or None, "l_max": r.l_max if baked else None,
+                     "layout": (r.layout or None) if baked else None,
+                     "min_irradiance": [float(v) for v in r.min_irradiance] if baked
+                     and len(r.min_irradiance) else None,
+                     "truncation_rel_rmse": None if not baked or r.truncation_rel_rmse is None
+                     else float(r.truncation_rel_rmse),
+                     "lights": r.lights if baked else None, "seconds": round(r.seconds, 4)})
+    return rows
+
+
+def summary_text(results, fmt: str) -> str:
+    """The summary file's text: ``csv`` (min E as three columns, R G B; an empty field for
+    None; true/false) or ``json`` (strict: no NaN; ``{"format", "maps", "baked", "skipped",
+    "failed", "rows"}``)."""
+    rows = summary_rows(results)
+    if fmt == "json":
+        counts = {"maps": len(rows), "baked": sum(r.ok and not r.skipped for r in results),
+                  "skipped": sum(r.skipped for r in results),
+                  "failed": sum(not r.ok for r in results)}
+        return jsonio.strict_dumps({"format": "shbake.batch-summary/1", **counts, "rows": rows},
+                                   indent=1) + "\n"
+    header = [c for c in SUMMARY_COLUMNS if c != "min_irradiance"]
+    at = header.index("layout") + 1
+    header[at:at] = [f"min_irradiance_{c}" for c in "rgb"]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    for row in rows:
+        mins = row.pop("min_irradiance") or [None] * 3
+        row.update({f"min_irradiance_{c}": v for c, v in zip("rgb", mins)})
+        w.writerow([_cell(row[c]) for c in header])
+    return buf.getvalue()
+
+
+def _cell(v) -> str:
+    if v is None or isinstance(v, float) and not math.isfinite(v):
+        return ""  # as JSON's null
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return repr(v) if isinstance(v, float) else str(v)
+
+
+def write_summary(results, path) -> None:
+    """Write a batch's outcomes to ``path`` atomically, CSV or strict JSON by its extension
+    (:func:`summary_text`).
+
+    Parameters
+    ----------
+    results : list of Outcome
+        What :func:`bake_many` returned.
+    path : str or os.PathLike
+        ``*.csv`` or ``*.json``.
+
+    Raises
+    ------
+    UsageError
+        Another extension.
+    OutputError
+        The file cannot be written (nothing is left behind).
+    """
+    write_text(path, summary_text(results, summary_format(path)))

@@ -74,8 +74,17 @@ class Plan:
     source: object
 
 
+def _one_map(source, skip_unchanged, summary) -> Plan:
+    """The plan of one map; what is for a batch only is refused."""
+    if skip_unchanged or summary:
+        raise UsageError("skip_unchanged=True and summary= are for a batch (several inputs into "
+                         "an output folder)")
+    return Plan(batch=False, source=source)
+
+
 def plan(inputs, layout: str = "auto", jobs: int = 1, scheduler=None, output=None,
-         irradiance_map=None, rotation=None) -> Plan:
+         irradiance_map=None, rotation=None, skip_unchanged: bool = False,
+         summary=None) -> Plan:
     """Whether ``inputs`` are one map or a batch, and what to bake, before any file is read.
 
     Parameters
@@ -95,6 +104,10 @@ def plan(inputs, layout: str = "auto", jobs: int = 1, scheduler=None, output=Non
         An irradiance map to write: one map only.
     rotation : optional
         A rotation to apply to the coefficients: one map only.
+    skip_unchanged : bool
+        Skip unchanged outputs (:func:`shbake.batch.bake_many`): a batch only.
+    summary : str or os.PathLike, optional
+        A batch's summary file: a batch only.
 
     Returns
     -------
@@ -104,9 +117,9 @@ def plan(inputs, layout: str = "auto", jobs: int = 1, scheduler=None, output=Non
     Raises
     ------
     UsageError
-        A layout's map given another number of files, workers for a layout's one map, an
-        irradiance map or a rotation for a batch, a batch without ``output``, or an unknown
-        layout.
+        A layout's map given another number of files, workers, ``skip_unchanged`` or a
+        summary for one map, an irradiance map or a rotation for a batch, a batch without
+        ``output``, or an unknown layout.
     """
     inputs = [os.fspath(p) for p in inputs]
     if files_per_map(layout) > 1:
@@ -114,9 +127,9 @@ def plan(inputs, layout: str = "auto", jobs: int = 1, scheduler=None, output=Non
         if jobs != 1 or scheduler:
             raise UsageError(f"layout={layout} bakes one map; jobs= and scheduler= are for "
                              f"several maps")
-        return Plan(batch=False, source=source)
+        return _one_map(source, skip_unchanged, summary)
     if len(inputs) <= 1 and jobs == 1 and not scheduler:
-        return Plan(batch=False, source=inputs[0] if inputs else None)
+        return _one_map(inputs[0] if inputs else None, skip_unchanged, summary)
     if irradiance_map:
         raise UsageError("irradiance_map= takes one input")
     if rotation is not None:
