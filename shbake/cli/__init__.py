@@ -45,6 +45,7 @@ PARAMETER_FLAGS = {
     "res": "--res", "threads": "--threads", "variant": "--variant", "scheduler": "--scheduler",
     "window": "--window", "lights": "--lights", "frame": "--frame", "seed": "--seed",
     "to": "--to", "irradiance_map": "--irradiance-map", "jobs": "--jobs", "output": "-o",
+    "skip_unchanged": "--skip-unchanged", "summary": "--summary",
 }
 _PARAMETER = re.compile(r"\b(" + "|".join(sorted(PARAMETER_FLAGS, key=len, reverse=True))
                         + r")=(True\b| ?)")
@@ -110,19 +111,28 @@ def cmd_bake_many(args, inputs) -> int:
     from .. import batch
     from . import report
 
-    bar = None
-    if not args.quiet and sys.stderr.isatty():
+    bar = progress = None
+    if not args.quiet and sys.stderr.isatty():  # on a terminal: a bar, and each row as it ends
         from tqdm import tqdm
 
         tqdm.monitor_interval = 0  # no monitor thread: workers can then be forked (batch.start_method)
-        bar = tqdm(total=len(inputs), desc="maps", unit="map", leave=False)
-    results = batch.bake_many(inputs, args.output, jobs=args.jobs, scheduler=args.scheduler,
-                              options=_bake_options(args),
-                              progress=(lambda r: bar.update(1)) if bar else None)
-    if bar is not None:
-        bar.close()
-    if not args.quiet:
+        lit = args.lights > 0
+        bar = tqdm(total=len(inputs), desc="maps", unit="map", leave=False, file=sys.stderr)
+        bar.write(report.batch_header(lit), file=sys.stderr)
+
+        def progress(r):
+            bar.write(report.batch_row(r, lit), file=sys.stderr)
+            bar.update(1)
+    try:
+        results = batch.bake_many(inputs, args.output, jobs=args.jobs, scheduler=args.scheduler,
+                                  options=_bake_options(args), progress=progress,
+                                  skip_unchanged=args.skip_unchanged, summary=args.summary)
+    finally:
+        if bar is not None:
+            bar.close()
+    if not args.quiet:  # the record, in input order, whatever stderr is
         sys.stdout.write(report.batch_summary(results))
+    _say(args, report.skipped_message(results))
     failed = [r for r in results if not r.ok]
     for r in failed:
         print(f"shbake bake: error: {flagged(r.error)}", file=sys.stderr)
@@ -134,7 +144,8 @@ def cmd_bake(args) -> int:
 
     rot = _rotation(args, required=False)
     todo = plan(args.input, args.layout, jobs=args.jobs, scheduler=args.scheduler,
-                output=args.output, irradiance_map=args.irradiance_map, rotation=rot)
+                output=args.output, irradiance_map=args.irradiance_map, rotation=rot,
+                skip_unchanged=args.skip_unchanged, summary=args.summary)
     if todo.batch:
         return cmd_bake_many(args, todo.source)
     from ..baking import bake, write_outputs
@@ -318,6 +329,13 @@ def _bake_args(b) -> None:
                    help="bake several inputs in N worker processes (default 1)")
     b.add_argument("--scheduler", metavar="ADDRESS",
                    help="bake several inputs on a Dask cluster (tcp://host:8786; pip install 'shbake[dask]')")
+    b.add_argument("--skip-unchanged", action="store_true",
+                   help="several inputs: leave alone every JSON whose input bytes and options "
+                        "are those it was baked from (fingerprints in OUTPUT/"
+                        ".shbake-fingerprints); a JSON a bake gives the same bytes is never "
+                        "rewritten anyway")
+    b.add_argument("--summary", metavar="FILE", help="several inputs: also write the batch's "
+                                                     "table as FILE.csv or FILE.json")
     b.add_argument("--lmax", type=_t(opt.l_max), default=2, help="highest band (default 2: 9 coefficients)")
     b.add_argument("--irradiance-map", metavar="EXR", help="also write E(n) as a lat-long EXR")
     b.add_argument("--size", type=_t(opt.image_size), default=(256, 128), metavar="WxH",

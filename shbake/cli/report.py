@@ -208,20 +208,36 @@ def rotate_message(sh: SH, output: str) -> str:
     return f"shbake: wrote {output} (l_max {sh.l_max}, rotated)"
 
 
+def batch_header(lit: bool) -> str:
+    """The batch table's header line (``lit``: with a lights column)."""
+    return (f"{'file':<40} {'status':<7} {'layout':<8} {'l_max':>5} {'min E (G)':>12} {'trunc.':>8} "
+            + (f"{'lights':>6} " if lit else "") + f"{'time':>7}")
+
+
+def batch_row(r, lit: bool) -> str:
+    """One map's line of the batch table (as it finishes, and in the table at the end)."""
+    name = r.path if len(r.path) <= 40 else "…" + r.path[-39:]
+    if not r.ok:
+        return f"{name:<40} {'FAILED':<7} {r.error}"
+    e = f"{r.min_irradiance[1]:.4g}" if len(r.min_irradiance) > 1 else "-"
+    t = f"{100 * r.truncation_rel_rmse:.2f}%" if r.truncation_rel_rmse is not None else "-"
+    status = "skipped" if r.skipped else "ok"
+    return (f"{name:<40} {status:<7} {r.layout:<8} {r.l_max:>5} {e:>12} {t:>8} "
+            + (f"{r.lights:>6} " if lit else "") + f"{r.seconds:>6.2f}s")
+
+
 def batch_summary(results) -> str:
-    """The table printed after a batch."""
+    """The table printed after a batch (input order); skipped maps are marked ``skipped``."""
     lit = any(r.ok and r.lights for r in results)  # a lights column where a map has lights
-    rows = [f"{'file':<40} {'status':<7} {'layout':<8} {'l_max':>5} {'min E (G)':>12} {'trunc.':>8} "
-            + (f"{'lights':>6} " if lit else "") + f"{'time':>7}"]
-    for r in results:
-        name = r.path if len(r.path) <= 40 else "…" + r.path[-39:]
-        if r.ok:
-            e = f"{r.min_irradiance[1]:.4g}" if len(r.min_irradiance) > 1 else "-"
-            t = f"{100 * r.truncation_rel_rmse:.2f}%" if r.truncation_rel_rmse is not None else "-"
-            rows.append(f"{name:<40} {'ok':<7} {r.layout:<8} {r.l_max:>5} {e:>12} {t:>8} "
-                        + (f"{r.lights:>6} " if lit else "") + f"{r.seconds:>6.2f}s")
-        else:
-            rows.append(f"{name:<40} {'FAILED':<7} {r.error}")
-    ok = sum(r.ok for r in results)
-    rows.append(f"{len(results)} maps: {ok} baked, {len(results) - ok} failed")
+    rows = [batch_header(lit)] + [batch_row(r, lit) for r in results]
+    ok, skipped = sum(r.ok for r in results), sum(r.skipped for r in results)
+    rows.append(f"{len(results)} maps: {ok - skipped} baked, "
+                + (f"{skipped} skipped, " if skipped else "") + f"{len(results) - ok} failed")
     return "\n".join(rows) + "\n"
+
+
+def skipped_message(results) -> str:
+    """The stderr line after a batch that skipped unchanged outputs (empty: none skipped)."""
+    n = sum(r.skipped for r in results)
+    return (f"shbake: skipped {n} unchanged map{'s' if n != 1 else ''} of {len(results)} "
+            f"(outputs left as they were)") if n else ""
