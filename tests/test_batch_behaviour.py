@@ -118,6 +118,23 @@ def test_what_makes_a_map_bake_again(maps, tmp_path):
         assert shbake.read_json(out / n).l_max == 3
 
 
+def test_a_new_shbake_version_or_variant_bakes_again(maps, tmp_path, monkeypatch):
+    """The version and the variant are in the fingerprint: another of either bakes every map
+    (whose JSON then keeps its bytes, and its mtime, if they did not change after all)."""
+    out = tmp_path / "out"
+    assert all(o.ok for o in batch.bake_many(maps, out, skip_unchanged=True))
+    assert all(o.skipped for o in batch.bake_many(maps, out, skip_unchanged=True))
+    monkeypatch.setattr(fingerprints, "__version__", "999.0.0")
+    again = batch.bake_many(maps, out, skip_unchanged=True)
+    assert all(o.ok and not o.skipped for o in again)
+    assert all(o.skipped for o in batch.bake_many(maps, out, skip_unchanged=True))  # recorded
+    args = ("maps/m0.exr", "0" * 64, {"l_max": 2}, 1 << 27)
+    assert fingerprints.fingerprint(*args, "llvm_ad_rgb") != fingerprints.fingerprint(
+        *args, "cuda_ad_rgb")
+    assert fingerprints.fingerprint(*args, "llvm_ad_rgb") == fingerprints.fingerprint(
+        *args, "llvm_ad_rgb")
+
+
 def test_an_output_edited_since_is_baked_again(maps, tmp_path):
     """The sidecar records each output's hash: an output changed by hand is not trusted."""
     out = tmp_path / "out"
