@@ -45,6 +45,7 @@ PARAMETER_FLAGS = {
     "res": "--res", "threads": "--threads", "variant": "--variant", "scheduler": "--scheduler",
     "window": "--window", "lights": "--lights", "frame": "--frame", "seed": "--seed",
     "to": "--to", "irradiance_map": "--irradiance-map", "jobs": "--jobs", "output": "-o",
+    "noise": "--noise",
 }
 _PARAMETER = re.compile(r"\b(" + "|".join(sorted(PARAMETER_FLAGS, key=len, reverse=True))
                         + r")=(True\b| ?)")
@@ -191,7 +192,7 @@ def cmd_diff(args) -> int:
     from . import report
 
     result = diff_files(args.image, args.reference, args.metric, args.mask, args.diff_image,
-                        tol=args.tol)
+                        tol=args.tol, noise=args.noise)
     print(report.diff_line(result))
     return 0 if result.passed else EXIT_FAIL
 
@@ -370,6 +371,12 @@ def _diff_args(d) -> None:
     d.add_argument("--tol", type=_t(opt.tolerance), help="threshold (default 0.01, 40 dB, 0.05)")
     d.add_argument("--mask", help="EXR whose pixels with luminance > 0.5 are compared")
     d.add_argument("--diff-image", metavar="EXR", help="write IMAGE - REFERENCE here")
+    d.add_argument("--noise", type=_t(opt.noise), metavar="X",
+                   help="rel-rmse: IMAGE's relative RMS Monte-Carlo noise, sqrt(mean pixel "
+                        "variance of luminance) / mean luminance (default: the "
+                        "shbake_noise_rel_rmse an EXR records; REFERENCE without one is "
+                        "taken to be as noisy as IMAGE); then the error beyond the noise of "
+                        "both, and the mean shift, are judged against --tol (README)")
 
 
 def _probe_args(pr) -> None:
@@ -459,7 +466,9 @@ _COMMANDS = (
      cmd_compare, _compare_args),
     ("diff", "image regression check: exit 0 pass, 1 fail",
      "Compare IMAGE against REFERENCE on luminance. rel-rmse and max-rel pass at or below "
-     "--tol, psnr at or above.",
+     "--tol, psnr at or above. With a noise (--noise, or recorded in the EXRs, as compare's "
+     "groundtruth.exr records it), rel-rmse judges the error beyond the two images' noise "
+     "and their mean shift, allowing for the sampling spread of the noise.",
      cmd_diff, _diff_args),
     ("probe", "SH of the radiance Mitsuba renders at a point in a scene",
      "Capture the incident radiance at a point through the scene's integrator and project it "

@@ -208,6 +208,21 @@ def tolerance(text: str) -> float:
     return value
 
 
+def noise(text: str) -> float:
+    """``diff --noise``: a relative RMS noise, a finite number >= 0
+    (:func:`shbake.imagediff.check_noise`)."""
+    from ..imagediff import check_noise
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise UsageError(f"--noise must be a number, got {text!r}") from None
+    try:
+        return check_noise(value)
+    except UsageError:
+        raise UsageError(f"--noise must be a finite number >= 0, got {text!r}") from None
+
+
 def join_negative_values(argv: list) -> list:
     """``--at -0.4,0,1`` → ``--at=-0.4,0,1``: argparse would take '-0.4,0,1' for an option."""
     out, k = [], 0

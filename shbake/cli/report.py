@@ -132,9 +132,15 @@ def compare_failure(metrics: dict, tol: float) -> str | None:
 
 def diff_line(result) -> str:
     """``shbake diff``'s verdict (an :class:`shbake.imagediff.Diff`)."""
-    r = result
-    return (f"{r.metric} {r.value:.6g} ({'<=' if r.metric != 'psnr' else '>='} {r.tol:g}): "
-            f"{'pass' if r.passed else 'FAIL'}")
+    r, c = result, result.noise
+    verdict = 'pass' if r.passed else 'FAIL'
+    if c is None:
+        return f"{r.metric} {r.value:.6g} ({'<=' if r.metric != 'psnr' else '>='} {r.tol:g}): {verdict}"
+    return (f"{r.metric} {r.value:.6g}, noise {c.noise:.4g} (image {c.image_noise:.4g}, reference "
+            f"{c.reference_noise:.4g}): beyond noise {c.excess:.4g} "
+            f"({'<=' if c.excess <= c.excess_limit else '>'} {c.excess_limit:.4g}), mean shift "
+            f"{c.shift:+.4g} ({'within' if abs(c.shift) <= c.shift_limit else 'beyond'} "
+            f"±{c.shift_limit:.4g}; --tol {r.tol:g}): {verdict}")
 
 
 def probe_messages(probe, at, output: str | None) -> list:
