@@ -49,6 +49,7 @@ from .color import luminance
 from .diagnostics import high_order, window_cost
 from .errors import InputError, UsageError
 from .exr import write_exr
+from .imagediff import noise_attributes, noise_from_passes
 from .jsonio import strict_dumps
 from .lights import parse_count
 from .render import default_scene, load_scene, render_aov, render_passes
@@ -77,7 +78,8 @@ class Report:
     def files(self) -> tuple:
         """The report's file names (sh_lights.exr only with lights)."""
         return ("groundtruth.exr", "sh.exr") + (("sh_lights.exr",) if self.sh_lights is not None
-                                                else ()) + ("error.exr", "sheet.png", "metrics.json")
+                                                else ()) + ("error.exr", "mask.exr", "sheet.png",
+                                                            "metrics.json")
 
 
 def compare(source=None, scene=None, l_max: int = 2, spp: int = 256, size: int = 128,
@@ -159,10 +161,9 @@ def compare(source=None, scene=None, l_max: int = 2, spp: int = 256, size: int =
     timings["shading_s"] = time.perf_counter() - t0
 
     g, s, h = luminance(gt[mask]), luminance(sh_img[mask]), luminance(hi_pix)
-    var_mean = luminance(beauty[..., :3]).var(axis=0, ddof=1)[mask] / passes
-    mean_gt = float(g.mean()) if g.size else float("nan")
+    noise = noise_from_passes(beauty, mask)
+    mean_gt = float(g.mean())
     rel_rmse = float(np.sqrt(np.mean((s - g) ** 2)) / mean_gt)
-    noise = float(np.sqrt(np.mean(var_mean)) / mean_gt)
     metrics = {
         "rel_rmse": rel_rmse,
         "max_rel_err": float(np.max(np.abs(s - g) / np.maximum(g, 1e-12 * mean_gt))),
@@ -205,9 +206,15 @@ def compare(source=None, scene=None, l_max: int = 2, spp: int = 256, size: int =
 
 
 def write_report(report: Report, folder) -> list:
-    """Write groundtruth.exr, sh.exr (sh_lights.exr), error.exr, sheet.png and metrics.json.
+    """Write groundtruth.exr, sh.exr (sh_lights.exr), error.exr, mask.exr, sheet.png and
+    metrics.json.
 
     ``error.exr`` is the signed error of the best model (SH + lights where there are lights).
+    ``mask.exr`` is 1 on the pixels the metrics use and 0 elsewhere, so that ``shbake diff
+    sh.exr groundtruth.exr --mask mask.exr`` gives the report's ``rel_rmse``.  The renders
+    record their noise (:data:`shbake.imagediff.NOISE_KEY`): groundtruth.exr its measured
+    ``noise_rel_rmse``, sh.exr (sh_lights.exr) 0, as shaded rather than sampled; so that diff
+    also judges the error beyond noise, as ``excess_rel_rmse`` does.
     The files are committed as a set (all new or all old, :func:`shbake.atomic.files`); the
     folder is created if its parent exists, and removed again if this call made it and failed.
 
@@ -232,11 +239,13 @@ def write_report(report: Report, folder) -> list:
     paths = {name: os.path.join(folder, name) for name in report.files()}
     # one set: a failure (a full disk, an interrupt) leaves the old report whole
     with atomic.files(paths, folder=folder) as tmp:
-        write_exr(tmp["groundtruth.exr"], report.groundtruth)
-        write_exr(tmp["sh.exr"], report.sh)
+        write_exr(tmp["groundtruth.exr"], report.groundtruth,
+                  attributes=noise_attributes(report.metrics["noise_rel_rmse"]))
+        write_exr(tmp["sh.exr"], report.sh, attributes=noise_attributes(0.0))
         if report.sh_lights is not None:
-            write_exr(tmp["sh_lights.exr"], report.sh_lights)
+            write_exr(tmp["sh_lights.exr"], report.sh_lights, attributes=noise_attributes(0.0))
         write_exr(tmp["error.exr"], report.error)
+        write_exr(tmp["mask.exr"], np.repeat(report.mask[..., None], 3, -1).astype(np.float32))
         sheet.write_png(tmp["sheet.png"], sheet.render_sheet(report))
         atomic.fill(tmp["metrics.json"], strict_dumps(report.metrics, indent=1) + "\n",
                     paths["metrics.json"])

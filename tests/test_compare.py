@@ -127,7 +127,8 @@ def test_compare_cli_report(tmp_path, sunny):
     assert r.stderr.count("\n") == 1 and "wrote" in r.stderr and "spp/s" not in r.stderr
     assert json.loads(r.stdout)["pixels"] > 0
     names = sorted(os.listdir(out))
-    assert names == ["error.exr", "groundtruth.exr", "metrics.json", "sh.exr", "sheet.png"]
+    assert names == ["error.exr", "groundtruth.exr", "mask.exr", "metrics.json", "sh.exr",
+                     "sheet.png"]
     m = json.loads((out / "metrics.json").read_text())
     for key in ("rel_rmse", "max_rel_err", "noise_rel_rmse", "l_max", "spp", "size", "pixels",
                 "predicted_truncation_rel_rmse", "predicted_truncation_rel_rmse_sphere"):
@@ -211,8 +212,8 @@ def test_compare_sun_on_the_default_sky():
     assert lit["count"] == 1 and min(lit["min_irradiance"]) >= 0
     assert lit["excess_rel_rmse"] <= 0.4 * m["excess_rel_rmse"]
     assert lit["rel_rmse"] < m["rel_rmse"]
-    assert r.files() == ("groundtruth.exr", "sh.exr", "sh_lights.exr", "error.exr", "sheet.png",
-                         "metrics.json")
+    assert r.files() == ("groundtruth.exr", "sh.exr", "sh_lights.exr", "error.exr", "mask.exr",
+                         "sheet.png", "metrics.json")
 
 
 def test_sheet_titles_panels_and_marks(tmp_path):
@@ -229,8 +230,8 @@ def test_sheet_titles_panels_and_marks(tmp_path):
     out = tmp_path / "report"
     r = run_cli("compare", env, "-o", out, "--sun", "--spp", "64", "--size", "48", "--passes", "4")
     assert r.returncode == 0, r.stderr
-    assert sorted(os.listdir(out)) == ["error.exr", "groundtruth.exr", "metrics.json", "sh.exr",
-                                       "sh_lights.exr", "sheet.png"]
+    assert sorted(os.listdir(out)) == ["error.exr", "groundtruth.exr", "mask.exr", "metrics.json",
+                                       "sh.exr", "sh_lights.exr", "sheet.png"]
     m = json.loads((out / "metrics.json").read_text())
     titles = panel_titles(m, True)
     assert titles[0].startswith("ground truth") and titles[2].startswith("SH + lights (1)")
