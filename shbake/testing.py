@@ -5,11 +5,16 @@ Use it from your own tests by adding ``pytest_plugins = ["shbake.testing"]`` to 
 then::
 
     def test_my_render(image_regression):
-        img, noise = render_something()             # (H, W, 3) and its measured noise_rel_rmse
-        image_regression(img, "tests/references/my_render.exr", noise=noise)
+        img, noise = measure_noise(render, passes=4)   # render(seed) -> (H, W, 3)
+        image_regression(img, "references/my_render.exr", noise=noise)
 
 * The reference is an EXR (half float, ZIP) whose header attribute ``shbake_noise_rel_rmse``
-  records its own noise (relative RMSE on luminance, as ``shbake compare`` measures it).
+  records its own noise (relative RMSE on luminance, as ``shbake compare`` measures it;
+  :mod:`shbake.imagediff` defines it), so ``shbake diff`` judges it with its noise too.
+* A relative reference path is relative to the test file's folder, not the working folder:
+  the test finds its reference wherever pytest is run from.
+* :func:`measure_noise` renders independent passes with their own seeds and returns their
+  mean and its noise (:func:`shbake.imagediff.noise_from_passes`).
 * Two independent renders of the same thing differ by ``sqrt(n_img² + n_ref²)`` in relative
   RMSE; the check passes when the measured difference is at most ``factor`` (default 1.3) times
   that, plus ``floor`` (default 1e-3, half-float rounding of the stored reference).
@@ -21,7 +26,8 @@ then::
 * On failure the actual image and the difference are written next to the failing test's output
   (its ``tmp_path``) and named in the assertion message.
 * References are regenerated only on request, never by default: ``pytest --shbake-regenerate``
-  (or ``SHBAKE_REGENERATE=1``) writes the current image, with its noise, as the new reference.
+  (or ``SHBAKE_REGENERATE=1``) writes the current image, with its noise, as the new reference
+  (creating its folder if need be).
 """
 
 from __future__ import annotations
@@ -32,36 +38,39 @@ import os
 import numpy as np
 import pytest
 
-from .atomic import atomic_path
 from .color import luminance
 from .exr import read_exr, write_exr
 from .errors import InputError, UsageError
-from .imagediff import metric
-
-NOISE_KEY = "shbake_noise_rel_rmse"
+from .imagediff import NOISE_KEY, metric, noise_attributes, noise_from_passes, recorded_noise
 
 
 def read_reference(path) -> tuple[np.ndarray, float]:
     """(image, recorded noise) of a stored reference."""
-    import OpenEXR
-
-    img = read_exr(path).pixels
-    header = OpenEXR.File(os.fspath(path), header_only=True).header()
-    if NOISE_KEY not in header:
+    image = read_exr(path)
+    noise = recorded_noise(image)
+    if noise is None:
         raise InputError(f"{path}: not a shbake reference (no '{NOISE_KEY}' attribute)")
-    return img, float(header[NOISE_KEY])
+    return image.pixels, noise
 
 
 def write_reference(path, image: np.ndarray, noise: float) -> None:
-    """Store a reference: half-float ZIP EXR with its noise in the header (atomic)."""
-    import OpenEXR
+    """Store a reference: half-float ZIP EXR with its noise in the header (atomic); its folder
+    is created if missing."""
+    folder = os.path.dirname(os.path.abspath(os.fspath(path)))
+    os.makedirs(folder, exist_ok=True)
+    write_exr(path, np.asarray(image, np.float32), pixel_type="float16",
+              attributes=noise_attributes(noise))
 
-    half = np.ascontiguousarray(np.asarray(image, np.float32).astype(np.float16))
-    with atomic_path(path, suffix=".exr") as tmp:
-        header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage,
-                  NOISE_KEY: f"{float(noise):.6g}"}
-        with OpenEXR.File(header, {"RGB": half}) as f:
-            f.write(tmp)
+
+def measure_noise(render, passes: int = 4, seed: int = 0, mask=None) -> tuple[np.ndarray, float]:
+    """Render ``passes`` independent passes, ``render(seed)``, ``render(seed + 1)``, ... (each
+    an (H, W, 3) image), and return (their mean, the noise of that mean): the image to store
+    as a reference and the noise to record with it (:func:`noise_from_passes`: relative RMS
+    on luminance over ``mask``; one pass is √passes times as noisy)."""
+    if isinstance(passes, bool) or not isinstance(passes, int) or passes < 2:
+        raise UsageError(f"measure_noise(): passes must be an integer >= 2, got {passes!r}")
+    images = np.stack([np.asarray(render(seed + k), np.float32)[..., :3] for k in range(passes)])
+    return images.mean(axis=0), noise_from_passes(images, mask)
 
 
 def assert_image_matches(image, reference, *, noise: float | None = None, mask=None,
@@ -117,13 +126,15 @@ def pytest_addoption(parser):
 
 @pytest.fixture
 def image_regression(request, tmp_path):
-    """``image_regression(image, reference_path, noise=..., mask=...)``: see the module doc."""
+    """``image_regression(image, reference_path, noise=..., mask=...)``: see the module doc (a
+    relative ``reference_path`` is relative to the test file's folder)."""
     regen = bool(request.config.getoption("--shbake-regenerate")) or \
         os.environ.get("SHBAKE_REGENERATE") == "1"
+    here = os.path.dirname(os.fspath(request.path))
 
     def check(image, reference, **kwargs):
         kwargs.setdefault("output_dir", tmp_path)
         kwargs.setdefault("regenerate", regen)
-        return assert_image_matches(image, reference, **kwargs)
+        return assert_image_matches(image, os.path.join(here, os.fspath(reference)), **kwargs)
 
     return check
