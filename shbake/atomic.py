@@ -13,6 +13,12 @@ never leaves a partial file under the target name and never destroys an existing
 * Several outputs that belong together (a bake's JSON and irradiance map, a compare report,
   six cube faces) are one set, :func:`files`: all are staged, and all are renamed into place
   only once every one is written; a failure leaves the old set, all of it.
+* Folders, one rule for every output (:func:`output_paths`, :func:`make_folder`): an output
+  that ends in ``/`` or is an existing folder is a folder, which receives ``<stem><extension>``
+  per input; several inputs need one.  A missing output folder, or a missing parent folder of an
+  output file, is created with its parents when the output is written (and removed again, if
+  still empty, when that write fails); :func:`check_writable` checks, before any work, that it
+  can be.
 """
 
 from __future__ import annotations
@@ -22,7 +28,7 @@ import os
 import stat
 import tempfile
 
-from .errors import OutputError, UsageError
+from .errors import InputError, OutputError, UsageError
 
 
 def _kind(mode: int) -> str:
@@ -38,7 +44,9 @@ def target(path) -> str:
 
 
 def check_writable(path) -> str:
-    """The folder of ``path`` if a file can be written there; else OutputError, in one line."""
+    """The folder of ``path`` if a file can be written there (the folder exists, or can be
+    created: its nearest existing ancestor is a folder with write permission); else
+    OutputError, in one line."""
     shown = os.fspath(path)
     path = target(shown)
     folder = os.path.dirname(os.path.abspath(path))
@@ -47,13 +55,72 @@ def check_writable(path) -> str:
         if not stat.S_ISREG(mode):
             raise OutputError(f"{shown}: cannot write (is {_kind(mode)}; shbake replaces only "
                               f"regular files)")
-    if not os.path.isdir(folder):
-        raise OutputError(f"{shown}: cannot write (folder {folder} does not exist)")
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise OutputError(f"{shown}: cannot write (no write permission in {folder})")
+    _check_creatable(folder, shown)
     return folder
 
 
+def _check_creatable(folder: str, shown: str) -> None:
+    """OutputError unless ``folder`` exists or can be made: its nearest existing ancestor is a
+    folder in which this process may create entries."""
+    existing = folder
+    while not os.path.lexists(existing) and os.path.dirname(existing) != existing:
+        existing = os.path.dirname(existing)
+    if not os.path.isdir(existing):
+        raise OutputError(f"{shown}: cannot write ({existing} is not a folder)")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise OutputError(f"{shown}: cannot write (no write permission in {existing})")
+
+
+def is_folder(output) -> bool:
+    """Whether an output names a folder: it ends in a path separator (``out/``), or it is an
+    existing folder."""
+    text = os.fspath(output)
+    return text.endswith(("/", os.sep)) or os.path.isdir(text)
+
+
+def output_paths(inputs, output, extension: str, name: str = "output") -> list:
+    """Where each input's output goes, by the one rule every command follows.
+
+    Parameters
+    ----------
+    inputs : list
+        The inputs' paths (a name alone for one with no file, such as the default sky).
+    output : str or os.PathLike
+        A file (one input only), or a folder (:func:`is_folder`) that receives
+        ``<stem><extension>`` per input.
+    extension : str
+        The outputs' extension in a folder (``.json``).
+    name : str
+        The parameter that set ``output``, for the messages.
+
+    Returns
+    -------
+    list of str
+        One output path per input, in order.
+
+    Raises
+    ------
+    UsageError
+        Several inputs and ``output`` is not a folder (checked before any work).
+    InputError
+        Two inputs with one stem would write one output.
+    """
+    inputs = [os.fspath(p) for p in inputs]
+    output = os.fspath(output)
+    if not is_folder(output):
+        if len(inputs) > 1:
+            raise UsageError(f"several inputs need {name}=OUTPUT_FOLDER (a folder: ending in / "
+                             f"or existing), got {output}")
+        return [output]
+    outs, seen = [], {}
+    for p in inputs:
+        stem = os.path.splitext(os.path.basename(p.rstrip("/" + os.sep)))[0]
+        if stem in seen:
+            raise InputError(f"{p}: same output name as {seen[stem]} ({stem}{extension} in "
+                             f"{output})")
+        seen[stem] = p
+        outs.append(os.path.join(output, stem + extension))
+    return outs
 def check_distinct(outputs, inputs=()) -> None:
     """Refuse, before any work, an output that is also an input or two outputs on one path.
 
@@ -85,19 +152,46 @@ def check_distinct(outputs, inputs=()) -> None:
         seen[k] = name
 
 
-def make_folder(folder) -> str:
-    """Create an output folder whose parent exists (an existing folder is fine)."""
+def make_folder(folder) -> list:
+    """Create an output folder and its missing parents (an existing folder is fine).
+
+    Returns
+    -------
+    list of str
+        The folders this call created, outermost first (for :func:`remove_folders`).
+
+    Raises
+    ------
+    OutputError
+        ``folder`` or an ancestor is not a folder, or it cannot be created.
+    """
     folder = os.fspath(folder)
     if os.path.exists(folder) and not os.path.isdir(folder):
         raise OutputError(f"{folder}: not a folder")
-    parent = os.path.dirname(os.path.abspath(folder))
-    if not os.path.isdir(parent):
-        raise OutputError(f"{folder}: cannot create (folder {parent} does not exist)")
+    full = os.path.abspath(folder)
+    missing = []
+    while not os.path.lexists(full) and os.path.dirname(full) != full:
+        missing.append(full)
+        full = os.path.dirname(full)
+    if not missing:
+        return []
+    _check_creatable(missing[0], folder)
+    created = []
     try:
-        os.makedirs(folder, exist_ok=True)
+        for f in reversed(missing):
+            os.mkdir(f)
+            created.append(f)
     except OSError as e:
+        remove_folders(created)
         raise OutputError(f"{folder}: cannot create ({e.strerror})") from None
-    return folder
+    return created
+
+
+def remove_folders(created) -> None:
+    """Remove folders :func:`make_folder` created, innermost first, where they are empty."""
+    for f in reversed(list(created)):
+        with contextlib.suppress(OSError):
+            os.rmdir(f)
 
 
 def stage(path, suffix: str = "") -> str:
@@ -143,8 +237,8 @@ def files(paths: dict, folder=None, suffix: str | None = None):
     paths : dict
         Key → output path; None entries are skipped.
     folder : str or os.PathLike, optional
-        Create this folder first (its parent must exist); it is removed again on a failure if
-        this call created it (and nothing else is in it).
+        Create this folder first (with its parents); the outputs' own folders are created too.
+        A folder this call created is removed again on a failure (if nothing else is in it).
     suffix : str, optional
         The staged files' suffix (default: each output's own extension).
 
@@ -162,11 +256,14 @@ def files(paths: dict, folder=None, suffix: str | None = None):
         every staged file is discarded and the old outputs are untouched.
     """
     shown = {k: os.fspath(p) for k, p in paths.items() if p is not None}
-    created = folder is not None and not os.path.isdir(folder)
-    if folder is not None:
-        make_folder(folder)
-    staged = {}
+    created, staged = [], {}
     try:
+        if folder is not None:
+            created += make_folder(folder)
+        for p in shown.values():
+            check_writable(p)  # every output's folder can be made before any is
+        for p in shown.values():
+            created += make_folder(os.path.dirname(os.path.abspath(target(p))))
         for k, p in shown.items():
             staged[k] = stage(p, os.path.splitext(p)[1] if suffix is None else suffix)
         try:
@@ -178,9 +275,7 @@ def files(paths: dict, folder=None, suffix: str | None = None):
     except BaseException:
         for tmp in staged.values():
             discard(tmp)  # a committed one is gone already
-        if created:
-            with contextlib.suppress(OSError):
-                os.rmdir(folder)  # only if empty: never an output committed before a failure
+        remove_folders(created)  # only if empty: never an output committed before a failure
         raise
 
 

@@ -88,10 +88,11 @@ def test_input_errors_exit_2_and_write_nothing(tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["bad.exr"]
 
 
-def test_output_folder_missing_fails_before_work(tmp_path, env_exr):
+def test_output_folder_that_cannot_be_made_fails_before_work(tmp_path, env_exr):
     path, _ = env_exr
+    (tmp_path / "nope").write_text("")  # a file where the folder would be
     r = run_cli("bake", path, "-o", tmp_path / "nope" / "x.json")
-    assert r.returncode == 2 and "does not exist" in r.stderr and r.stderr.count("\n") == 1
+    assert r.returncode == 2 and "is not a folder" in r.stderr and r.stderr.count("\n") == 1
 
 
 def test_existing_output_survives_failure(tmp_path):

@@ -183,6 +183,8 @@ def test_nan_pixels_refused_with_location(img):
 
 
 def test_write_into_missing_folder(tmp_path, img):
-    with pytest.raises(shbake.OutputError, match="does not exist"):
-        write_exr(tmp_path / "no" / "x.exr", img)
-    assert not os.path.exists(tmp_path / "no")
+    write_exr(tmp_path / "no" / "x.exr", img)  # missing folders are made (shbake.atomic)
+    assert os.listdir(tmp_path / "no") == ["x.exr"]
+    (tmp_path / "file").write_text("")
+    with pytest.raises(shbake.OutputError, match="is not a folder"):
+        write_exr(tmp_path / "file" / "sub" / "x.exr", img)

@@ -83,7 +83,7 @@ def test_bad_input_table(tmp_path, good, rng):
     (["--layer", "nope"], r"no layer 'nope'"),
     (["--clamp=-1"], r"--clamp must be a positive finite number, got '-1'"),
     (["-o", "/proc/shbake-test.json"], r"cannot write"),  # unwritable even for root
-    (["-o", "/nonexistent-dir/x.json"], r"does not exist"),
+    (["-o", "/dev/null/x.json"], r"/dev/null is not a folder"),  # a folder cannot be made there
 ])
 def test_bad_options_exit_2(good, args, pattern):
     r = run_cli("bake", good[0], *args)
