@@ -33,6 +33,12 @@ def luminance(img) -> np.ndarray:
     return np.asarray(img, dtype=np.float64)[..., :3] @ LUMA
 
 
+def srgb_encode(x) -> np.ndarray:
+    """Linear values clipped to [0, 1] and encoded with the sRGB transfer curve (IEC 61966-2-1)."""
+    x = np.clip(np.asarray(x, dtype=np.float64), 0.0, 1.0)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+
+
 def luminance_coeffs(c: np.ndarray) -> np.ndarray:
     """Luminance of RGB coefficient sets (N, 3) → (N,): linear, so it commutes with SH."""
     return np.asarray(c, dtype=np.float64) @ LUMA

@@ -27,8 +27,7 @@ import numpy as np
 from .atomic import check_distinct, check_writable
 from .color import luminance
 from .errors import InputError, UsageError
-from .exr import write_exr
-from .images import read_image
+from .images import format_for_output, read_image, write_image
 
 METRICS = ("rel-rmse", "psnr", "max-rel")
 DEFAULT_TOL = {"rel-rmse": 0.01, "psnr": 40.0, "max-rel": 0.05}
@@ -124,7 +123,9 @@ def diff_files(image, reference, metric: str = "rel-rmse", mask=None, diff_image
     mask : str or os.PathLike, optional
         An image whose pixels with luminance > 0.5 are compared.
     diff_image : str or os.PathLike, optional
-        Write IMAGE - REFERENCE here (atomically).
+        Write IMAGE - REFERENCE here (atomically), in the format of its extension
+        (:mod:`shbake.images`); a ``.png`` preview shows |IMAGE - REFERENCE| (a preview holds
+        no negative values), tone-mapped as :mod:`shbake.png` states.
     tol : float, optional
         The threshold (default: the metric's :data:`DEFAULT_TOL`; :func:`check_tol`).
 
@@ -136,7 +137,8 @@ def diff_files(image, reference, metric: str = "rel-rmse", mask=None, diff_image
     Raises
     ------
     UsageError
-        A bad ``metric`` or ``tol`` (before any file is read).
+        A bad ``metric`` or ``tol``, or a ``diff_image`` extension no format writes (before
+        any file is read).
     InputError
         Unreadable files, or sizes that differ.
     OutputError
@@ -144,6 +146,7 @@ def diff_files(image, reference, metric: str = "rel-rmse", mask=None, diff_image
     """
     tol = check_tol(metric, tol)
     if diff_image is not None:
+        fmt = format_for_output(diff_image, "diff_image")
         check_distinct({"diff_image=": diff_image}, [image, reference, mask])
         check_writable(diff_image)
     a, b = (read_image(p).pixels for p in (image, reference))
@@ -158,6 +161,6 @@ def diff_files(image, reference, metric: str = "rel-rmse", mask=None, diff_image
     except InputError as e:
         raise InputError(f"{os.fspath(reference)}: {e}") from None
     if diff_image is not None:
-        write_exr(diff_image, a - b)
+        write_image(diff_image, np.abs(a - b) if fmt == "png" else a - b, format=fmt)
     return Diff(metric=metric, value=value, tol=tol, passed=passes(value, metric, tol))
 

@@ -6,6 +6,8 @@ format      extensions    magic                 module
 exr         .exr          ``76 2f 31 01``       :mod:`shbake.exr` (OpenEXR, every compression)
 hdr         .hdr, .pic    ``#?RADIANCE``,       :mod:`shbake.rgbe` (Radiance RGBE, flat or
                           ``#?RGBE``            run-length encoded scanlines)
+png         .png          (none: written only)  :mod:`shbake.png` (an 8-bit sRGB preview, its
+                                                tone map stated in its text chunk)
 ==========  ============  ====================  ===============================================
 
 Every format reads the same way, as Mitsuba's ``mi.Bitmap`` reads it when an ``envmap`` loads
@@ -13,7 +15,9 @@ the file: linear Rec.709 RGB, float32, row 0 at the top.  Reading is header-firs
 is parsed and shown to ``check`` (the layout's size rules, :mod:`shbake.layouts`) and to the
 pixel limit before any pixel is allocated.  A new format is one module with
 ``read(path, layer, limit, check)`` and ``write(path, pixels, attributes, pixel_type)``, plus its
-line in :data:`FORMATS` (its extensions and magic prefixes).
+line in :data:`FORMATS` (its extensions and magic prefixes; a format with none is written,
+never read).  An output's format is its extension's (:func:`format_for_output`); an extension
+no format has is refused before any work, never written as another format's bytes.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from .settings import max_pixels as limit_in_force
 FORMATS = {
     "exr": ("shbake.exr", (".exr",), (b"\x76\x2f\x31\x01",)),
     "hdr": ("shbake.rgbe", (".hdr", ".pic", ".rgbe"), (b"#?RADIANCE", b"#?RGBE")),
+    "png": ("shbake.png", (".png",), ()),
 }
 
 
@@ -84,13 +89,27 @@ def sniff(path) -> str:
     raise InputError(f"{path}: not an OpenEXR or Radiance HDR file (bad magic number)")
 
 
-def format_for_output(path) -> str:
-    """The format an output path asks for by its extension (.exr unless another matches)."""
-    ext = os.path.splitext(os.fspath(path))[1].lower()
-    for name, (_, exts, _) in FORMATS.items():
+def extensions() -> tuple:
+    """Every output extension a format writes, in registry order."""
+    return tuple(e for _, exts, _ in FORMATS.values() for e in exts)
+
+
+def format_for_output(path, name: str = "path") -> str:
+    """The format an output path asks for by its extension.
+
+    Raises
+    ------
+    UsageError
+        No format writes that extension (the message names the parameter ``name`` and the
+        extensions there are).
+    """
+    path = os.fspath(path)
+    ext = os.path.splitext(path)[1].lower()
+    for fmt, (_, exts, _) in FORMATS.items():
         if ext in exts:
-            return name
-    return "exr"
+            return fmt
+    raise UsageError(f"{path}: {name}= must end in an image extension ({', '.join(extensions())}), "
+                     f"got {repr(ext) if ext else 'none'}")
 
 
 def read_image(path, layer: str | None = None, max_pixels: int | None = None,
@@ -151,10 +170,12 @@ def write_image(path, pixels, attributes: dict | None = None, pixel_type: str = 
     pixel_type : {"float32", "float16"}
         EXR pixel type.
     format : str, optional
-        A name in :data:`FORMATS`.
+        A name in :data:`FORMATS` (``png``: an 8-bit preview, :mod:`shbake.png`).
 
     Raises
     ------
+    UsageError
+        An extension no format writes (without ``format``), before anything is written.
     OutputError
         The file cannot be written.
     """

@@ -12,7 +12,7 @@
   without rendering) and each light; each light's direction is marked (a numbered ring) on the
   pixel whose normal faces it most, where one faces it within 10°.
 
-Text is drawn with Pillow's bundled scalable font; the PNG is written by Pillow, atomically.
+Text is drawn with Pillow's bundled scalable font; the PNG is written by :func:`shbake.png.write_8bit`.
 """
 
 from __future__ import annotations
@@ -21,19 +21,14 @@ import math
 
 import numpy as np
 
-from .atomic import atomic_path
-from .color import luminance
+from .color import luminance, srgb_encode as _srgb
+from .png import write_8bit as write_png  # noqa: F401  (compare writes sheet.png with it)
 
 GREY = np.array([0.35, 0.35, 0.35])
 #: Panels are upscaled (nearest) to at least this many pixels wide.
 MIN_PANEL = 256
 TITLE_H, GAP, BAR_W, LABEL_W, LINE_H = 24, 6, 14, 70, 18
 MARK = (0.0, 0.85, 0.95)
-
-
-def _srgb(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
 
 
 def _diverging(t: np.ndarray) -> np.ndarray:
@@ -129,11 +124,3 @@ def render_sheet(report) -> np.ndarray:
             draw.text((x + rad + 1, cy - rad - 12), str(n + 1), fill=colour, font=small)
     return np.asarray(im)
 
-
-def write_png(path, image: np.ndarray) -> None:
-    """Write an (H, W, 3) uint8 image as PNG, atomically."""
-    from PIL import Image
-
-    data = np.ascontiguousarray(image, dtype=np.uint8)
-    with atomic_path(path, suffix=".png") as tmp:
-        Image.fromarray(data).save(tmp, format="PNG")
