@@ -17,7 +17,7 @@ from . import windows
 from . import atomic
 from .backend import start_while_decoding, variant
 from .errors import InputError, UsageError
-from .exr import write_exr
+from .images import format_for_output, write_image
 from .jsonio import dumps
 from .frames import MIRROR_AXES, mirror_matrix, mirror_signs
 from .irradiance import a_hat_per_index
@@ -243,12 +243,23 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
 
 
 def write_outputs(sh: SH, output: str | None, irradiance_map: str | None,
-                  size: tuple = (256, 128)) -> None:
+                  size: tuple = (256, 128), text: str | None = None) -> None:
     """Write a bake's JSON (``output``) and irradiance map (``irradiance_map``, E(n) as a
-    ``size`` lat-long EXR) as one set (:func:`shbake.atomic.files`), so a failure or an
-    interrupt leaves both new files or both old ones."""
+    ``size`` lat-long image in the format of its extension, :mod:`shbake.images`: ``.png`` is
+    an 8-bit preview) as one set (:func:`shbake.atomic.files`), so a failure or an interrupt
+    leaves both new files or both old ones.  ``text``: write this at ``output`` instead of
+    the JSON (an export target's file, :func:`shbake.export.export`).
+
+    Raises
+    ------
+    UsageError
+        An irradiance map extension no image format writes (before anything is written).
+    OutputError
+        A file cannot be written.
+    """
+    fmt = format_for_output(irradiance_map, "irradiance_map") if irradiance_map else None
     with atomic.files({"map": irradiance_map, "json": output}) as staged:
         if irradiance_map:
-            write_exr(staged["map"], sh.irradiance_map(*size))
+            write_image(staged["map"], sh.irradiance_map(*size), format=fmt)
         if output:
-            atomic.fill(staged["json"], dumps(sh), output)
+            atomic.fill(staged["json"], dumps(sh) if text is None else text, output)

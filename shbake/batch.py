@@ -28,7 +28,9 @@ import time
 import warnings
 
 from . import baking, jsonio, parallel
-from .atomic import commit, discard, fill, make_folder, stage
+from . import export as exports
+from .atomic import commit, discard, fill, make_folder, stage, write_text
+from .atomic import output_paths as _output_paths
 from .errors import InputError, OutputError, UsageError
 from .settings import current
 
@@ -54,21 +56,16 @@ def _internal(path: str, e: BaseException) -> str:
     return f"{path}: internal error ({type(e).__name__}: {text}); please report it"
 
 
-def output_paths(paths, out_dir) -> list:
-    """``out_dir/<stem>.json`` for each input; two inputs with one stem are refused."""
-    outs, seen = [], {}
-    for p in paths:
-        stem = os.path.splitext(os.path.basename(os.fspath(p)))[0]
-        if stem in seen:
-            raise InputError(f"{p}: same output name as {seen[stem]} ({stem}.json in {out_dir})")
-        seen[stem] = p
-        outs.append(os.path.join(os.fspath(out_dir), f"{stem}.json"))
-    return outs
+def output_paths(paths, out_dir, extension: str = ".json") -> list:
+    """``out_dir/<stem><extension>`` for each input (:func:`shbake.atomic.output_paths`); two
+    inputs with one stem are refused."""
+    return _output_paths(paths, os.path.join(os.fspath(out_dir), ""), extension)
 
 
 def bake_file(path: str, output: str, options: dict, settings=None,
-              staged: str | None = None) -> Outcome:
-    """Bake one map and write its JSON; bad input becomes a failed Outcome, not an exception.
+              staged: str | None = None, export: dict | None = None) -> Outcome:
+    """Bake one map and write its JSON (or an export target's file); bad input becomes a
+    failed Outcome, not an exception.
 
     Parameters
     ----------
@@ -84,6 +81,9 @@ def bake_file(path: str, output: str, options: dict, settings=None,
     staged : str, optional
         Write the JSON here instead (a file :func:`shbake.atomic.stage` made for ``output``;
         :func:`bake_many` commits them together).
+    export : dict, optional
+        Keyword arguments of :func:`shbake.export.export` (``to``, ``frame``, ``mirror``,
+        ``specular_size``): write that target's file instead of the JSON.
 
     Returns
     -------
@@ -97,10 +97,11 @@ def bake_file(path: str, output: str, options: dict, settings=None,
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # per-file warnings are recorded in the JSON
             sh = baking.bake(path, **options)
+            text = jsonio.dumps(sh) if export is None else exports.export(sh, **export)
         if staged:  # into the file the parent staged for it (it commits the batch as a set)
-            fill(staged, jsonio.dumps(sh), output)
+            fill(staged, text, output)
         else:
-            jsonio.write_json(sh, output)
+            write_text(output, text)
     except (InputError, OutputError, UsageError) as e:
         text = str(e).replace(staged, output) if staged else str(e)  # name the output, not its stage
         return Outcome(path=path, output=output, ok=False, error=text,
@@ -146,15 +147,16 @@ def start_method() -> str:
 
 
 def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | None = None,
-              progress=None, settings=None) -> list:
-    """Bake every map in ``paths`` into ``out_dir``, one JSON each.
+              progress=None, settings=None, export: dict | None = None) -> list:
+    """Bake every map in ``paths`` into ``out_dir``, one JSON (or export target's file) each.
 
     Parameters
     ----------
     paths : list
         The maps.
     out_dir : str or os.PathLike
-        The output folder (created if its parent exists); ``<stem>.json`` per map.
+        The output folder (created, with its parents); ``<stem>.json`` per map (with
+        ``export``, ``<stem><the target's extension>``).
     jobs : int
         Local worker processes (1: this process); capped at the number of inputs and of cores.
     scheduler : str or distributed.Client, optional
@@ -165,6 +167,9 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
         ``progress(outcome)`` as each file finishes (in completion order).
     settings : shbake.Settings, optional
         The settings every worker bakes with (default: this process's, :func:`shbake.settings.current`).
+    export : dict, optional
+        Keyword arguments of :func:`shbake.export.export` (``to`` and optionally ``frame``,
+        ``mirror``, ``specular_size``): each map's file is that target's, not the JSON.
 
     Returns
     -------
@@ -183,7 +188,8 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
     options = dict(options or {})
     settings = settings or current()
     paths = [os.fspath(p) for p in paths]
-    outs = output_paths(paths, out_dir)
+    ext = ".json" if export is None else exports.target(export["to"]).extension
+    outs = output_paths(paths, out_dir, ext)
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise UsageError(f"bake_many(): jobs must be an integer >= 1, got {jobs!r}")
     make_folder(out_dir)  # only once the arguments are known good: nothing left behind
@@ -195,7 +201,7 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
     try:
         for o in outs:
             staged.append(stage(o, ".json"))
-        results = _bake_all(paths, outs, staged, options, jobs, scheduler, done, settings)
+        results = _bake_all(paths, outs, staged, options, jobs, scheduler, done, settings, export)
         for r, tmp in zip(results, staged):
             if r.ok:
                 commit(tmp, r.output)
@@ -205,14 +211,14 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
     return results
 
 
-def _bake_all(paths, outs, staged, options, jobs, scheduler, done, settings) -> list:
+def _bake_all(paths, outs, staged, options, jobs, scheduler, done, settings, export) -> list:
     """The outcomes of every file, baked into its staged file (in input order)."""
     if scheduler is not None:
-        return _on_dask(paths, outs, staged, options, scheduler, done, settings)
+        return _on_dask(paths, outs, staged, options, scheduler, done, settings, export)
     if jobs == 1:
         results = []
         for p, o, t in zip(paths, outs, staged):
-            results.append(bake_file(p, o, options, settings, t))
+            results.append(bake_file(p, o, options, settings, t, export))
             done(results[-1])
         return results
     ctx = multiprocessing.get_context(start_method())
@@ -224,7 +230,7 @@ def _bake_all(paths, outs, staged, options, jobs, scheduler, done, settings) -> 
     worker = parallel.share(settings, jobs)  # each of jobs workers on its share of the cores
     with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=parallel.init_worker,
                                 initargs=(worker,)) as pool:
-        futures = {pool.submit(bake_file, p, o, options, worker, t): k
+        futures = {pool.submit(bake_file, p, o, options, worker, t, export): k
                    for k, (p, o, t) in enumerate(zip(paths, outs, staged))}
         try:
             for f in cf.as_completed(futures):
@@ -242,13 +248,14 @@ def _bake_all(paths, outs, staged, options, jobs, scheduler, done, settings) -> 
     return results
 
 
-def _on_dask(paths, outs, staged, options, scheduler, done, settings) -> list:
+def _on_dask(paths, outs, staged, options, scheduler, done, settings, export) -> list:
     n = len(paths)
     with parallel.dask_client(scheduler) as (client, as_completed):
         slots = parallel.host_slots(client)
         # settings=None: parallel.dask_task has put them in force, with the worker's share
         futures = client.map(parallel.dask_task, [settings] * n, [slots] * n, [bake_file] * n,
-                             paths, outs, [options] * n, [None] * n, staged, pure=False)
+                             paths, outs, [options] * n, [None] * n, staged, [export] * n,
+                             pure=False)
         index = {f.key: k for k, f in enumerate(futures)}
         results = [None] * len(paths)
         for f in as_completed(futures):

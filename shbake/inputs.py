@@ -7,6 +7,10 @@
   or a cluster asked for, make a batch (:func:`shbake.batch.bake_many`, one JSON each in a
   folder); no file is the default sky.  What goes only with one map (an irradiance map, a
   rotation) or only with several (workers) is refused by name.
+* Outputs follow the one rule of :func:`shbake.atomic.output_paths`: a file for one map, or a
+  folder (ending in ``/``, or existing) that receives ``<stem><extension>`` per map; several
+  maps with an output that is not a folder are refused before any file is read.
+  :func:`convert_plan` is the same for ``convert``.
 
 This module imports neither the batch machinery nor a backend: a bake of one map pays for
 neither.
@@ -18,7 +22,12 @@ import dataclasses
 import os
 
 from . import layouts
+from .atomic import is_folder, output_paths
 from .errors import UsageError
+from .images import FORMATS, format_for_output
+
+#: The output stem of a bake of the default sky (no input file) into a folder.
+SKY_STEM = "sky"
 
 
 def files_per_map(layout: str = "auto") -> int:
@@ -67,15 +76,27 @@ class Plan:
 
     ``batch`` False: one map, ``source`` is what :func:`shbake.bake` reads (None: the default
     sky; a path; the list of a layout's files).  ``batch`` True: several maps, ``source`` the
-    tuple of their paths for :func:`shbake.batch.bake_many`.
+    tuple of their paths for :func:`shbake.batch.bake_many`.  ``outputs``: each map's output
+    path (none without ``output``).
     """
 
     batch: bool
     source: object
+    outputs: tuple = ()
+
+
+def _stem_name(inputs, layout: str) -> list:
+    """What names each map's output in a folder: its file; a layout's several files, their
+    folder (the default sky: :data:`SKY_STEM`)."""
+    if not inputs:
+        return [SKY_STEM]
+    if files_per_map(layout) > 1:
+        return [os.path.dirname(os.path.abspath(inputs[0])) or layout]
+    return inputs
 
 
 def plan(inputs, layout: str = "auto", jobs: int = 1, scheduler=None, output=None,
-         irradiance_map=None, rotation=None) -> Plan:
+         irradiance_map=None, rotation=None, extension: str = ".json", map_path=None) -> Plan:
     """Whether ``inputs`` are one map or a batch, and what to bake, before any file is read.
 
     Parameters
@@ -90,11 +111,16 @@ def plan(inputs, layout: str = "auto", jobs: int = 1, scheduler=None, output=Non
     scheduler : str or distributed.Client, optional
         A Dask cluster; makes a batch.
     output : str or os.PathLike, optional
-        The JSON of one map, or the folder of a batch's (which needs one).
+        The output of one map (a file, or a folder), or the folder of a batch's (which needs
+        one: :func:`shbake.atomic.output_paths`).
     irradiance_map : str or os.PathLike, optional
         An irradiance map to write: one map only.
     rotation : optional
         A rotation to apply to the coefficients: one map only.
+    extension : str
+        The outputs' extension in a folder (``.json``; an export target's).
+    map_path : str or os.PathLike, optional
+        The map of an export's specular cube: one map only.
 
     Returns
     -------
@@ -105,22 +131,78 @@ def plan(inputs, layout: str = "auto", jobs: int = 1, scheduler=None, output=Non
     ------
     UsageError
         A layout's map given another number of files, workers for a layout's one map, an
-        irradiance map or a rotation for a batch, a batch without ``output``, or an unknown
-        layout.
+        irradiance map, a rotation or a map for a batch, a batch without a folder ``output``,
+        or an unknown layout.
+    InputError
+        Two inputs that would write one output.
     """
     inputs = [os.fspath(p) for p in inputs]
+    outs = output_paths(_stem_name(inputs, layout), output, extension) if output else []
     if files_per_map(layout) > 1:
         source = map_source(inputs, layout)
         if jobs != 1 or scheduler:
             raise UsageError(f"layout={layout} bakes one map; jobs= and scheduler= are for "
                              f"several maps")
-        return Plan(batch=False, source=source)
+        return Plan(batch=False, source=source, outputs=tuple(outs))
     if len(inputs) <= 1 and jobs == 1 and not scheduler:
-        return Plan(batch=False, source=inputs[0] if inputs else None)
-    if irradiance_map:
-        raise UsageError("irradiance_map= takes one input")
+        return Plan(batch=False, source=inputs[0] if inputs else None, outputs=tuple(outs))
+    for name, value in (("irradiance_map", irradiance_map), ("map_path", map_path)):
+        if value:
+            raise UsageError(f"{name}= takes one input")
     if rotation is not None:
         raise UsageError("a rotation takes one input (rotate the JSON files afterwards)")
     if not output:
         raise UsageError("several inputs need output=OUTPUT_FOLDER")
-    return Plan(batch=True, source=tuple(inputs))
+    if not is_folder(output):  # one input, with workers
+        raise UsageError(f"jobs= and scheduler= bake into output=OUTPUT_FOLDER (a folder: ending "
+                         f"in / or existing), got {os.fspath(output)}")
+    return Plan(batch=True, source=tuple(inputs), outputs=tuple(outs))
+
+
+def convert_plan(inputs, to: str, output, layout: str = "auto") -> list:
+    """What ``convert`` writes: (source, output) per map, by :func:`shbake.atomic.output_paths`
+    (in a folder, each map keeps its file's image extension, or ``.exr``), before any file
+    is read.
+
+    Parameters
+    ----------
+    inputs : list
+        The input paths: one map of ``layout`` (six files for faces), or several maps of one file.
+    to : str
+        The target layout; one whose output is a folder of files (faces) takes one map.
+    output : str or os.PathLike
+        The output image, or a folder for several maps.
+    layout : str
+        The source layout ("auto" or a registered name).
+
+    Returns
+    -------
+    list of tuple
+        (source for :func:`shbake.layouts.convert`, output path).
+
+    Raises
+    ------
+    UsageError
+        A wrong number of inputs, several maps with an output that is not a folder, or an
+        output extension no image format writes.
+    InputError
+        Two inputs that would write one output.
+    """
+    inputs = [os.fspath(p) for p in inputs]
+    if files_per_map(layout) > 1 or len(inputs) == 1:
+        sources = [map_source(inputs, layout, what="convert")]
+    else:
+        sources = inputs
+    if layouts.get(to).files > 1:  # its output is a folder of its files
+        if len(sources) > 1:
+            raise UsageError(f"to={to} writes a folder per map: convert one map at a time")
+        return [(sources[0], os.fspath(output))]
+    names = _stem_name(inputs, layout) if len(sources) == 1 else inputs
+    outs = output_paths(names, output, ".exr")
+    if is_folder(output):  # each keeps its own lighting format (a.hdr -> out/a.hdr)
+        lighting = {e for _, exts, magics in FORMATS.values() if magics for e in exts}
+        outs = [o if os.path.splitext(n)[1].lower() not in lighting
+                else os.path.splitext(o)[0] + os.path.splitext(n)[1] for n, o in zip(names, outs)]
+    for out in outs:
+        format_for_output(out, "output")
+    return list(zip(sources, outs))

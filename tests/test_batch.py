@@ -34,8 +34,8 @@ def _same(dir_a, dir_b, names):
 def test_cli_batch_jobs_and_failures(maps, tmp_path):
     paths, bad = maps
     out1, out2 = tmp_path / "o1", tmp_path / "o2"
-    r1 = run_cli("bake", *paths, bad, "-o", out1, "--jobs", "1")
-    r2 = run_cli("bake", *paths, bad, "-o", out2, "--jobs", "2")
+    r1 = run_cli("bake", *paths, bad, "-o", f"{out1}/", "--jobs", "1")
+    r2 = run_cli("bake", *paths, bad, "-o", f"{out2}/", "--jobs", "2")
     for r in (r1, r2):
         assert r.returncode == 1, r.stderr  # some failed
         assert "6 maps: 5 baked, 1 failed" in r.stdout and "broken.exr" in r.stdout
@@ -47,7 +47,7 @@ def test_cli_batch_jobs_and_failures(maps, tmp_path):
     single = tmp_path / "single.json"
     assert run_cli("bake", paths[2], "-o", single, "-q").returncode == 0
     assert filecmp.cmp(single, out1 / "m2.json", shallow=False)
-    ok = run_cli("bake", *paths, "-o", tmp_path / "o3", "--jobs", "2", "-q")
+    ok = run_cli("bake", *paths, "-o", f"{tmp_path}/o3/", "--jobs", "2", "-q")
     assert ok.returncode == 0 and ok.stdout == ""
 
 
@@ -110,17 +110,19 @@ def test_the_plan_of_a_bake():
     assert plan([]) == Plan(batch=False, source=None)  # the default sky
     assert plan(["a.exr"]) == Plan(batch=False, source="a.exr")
     assert plan(faces, "faces") == Plan(batch=False, source=faces)
-    assert plan(["a.exr", "b.exr"], output="o") == Plan(batch=True, source=("a.exr", "b.exr"))
-    assert plan(["a.exr"], jobs=2, output="o").batch and plan(["a.exr"], scheduler="tcp://x:1",
-                                                              output="o").batch
+    assert plan(["a.exr", "b.exr"], output="o/") == Plan(
+        batch=True, source=("a.exr", "b.exr"), outputs=(os.path.join("o", "a.json"),
+                                                        os.path.join("o", "b.json")))
+    assert plan(["a.exr"], jobs=2, output="o/").batch and plan(["a.exr"], scheduler="tcp://x:1",
+                                                               output="o/").batch
     refusals = {
         "layout=faces takes 6 inputs (+X -X +Y -Y +Z -Z), got 2":
             dict(inputs=faces[:2], layout="faces"),
         "layout=faces bakes one map; jobs= and scheduler= are for several maps":
             dict(inputs=faces, layout="faces", jobs=2),
         "irradiance_map= takes one input":
-            dict(inputs=["a.exr", "b.exr"], output="o", irradiance_map="e.exr"),
-        "a rotation takes one input": dict(inputs=["a.exr", "b.exr"], output="o", rotation=object()),
+            dict(inputs=["a.exr", "b.exr"], output="o/", irradiance_map="e.exr"),
+        "a rotation takes one input": dict(inputs=["a.exr", "b.exr"], output="o/", rotation=object()),
         "several inputs need output=OUTPUT_FOLDER": dict(inputs=["a.exr", "b.exr"]),
         "layout must be one of": dict(inputs=["a.exr"], layout="octahedral"),
     }
@@ -137,14 +139,14 @@ def test_batch_usage_errors(maps, tmp_path):
     paths, _ = maps
     r = run_cli("bake", *paths[:2])
     assert r.returncode == 2 and "need -o OUTPUT_FOLDER" in r.stderr
-    r = run_cli("bake", *paths[:2], "-o", tmp_path / "o", "--irradiance-map", tmp_path / "i.exr")
+    r = run_cli("bake", *paths[:2], "-o", f"{tmp_path}/o/", "--irradiance-map", tmp_path / "i.exr")
     assert r.returncode == 2 and "--irradiance-map takes one input" in r.stderr
-    r = run_cli("bake", *paths[:2], "-o", tmp_path / "o", "--euler-zyz", "0,90,0")
+    r = run_cli("bake", *paths[:2], "-o", f"{tmp_path}/o/", "--euler-zyz", "0,90,0")
     assert r.returncode == 2 and "a rotation takes one input" in r.stderr
     same = tmp_path / "dup"
     same.mkdir()
     dup = write_exr(same / "m0.exr", {"RGB": sun_map(16)})
-    r = run_cli("bake", paths[0], dup, "-o", tmp_path / "o4")
+    r = run_cli("bake", paths[0], dup, "-o", f"{tmp_path}/o4/")
     assert r.returncode == 2 and "same output name" in r.stderr
 
 
@@ -173,7 +175,7 @@ def test_dask_local_cluster_identical(maps, tmp_path):
             shares = client.run(lambda: shbake.settings.current().threads)
             assert set(shares.values()) == {max(1, (os.cpu_count() or 1) // 2)}, shares
             # the command line's --scheduler path, to the same cluster
-            r = run_cli("bake", *paths, "-o", tmp_path / "cli", "--scheduler", cluster.scheduler_address, "-q")
+            r = run_cli("bake", *paths, "-o", f"{tmp_path}/cli/", "--scheduler", cluster.scheduler_address, "-q")
     assert [o.ok for o in remote] == [o.ok for o in local] == [True] * 5 + [False]
     assert remote[-1].error == local[-1].error
     names = [f"m{k}.json" for k in range(5)]

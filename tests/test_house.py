@@ -197,13 +197,13 @@ def test_variant_reaches_jobs_workers(tmp_path):
     paths = [write_exr(tmp_path / f"m{k}.exr", {"RGB": sun_map(8)}) for k in range(2)]
     env = {"SHBAKE_VARIANT": "cuda_ad_rgb"}
     # processes: the environment is read at start-up, and the workers are forked from it
-    r = run_process("bake", *paths, "-o", tmp_path / "out", "--jobs", "2", "--variant",
+    r = run_process("bake", *paths, "-o", f"{tmp_path}/out/", "--jobs", "2", "--variant",
                     "llvm_ad_rgb", "-q", env=env)
     assert r.returncode == 0, r.stderr
     for k in range(2):
         data = json.loads((tmp_path / "out" / f"m{k}.json").read_text())
         assert data["source"]["variant"] == "llvm_ad_rgb"
-    r = run_process("bake", *paths, "-o", tmp_path / "ctl", "--jobs", "2", "-q", env=env)
+    r = run_process("bake", *paths, "-o", f"{tmp_path}/ctl/", "--jobs", "2", "-q", env=env)
     assert r.returncode != 0 and "CUDA" in r.stderr
 
 

@@ -314,8 +314,8 @@ def test_layout_errors_are_one_line(tmp_path):
 
 def test_convert_supersamples_when_shrinking_and_writes_atomically(tmp_path):
     """Columns alternating 0 and 2 (period 2 texels) shrunk to 8-px faces: supersampling
-    (16×16 here) averages them to 1 within 0.05 (measured 0.03; point samples are 0..2).  A missing output
-    folder is one error line and no file; --to faces leaves six faces and nothing else."""
+    (16×16 here) averages them to 1 within 0.05 (measured 0.03; point samples are 0..2).  An output folder
+    that cannot be made (a file there) is one error line and no file; --to faces leaves six faces and nothing else."""
     img = np.zeros((256, 512, 3), np.float32)
     img[:, ::2] = 2.0
     src = write_exr(tmp_path / "stripes.exr", {"RGB": img})
@@ -323,8 +323,10 @@ def test_convert_supersamples_when_shrinking_and_writes_atomically(tmp_path):
     cross = layouts.resample(env, "hcross", 8)
     faces = layouts.faces_from_cross(cross, "hcross")
     assert abs(faces.mean() - 1) < 0.01 and np.abs(faces - 1).max() < 0.05
+    (tmp_path / "nope").write_text("a file, not a folder")
     r = run_cli("convert", src, "--to", "hcross", "-o", tmp_path / "nope" / "x.exr")
-    assert r.returncode == 2 and r.stderr.count("\n") == 1 and not (tmp_path / "nope").exists()
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "is not a folder" in r.stderr
+    assert (tmp_path / "nope").read_text() == "a file, not a folder"
     r = run_cli("convert", src, "--to", "faces", "-o", tmp_path / "f", "--size", "4", "-q")
     assert r.returncode == 0 and sorted(os.listdir(tmp_path / "f")) == sorted(f"{f}.exr" for f in cv.CUBE_FILES)
 
@@ -336,7 +338,7 @@ def test_batch_of_crosses_and_compare_refuses_them(tmp_path):
     paths = []
     for k, to in enumerate(("hcross", "vcross")):
         paths.append(write_exr(tmp_path / f"c{k}.exr", {"RGB": layouts.resample(env, to, 16)}))
-    r = run_cli("bake", *paths, "-o", tmp_path / "out", "--jobs", "2")
+    r = run_cli("bake", *paths, "-o", f"{tmp_path}/out/", "--jobs", "2")
     assert r.returncode == 0 and "2 maps: 2 baked, 0 failed" in r.stdout, r.stderr
     assert [ln.split()[2] for ln in r.stdout.splitlines()[1:3]] == ["hcross", "vcross"]
     a, b = (shbake.read_json(tmp_path / "out" / f"c{k}.json") for k in (0, 1))
@@ -361,4 +363,6 @@ def test_convert_from_faces_round_trip(tmp_path):
                      for n in cv.CUBE_FILES])
     assert np.allclose(back, faces, rtol=1e-6, atol=1e-7)
     r = run_cli("convert", *paths[:2], "--to", "hcross", "-o", tmp_path / "y.exr")
-    assert r.returncode == 2 and "convert takes 1 input for --layout auto, got 2 (six with --layout faces)" in r.stderr
+    assert r.returncode == 2 and "several inputs need -o OUTPUT_FOLDER" in r.stderr
+    r = run_cli("convert", *paths[:2], "--layout", "faces", "--to", "hcross", "-o", tmp_path / "y.exr")
+    assert r.returncode == 2 and "--layout faces takes 6 inputs" in r.stderr

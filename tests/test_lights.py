@@ -222,7 +222,7 @@ def test_cli_sun_lights_and_bad_values(tmp_path):
     # a batch: each map keeps what helps it (the smooth one none), the table says how many
     flat = tmp_path / "smooth.exr"
     shbake.write_exr(flat, smooth(32))
-    r = run_cli("bake", src, flat, "--lights", "auto", "-o", tmp_path / "lib")
+    r = run_cli("bake", src, flat, "--lights", "auto", "-o", f"{tmp_path}/lib/")
     assert r.returncode == 0, r.stderr
     table = (r.stdout + r.stderr).splitlines()
     assert "lights" in table[0].split()

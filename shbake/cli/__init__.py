@@ -84,16 +84,53 @@ def _rotation(args, required: bool):
     return opt.rotation(args.axis, args.angle, args.euler_zyz, args.matrix, required=required)
 
 
+#: ``-o -``: the output goes to stdout (and nothing else does).
+STDOUT = "-"
+
+
 def _check_output(*paths, inputs=(), names=None) -> None:
-    """Fail before any work if an output cannot be written (missing folder, no permission, not
-    a regular file), is also an input, or shares its path with another output."""
+    """Fail before any work if an output cannot be written (a folder that cannot be made, no
+    permission, not a regular file), is also an input, or shares its path with another
+    output; ``-o -`` (stdout) is not a file."""
     from ..atomic import check_distinct, check_writable
 
     names = names or ["-o", "--irradiance-map", "--diff-image"][:len(paths)]
-    check_distinct(dict(zip(names, paths)), inputs)
+    pairs = [(n, None if p == STDOUT else p) for n, p in zip(names, paths)]
+    for group in ([dict(pairs)] if len(dict(pairs)) == len(pairs) else [dict([p]) for p in pairs]):
+        check_distinct(group, inputs)  # one option's several outputs are distinct by their names
+    paths = [p for _, p in pairs]
     for path in paths:
         if path is not None:
             check_writable(path)
+
+
+def _shown(out):
+    """How a message names an output: ``-o -`` is stdout."""
+    return "stdout" if out == STDOUT else out
+
+
+def _output(args, inputs, extension: str):
+    """The one output path of a one-input command's ``-o`` (:func:`shbake.atomic.output_paths`:
+    a folder receives ``<stem><extension>``); ``-`` and None as they are."""
+    from ..atomic import output_paths
+
+    if args.output in (None, STDOUT):
+        return args.output
+    return output_paths(inputs, args.output, extension)[0]
+
+
+def _export_options(args) -> dict | None:
+    """``bake --to``'s keyword arguments of :func:`shbake.export.export` (None without it)."""
+    if not getattr(args, "to", None):
+        if any(getattr(args, k, None) is not None for k in ("frame", "map", "specular_size")):
+            raise UsageError("--frame, --map and --specular-size go with --to")
+        return None
+    if not args.output:
+        raise UsageError("--to writes a file: give -o FILE, -o FOLDER/ or -o - (stdout)")
+    from .. import export
+
+    export.target(args.to)  # an unknown target, before any work
+    return {"to": args.to, "frame": args.frame, "specular_size": args.specular_size}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -117,7 +154,7 @@ def cmd_bake_many(args, inputs) -> int:
         tqdm.monitor_interval = 0  # no monitor thread: workers can then be forked (batch.start_method)
         bar = tqdm(total=len(inputs), desc="maps", unit="map", leave=False)
     results = batch.bake_many(inputs, args.output, jobs=args.jobs, scheduler=args.scheduler,
-                              options=_bake_options(args),
+                              options=_bake_options(args), export=_export_options(args),
                               progress=(lambda r: bar.update(1)) if bar else None)
     if bar is not None:
         bar.close()
@@ -133,26 +170,49 @@ def cmd_bake(args) -> int:
     from ..inputs import plan
 
     rot = _rotation(args, required=False)
+    to = _export_options(args)
+    ext = ".json"
+    if to:
+        from .. import export
+
+        ext = export.target(args.to).extension
     todo = plan(args.input, args.layout, jobs=args.jobs, scheduler=args.scheduler,
-                output=args.output, irradiance_map=args.irradiance_map, rotation=rot)
+                output=args.output, irradiance_map=args.irradiance_map, rotation=rot,
+                extension=ext, map_path=args.map)
     if todo.batch:
         return cmd_bake_many(args, todo.source)
     from ..baking import bake, write_outputs
     from . import report
 
-    _check_output(args.output, args.irradiance_map, inputs=args.input)
+    out = todo.outputs[0] if todo.outputs else None
+    _check_output(out, args.irradiance_map, inputs=args.input)
     if args.irradiance_map:
+        from ..images import format_for_output
         from ..settings import check_pixels
 
+        format_for_output(args.irradiance_map, "irradiance_map")
         check_pixels(args.size[0] * args.size[1], f"--size {args.size[0]}x{args.size[1]}: an "
                                                   f"irradiance map")
     sh = bake(todo.source, **_bake_options(args))
     if rot is not None:
         sh = sh.rotated(rot)
-    write_outputs(sh, args.output, args.irradiance_map, args.size)
+    text = None
+    if to or out == STDOUT:
+        from .. import export, jsonio
+
+        text = export.export(sh, **to, map_path=args.map) if to else jsonio.dumps(sh)
+    write_outputs(sh, None if out == STDOUT else out, args.irradiance_map, args.size, text)
     signals.commit()
-    _say(args, report.bake_message(sh, args.output))
-    if not args.output:
+    if to:
+        from .. import export
+
+        _say(args, report.export_message(args.to, export.placement(sh, args.to, args.frame)[1],
+                                         _shown(out), len(sh.lights)))
+    else:
+        _say(args, report.bake_message(sh, _shown(out)))
+    if out == STDOUT:
+        sys.stdout.write(text)
+    elif not out:
         sys.stdout.write(report.table(sh))
     return 0
 
@@ -162,10 +222,14 @@ def cmd_rotate(args) -> int:
     from . import report
 
     rot = _rotation(args, required=True)
-    _check_output(args.output, inputs=[args.input])
+    out = _output(args, [args.input], ".json")
+    _check_output(out, inputs=[args.input])
     sh = jsonio.read_json(args.input).rotated(rot)
-    jsonio.write_json(sh, args.output)
-    _say(args, report.rotate_message(sh, args.output))
+    if out == STDOUT:
+        sys.stdout.write(jsonio.dumps(sh))
+    else:
+        jsonio.write_json(sh, out)
+    _say(args, report.rotate_message(sh, _shown(out)))
     return 0
 
 
@@ -201,14 +265,17 @@ def cmd_probe(args) -> int:
     from ..probes import bake_probe
     from . import report
 
-    _check_output(args.output, inputs=[args.scene])
+    out = _output(args, [args.scene], ".json")
+    _check_output(out, inputs=[args.scene])
     p = bake_probe(args.scene, args.at, spp=args.spp, l_max=args.lmax, height=args.height,
                    batches=args.batches, seed=args.seed)
-    if args.output:
-        jsonio.write_json(p.sh, args.output)
-    for line in report.probe_messages(p, args.at, args.output):
+    if out and out != STDOUT:
+        jsonio.write_json(p.sh, out)
+    for line in report.probe_messages(p, args.at, out and _shown(out)):
         print(line, file=sys.stderr) if "warning" in line else _say(args, line)
-    if not args.output:
+    if out == STDOUT:
+        sys.stdout.write(jsonio.dumps(p.sh))
+    elif not out:
         sys.stdout.write(report.table(p.sh))
     return 0
 
@@ -217,27 +284,30 @@ def cmd_grid(args) -> int:
     from ..probes import bake_grid, save_grid
     from . import report
 
-    _check_output(args.output, inputs=[args.scene])
+    out = _output(args, [args.scene], ".npz")
+    _check_output(out, inputs=[args.scene])
     g = bake_grid(args.scene, args.bbox, res=tuple(int(v) for v in args.res), spp=args.spp,
                   l_max=args.lmax, height=args.height, batches=args.batches, seed=args.seed,
                   quiet=args.quiet, scheduler=args.scheduler)
-    save_grid(g, args.output)
-    _say(args, report.grid_message(g, args.output))
+    save_grid(g, out)
+    _say(args, report.grid_message(g, out))
     return 0
 
 
 def cmd_convert(args) -> int:
     from .. import layouts
-    from ..inputs import files_per_map, map_source
+    from ..inputs import convert_plan, files_per_map
     from . import report
 
-    source = map_source(args.input, args.layout, what="convert")
+    jobs = convert_plan(args.input, args.to, args.output, args.layout)
     if files_per_map(args.to) == 1:  # several files go into a folder, made by the layout
-        _check_output(args.output, inputs=args.input)
-    info = layouts.convert(source, args.to, args.output, size=args.size, layout=args.layout,
-                           layer=args.layer, flip=args.flip)
+        outs = [out for _, out in jobs]
+        _check_output(*outs, inputs=args.input, names=["-o"] * len(outs))
+    infos = layouts.convert_many(jobs, args.to, size=args.size, layout=args.layout,
+                                 layer=args.layer, flip=args.flip)
     signals.commit()
-    _say(args, report.convert_message(info, args.output))
+    for (_, out), info in zip(jobs, infos):
+        _say(args, report.convert_message(info, out))
     return 0
 
 
@@ -256,13 +326,21 @@ def cmd_export(args) -> int:
     from .. import export, jsonio
     from . import report
 
-    _check_output(args.output, inputs=[args.input, args.map])
-    sh = jsonio.read_json(args.input)
-    export.write(sh, args.to, args.output, frame=args.frame, mirror=args.mirror,
-                 map_path=args.map, specular_size=args.specular_size)
-    _say(args, report.export_message(args.to, export.placement(sh, args.to, args.frame,
-                                                                args.mirror)[1], args.output,
-                                              len(sh.lights)))
+    outs = export.outputs(args.input, args.to, args.output, args.map)
+    _check_output(*outs, inputs=[*args.input, args.map], names=["-o"] * len(outs))
+    shs = [jsonio.read_json(p) for p in args.input]
+    kwargs = dict(frame=args.frame, mirror=args.mirror, map_path=args.map,
+                  specular_size=args.specular_size)
+    if outs == [STDOUT]:
+        text = export.export(shs[0], args.to, **kwargs)
+    else:
+        export.write_many(list(zip(shs, outs)), args.to, **kwargs)
+    for sh, out in zip(shs, outs):
+        _say(args, report.export_message(args.to, export.placement(sh, args.to, args.frame,
+                                                                    args.mirror)[1],
+                                         _shown(out), len(sh.lights)))
+    if outs == [STDOUT]:
+        sys.stdout.write(text)
     return 0
 
 
@@ -310,16 +388,18 @@ def _add_lights_args(p) -> None:
 
 def _bake_args(b) -> None:
     b.add_argument("input", nargs="*", help="image file (EXR or HDR); omit for the default sky; "
-                                            "several: one JSON each in the -o folder; six with "
+                                            "several: one file each in the -o folder; six with "
                                             "--layout faces")
-    b.add_argument("-o", "--output", help="write the coefficients as JSON (shbake.sh/1) here "
-                                          "(a folder for several inputs); without it, print a table")
+    b.add_argument("-o", "--output", help=f"write the coefficients as JSON (shbake.sh/1) here, "
+                                          f"or with --to the target's file; {OUTPUT_HELP}; '-': "
+                                          f"to stdout (one input); without it, print a table")
     b.add_argument("--jobs", type=_t(opt.count("--jobs")), default=1, metavar="N",
                    help="bake several inputs in N worker processes (default 1)")
     b.add_argument("--scheduler", metavar="ADDRESS",
                    help="bake several inputs on a Dask cluster (tcp://host:8786; pip install 'shbake[dask]')")
     b.add_argument("--lmax", type=_t(opt.l_max), default=2, help="highest band (default 2: 9 coefficients)")
-    b.add_argument("--irradiance-map", metavar="EXR", help="also write E(n) as a lat-long EXR")
+    b.add_argument("--irradiance-map", metavar="IMAGE",
+                   help=f"also write E(n) as a lat-long image ({opt.image_help()})")
     b.add_argument("--size", type=_t(opt.image_size), default=(256, 128), metavar="WxH",
                    help="size of --irradiance-map (default 256x128)")
     b.add_argument("--window", type=_t(opt.window), default="none", metavar="W",
@@ -337,17 +417,45 @@ def _bake_args(b) -> None:
                         "output: x; a left-handed D3D cube: z)")
     _add_lights_args(b)
     _add_rotation_args(b)
+    g = b.add_argument_group("engine file (as shbake export writes it from the baked JSON)")
+    g.add_argument("--to", metavar="TARGET",
+                   help="write this export target's file instead of the JSON (the targets of "
+                        "shbake export --help: gltf, threejs, unity, ...); a folder -o gets "
+                        "<stem><the target's extension> per map")
+    _add_export_args(g)
+
+
+def _add_export_args(g, mirror: bool = False) -> None:
+    """The export options ``export`` and ``bake --to`` share (``bake``'s --mirror is its own:
+    the input file's mirror, applied before the export, as ``bake --mirror`` then ``export``)."""
+    g.add_argument("--frame", choices=opt.frames(),
+                   help="world axes in this frame, instead of lining up with how the engine "
+                        "shows the source file (the default; see README)")
+    if mirror:
+        g.add_argument("--mirror", choices=opt.mirror_axes(), help="mirror one more axis")
+    g.add_argument("--map", metavar="IMAGE",
+                   help="gltf: the map its specular cube is made from (default: the file the "
+                        "coefficients were baked from; one input only)")
+    g.add_argument("--specular-size", type=_t(opt.count("--specular-size", 2)), metavar="N",
+                   help="gltf: face size of the specular cube's mip 0, a power of two >= 32 "
+                        "(default: about the map's face size, at most 256)")
+
+
+#: How every command's -o takes a folder (shbake.atomic.output_paths).
+OUTPUT_HELP = ("a folder (ending in /, or existing) gets <stem><extension> per input; missing "
+               "folders are made")
 
 
 def _rotate_args(r) -> None:
     r.add_argument("input", help="coefficient JSON (shbake.sh/1)")
-    r.add_argument("-o", "--output", required=True, help="rotated coefficient JSON")
+    r.add_argument("-o", "--output", required=True,
+                   help=f"rotated coefficient JSON ({OUTPUT_HELP}; '-': to stdout)")
     _add_rotation_args(r)
 
 
 def _compare_args(c) -> None:
     c.add_argument("input", nargs="?", help="lat-long map (2:1); omit for the default sky")
-    c.add_argument("-o", "--output", required=True, help="report folder")
+    c.add_argument("-o", "--output", required=True, help="report folder (made if missing)")
     c.add_argument("--scene", default=None, help="Mitsuba scene XML using $envmap, $spp, $size "
                                                  "(default: shbake's sphere.xml)")
     c.add_argument("--lmax", type=_t(opt.l_max), default=2, help="SH order to test (default 2)")
@@ -369,7 +477,9 @@ def _diff_args(d) -> None:
     d.add_argument("--metric", choices=opt.metrics(), default="rel-rmse")
     d.add_argument("--tol", type=_t(opt.tolerance), help="threshold (default 0.01, 40 dB, 0.05)")
     d.add_argument("--mask", help="EXR whose pixels with luminance > 0.5 are compared")
-    d.add_argument("--diff-image", metavar="EXR", help="write IMAGE - REFERENCE here")
+    d.add_argument("--diff-image", metavar="IMAGE",
+                   help=f"write IMAGE - REFERENCE here ({opt.image_help()}; a .png shows "
+                        f"|IMAGE - REFERENCE|)")
 
 
 def _probe_args(pr) -> None:
@@ -377,7 +487,8 @@ def _probe_args(pr) -> None:
     pr.add_argument("--at", type=_t(opt.floats(3, "--at")), required=True, metavar="X,Y,Z")
     pr.add_argument("--spp", type=_t(opt.count("--spp", 2)), default=256,
                     help="rays per capture texel (default 256)")
-    pr.add_argument("-o", "--output", help="probe JSON; without it, print a table")
+    pr.add_argument("-o", "--output", help=f"probe JSON ({OUTPUT_HELP}; '-': to stdout); "
+                                           f"without it, print a table")
 
 
 def _grid_args(gr) -> None:
@@ -387,21 +498,23 @@ def _grid_args(gr) -> None:
     gr.add_argument("--res", type=_t(opt.floats(3, "--res")), default=[4, 4, 4], metavar="NX,NY,NZ")
     gr.add_argument("--spp", type=_t(opt.count("--spp", 2)), default=64,
                     help="rays per capture texel (default 64)")
-    gr.add_argument("-o", "--output", required=True, help="grid file (.npz)")
+    gr.add_argument("-o", "--output", required=True, help=f"grid file (.npz; {OUTPUT_HELP})")
     gr.add_argument("--scheduler", metavar="ADDRESS",
                     help="trace the grid's batches of rays on a Dask cluster (tcp://host:8786); "
                          "its workers must read SCENE at the same path (pip install 'shbake[dask]')")
 
 
 def _convert_args(cv_) -> None:
-    cv_.add_argument("input", nargs="+", help="image file (six with --layout faces)")
+    cv_.add_argument("input", nargs="+", help="image file (six with --layout faces); several: "
+                                              "one output each in the -o folder")
     cv_.add_argument("--to", required=True, choices=opt.layouts())
     cv_.add_argument("-o", "--output", required=True,
-                     help="output image (.exr, or .hdr for Radiance RGBE; a folder for --to "
-                          "faces: px.exr ... nz.exr)")
+                     help=f"output image ({opt.image_help()}); {OUTPUT_HELP} (each keeps its "
+                          f"own .exr or .hdr); for --to faces a folder: px.exr ... nz.exr")
     cv_.add_argument("--size", type=_t(opt.count("--size")), metavar="N",
-                     help="face size (cube layouts), height (latlong) or diameter (angular); "
-                          "default: about as many pixels as the input")
+                     help="one number: face size (cube layouts), height (latlong, always 2:1: "
+                          "--size 128 is 256x128) or diameter (angular); default: about as "
+                          "many pixels as the input")
     cv_.add_argument("--layer", metavar="NAME", help="EXR layer to read")
     _add_layout_args(cv_)
 
@@ -412,19 +525,12 @@ def _info_args(inf) -> None:
 
 
 def _export_args(ex) -> None:
-    ex.add_argument("input", help="coefficient JSON (shbake.sh/1)")
+    ex.add_argument("input", nargs="+", help="coefficient JSON (shbake.sh/1); several: one file "
+                                             "each in the -o folder")
     ex.add_argument("--to", required=True, choices=opt.targets())
-    ex.add_argument("-o", "--output", required=True)
-    ex.add_argument("--frame", choices=opt.frames(),
-                    help="world axes in this frame, instead of lining up with how the engine "
-                         "shows the source file (the default; see README)")
-    ex.add_argument("--mirror", choices=opt.mirror_axes(), help="mirror one more axis")
-    ex.add_argument("--map", metavar="IMAGE",
-                    help="gltf: the map its specular cube is made from (default: the file the "
-                         "coefficients were baked from)")
-    ex.add_argument("--specular-size", type=_t(opt.count("--specular-size", 2)), metavar="N",
-                    help="gltf: face size of the specular cube's mip 0, a power of two >= 32 "
-                         "(default: about the map's face size, at most 256)")
+    ex.add_argument("-o", "--output", required=True,
+                    help=f"the target's file; {OUTPUT_HELP}; '-': to stdout (one input)")
+    _add_export_args(ex, mirror=True)
 
 
 def _common_args(sp) -> None:

@@ -36,6 +36,14 @@ def targets() -> tuple:
     return tuple(TARGETS)
 
 
+def image_help() -> str:
+    """The image formats an output may be, from :data:`shbake.images.FORMATS`."""
+    from ..images import FORMATS
+
+    return ", ".join(f"{'/'.join(exts)} {name}" + (" (8-bit preview)" if not magics else "")
+                     for name, (_, exts, magics) in FORMATS.items())
+
+
 def frames() -> tuple:
     """``--frame``: the named frames."""
     from ..frames import FRAMES

@@ -28,7 +28,7 @@ import warnings
 import numpy as np
 
 from .. import layouts
-from ..atomic import write_text
+from ..atomic import files, fill, output_paths
 from ..conventions import band_of_index
 from ..errors import UsageError
 from ..frames import FRAMES, frame_matrix, mirror_matrix, transform
@@ -350,6 +350,24 @@ def export(sh: SH, to: str, frame: str | None = None, mirror: str | None = None,
     return t.writer(nine(sh, m), note, ctx, lights)
 
 
+def outputs(inputs, to: str, output, map_path=None) -> list:
+    """Where each input's file goes (:func:`shbake.atomic.output_paths`, with the target's
+    extension: ``out/<stem>.json``), checked before any file is read.
+
+    Raises
+    ------
+    UsageError
+        An unknown target, several inputs with an output that is not a folder, or a
+        ``map_path`` for several inputs (it is one input's map).
+    InputError
+        Two inputs that would write one file.
+    """
+    ext = target(to).extension
+    if map_path is not None and len(inputs) > 1:
+        raise UsageError("map_path= takes one input")
+    return output_paths(inputs, output, ext)
+
+
 def write(sh: SH, to: str, path, frame: str | None = None, mirror: str | None = None,
           map_path=None, specular_size: int | None = None) -> None:
     """Write :func:`export`'s text to ``path`` atomically (same parameters, plus the path).
@@ -361,4 +379,23 @@ def write(sh: SH, to: str, path, frame: str | None = None, mirror: str | None = 
     OutputError
         The file cannot be written.
     """
-    write_text(path, export(sh, to, frame, mirror, map_path, specular_size))
+    write_many([(sh, path)], to, frame, mirror, map_path, specular_size)
+
+
+def write_many(items, to: str, frame: str | None = None, mirror: str | None = None,
+               map_path=None, specular_size: int | None = None) -> None:
+    """Write :func:`export`'s text of each (sh, path) of ``items``, committed as one set
+    (:func:`shbake.atomic.files`: every new file or every old one); the same parameters for
+    all.
+
+    Raises
+    ------
+    UsageError
+        An unknown target, frame or mirror axis.
+    OutputError
+        A file cannot be written.
+    """
+    texts = [export(sh, to, frame, mirror, map_path, specular_size) for sh, _ in items]
+    with files({k: path for k, (_, path) in enumerate(items)}) as staged:
+        for k, text in enumerate(texts):
+            fill(staged[k], text, items[k][1])

@@ -27,8 +27,8 @@ REGISTRY = {
 }
 
 #: The generic operations, implemented in :mod:`shbake.layouts.core`.
-_CORE = ("open", "from_image", "detect", "resample", "convert", "flipped", "default_size",
-         "Layout", "Environment")
+_CORE = ("open", "from_image", "detect", "resample", "convert", "convert_many", "flipped",
+         "default_size", "Layout", "Environment")
 #: Names defined by one layout module.
 _MODELS = {"LatLong": "latlong", "CubeMap": "cube", "AngularMap": "angular",
            "outside_mask": "angular", "faces_from_cross": "cube", "cross_from_faces": "cube"}

@@ -35,6 +35,7 @@ import os
 
 import numpy as np
 
+from .. import atomic
 from .. import conventions as cv
 from ..color import chroma_to_rec709
 from ..errors import InputError, UsageError
@@ -591,8 +592,9 @@ def convert(paths, to: str, output, size: int | None = None, layout: str = "auto
     to : str
         The target layout.
     output : str or os.PathLike
-        An image file (``.exr``, or ``.hdr`` for RGBE), or for ``to="faces"`` a folder that
-        receives px.exr ... nz.exr (all six staged, then renamed).
+        An image file (``.exr``, ``.hdr`` for RGBE, ``.png`` for an 8-bit preview:
+        :mod:`shbake.images`), or for ``to="faces"`` a folder that receives px.exr ... nz.exr
+        (all six staged, then renamed).  A missing folder is created.
     size : int, optional
         Target size (lat-long height, face size, angular diameter).
     layout : str
@@ -612,11 +614,13 @@ def convert(paths, to: str, output, size: int | None = None, layout: str = "auto
     InputError
         An unreadable source.
     UsageError
-        An unknown layout or a bad size.
+        An unknown layout, a bad size or an output extension no image format writes.
     OutputError
         The output cannot be written.
     """
     target = get(to)
+    if target.files == 1:
+        format_for_output(output, "output")
     if size is not None:  # before the input is read
         shape = target.model_shape(int(size))
         check_pixels(int(np.prod(shape, dtype=object)),
@@ -634,3 +638,17 @@ def convert(paths, to: str, output, size: int | None = None, layout: str = "auto
     ptype = "float16" if src.pixel_type == "float16" else "float32"
     target.write(output, img, attrs, ptype)
     return {"from": src.layout, "to": to, "size": size, "pixel_type": ptype}
+
+
+def convert_many(jobs, to: str, size: int | None = None, layout: str = "auto",
+                 layer: str | None = None, flip: bool = False) -> list:
+    """:func:`convert` each (source, output) of ``jobs`` (:func:`shbake.inputs.convert_plan`),
+    the outputs committed as one set (:func:`shbake.atomic.files`): a map that fails leaves
+    every old output and no new one.  Same parameters as :func:`convert`, and its ``info``
+    per map, in order."""
+    jobs = list(jobs)
+    if len(jobs) == 1:
+        return [convert(jobs[0][0], to, jobs[0][1], size, layout, layer, flip)]
+    with atomic.files({k: out for k, (_, out) in enumerate(jobs)}) as staged:
+        return [convert(src, to, staged[k], size, layout, layer, flip)
+                for k, (src, _) in enumerate(jobs)]
