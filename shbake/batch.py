@@ -36,8 +36,10 @@ import time
 import warnings
 
 from . import backend, baking, fingerprints, jsonio, parallel
+from . import export as exports
 from .atomic import check_distinct, check_writable, commit, discard, fill, make_folder, stage, \
     write_text
+from .atomic import output_paths as _output_paths
 from .errors import InputError, OutputError, UsageError
 from .settings import current
 
@@ -65,21 +67,17 @@ def _internal(path: str, e: BaseException) -> str:
     return f"{path}: internal error ({type(e).__name__}: {text}); please report it"
 
 
-def output_paths(paths, out_dir) -> list:
-    """``out_dir/<stem>.json`` for each input; two inputs with one stem are refused."""
-    outs, seen = [], {}
-    for p in paths:
-        stem = os.path.splitext(os.path.basename(os.fspath(p)))[0]
-        if stem in seen:
-            raise InputError(f"{p}: same output name as {seen[stem]} ({stem}.json in {out_dir})")
-        seen[stem] = p
-        outs.append(os.path.join(os.fspath(out_dir), f"{stem}.json"))
-    return outs
+def output_paths(paths, out_dir, extension: str = ".json") -> list:
+    """``out_dir/<stem><extension>`` for each input (:func:`shbake.atomic.output_paths`); two
+    inputs with one stem are refused."""
+    return _output_paths(paths, os.path.join(os.fspath(out_dir), ""), extension)
 
 
 def bake_file(path: str, output: str, options: dict, settings=None,
-              staged: str | None = None, previous: dict | None = None) -> Outcome:
-    """Bake one map and write its JSON; bad input becomes a failed Outcome, not an exception.
+              staged: str | None = None, previous: dict | None = None,
+              export: dict | None = None) -> Outcome:
+    """Bake one map and write its JSON (or an export target's file); bad input becomes a
+    failed Outcome, not an exception.
 
     Parameters
     ----------
@@ -99,6 +97,9 @@ def bake_file(path: str, output: str, options: dict, settings=None,
         The output's entry in its folder's :mod:`shbake.fingerprints` sidecar (``{}``: none):
         given, the input is fingerprinted, and where the output is unchanged the map is not
         baked (an Outcome with ``skipped``, its figures read from the output).
+    export : dict, optional
+        Keyword arguments of :func:`shbake.export.export` (``to``, ``frame``, ``mirror``,
+        ``specular_size``): write that target's file instead of the JSON.
 
     Returns
     -------
@@ -121,10 +122,11 @@ def bake_file(path: str, output: str, options: dict, settings=None,
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # per-file warnings are recorded in the JSON
             sh = baking.bake(path, **options)
+            text = jsonio.dumps(sh) if export is None else exports.export(sh, **export)
         if staged:  # into the file the parent staged for it (it commits the batch as a set)
-            fill(staged, jsonio.dumps(sh), output)
+            fill(staged, text, output)
         else:
-            jsonio.write_json(sh, output)
+            write_text(output, text)
     except (InputError, OutputError, UsageError) as e:
         text = str(e).replace(staged, output) if staged else str(e)  # name the output, not its stage
         return Outcome(path=path, output=output, ok=False, error=text,
@@ -200,7 +202,7 @@ def start_method() -> str:
 
 def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | None = None,
               progress=None, settings=None, skip_unchanged: bool = False,
-              summary=None) -> list:
+              summary=None, export: dict | None = None) -> list:
     """Bake every map in ``paths`` into ``out_dir``, one JSON each.
 
     Parameters
@@ -227,6 +229,10 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
     summary : str or os.PathLike, optional
         Also write the outcomes here, as CSV or strict JSON by the extension
         (:func:`write_summary`).
+    export : dict, optional
+        Keyword arguments of :func:`shbake.export.export` (``to`` and optionally ``frame``,
+        ``mirror``, ``specular_size``): each map's file is that target's, not the JSON (not
+        with ``skip_unchanged``, which reads its figures back from the JSON).
 
     Returns
     -------
@@ -246,7 +252,11 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
     options = dict(options or {})
     settings = settings or current()
     paths = [os.fspath(p) for p in paths]
-    outs = output_paths(paths, out_dir)
+    ext = ".json" if export is None else exports.target(export["to"]).extension
+    outs = output_paths(paths, out_dir, ext)
+    if skip_unchanged and export is not None:
+        raise UsageError("skip_unchanged= keeps coefficient JSON files; it does not go with an "
+                         "export target (to=)")
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise UsageError(f"bake_many(): jobs must be an integer >= 1, got {jobs!r}")
     if summary is not None:
@@ -273,7 +283,7 @@ def bake_many(paths, out_dir, jobs: int = 1, scheduler=None, options: dict | Non
         for o in outs:
             staged.append(stage(o, ".json"))
         results = _bake_all(paths, outs, staged, options, jobs, scheduler, done, settings,
-                            previous)
+                            previous, export)
         for r, tmp in zip(results, staged):
             if r.ok and not r.skipped:
                 commit(tmp, r.output, keep_identical=True)  # same bytes: the file stays as it is
@@ -299,14 +309,16 @@ def _record(out_dir, known: dict, results) -> None:
         fingerprints.write(out_dir, entries)
 
 
-def _bake_all(paths, outs, staged, options, jobs, scheduler, done, settings, previous) -> list:
+def _bake_all(paths, outs, staged, options, jobs, scheduler, done, settings, previous,
+              export=None) -> list:
     """The outcomes of every file, baked into its staged file (in input order)."""
     if scheduler is not None:
-        return _on_dask(paths, outs, staged, options, scheduler, done, settings, previous)
+        return _on_dask(paths, outs, staged, options, scheduler, done, settings, previous,
+                        export)
     if jobs == 1:
         results = []
         for p, o, t, known in zip(paths, outs, staged, previous):
-            results.append(bake_file(p, o, options, settings, t, known))
+            results.append(bake_file(p, o, options, settings, t, known, export))
             done(results[-1])
         return results
     ctx = multiprocessing.get_context(start_method())
@@ -318,7 +330,7 @@ def _bake_all(paths, outs, staged, options, jobs, scheduler, done, settings, pre
     worker = parallel.share(settings, jobs)  # each of jobs workers on its share of the cores
     with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=parallel.init_worker,
                                 initargs=(worker,)) as pool:
-        futures = {pool.submit(bake_file, p, o, options, worker, t, known): k
+        futures = {pool.submit(bake_file, p, o, options, worker, t, known, export): k
                    for k, (p, o, t, known) in enumerate(zip(paths, outs, staged, previous))}
         try:
             for f in cf.as_completed(futures):
@@ -336,14 +348,15 @@ def _bake_all(paths, outs, staged, options, jobs, scheduler, done, settings, pre
     return results
 
 
-def _on_dask(paths, outs, staged, options, scheduler, done, settings, previous) -> list:
+def _on_dask(paths, outs, staged, options, scheduler, done, settings, previous,
+             export=None) -> list:
     n = len(paths)
     with parallel.dask_client(scheduler) as (client, as_completed):
         slots = parallel.host_slots(client)
         # settings=None: parallel.dask_task has put them in force, with the worker's share
         futures = client.map(parallel.dask_task, [settings] * n, [slots] * n, [bake_file] * n,
                              paths, outs, [options] * n, [None] * n, staged, previous,
-                             pure=False)
+                             [export] * n, pure=False)
         index = {f.key: k for k, f in enumerate(futures)}
         results = [None] * len(paths)
         for f in as_completed(futures):
