@@ -60,7 +60,7 @@ def _later(path) -> None:
 # ----------------------------------------------------------------------------------------------
 def test_skip_unchanged_leaves_outputs_and_says_so(maps, tmp_path):
     out = tmp_path / "out"
-    r = run_cli("bake", *maps, "-o", out, "--skip-unchanged")
+    r = run_cli("bake", *maps, "-o", f"{out}/", "--skip-unchanged")
     assert r.returncode == 0, r.stderr
     assert "skipped" not in r.stderr and "3 maps: 3 baked, 0 failed" in r.stdout
     for n in os.listdir(out):
@@ -69,7 +69,7 @@ def test_skip_unchanged_leaves_outputs_and_says_so(maps, tmp_path):
     before = _state(out)
     assert sorted(before) == ["m0.json", "m1.json", "m2.json"]
 
-    r = run_cli("bake", *maps, "-o", out, "--skip-unchanged")
+    r = run_cli("bake", *maps, "-o", f"{out}/", "--skip-unchanged")
     assert r.returncode == 0, r.stderr
     assert _state(out) == before  # same bytes, same mtime_ns, same inode
     lines = [x for x in r.stderr.splitlines() if x]
@@ -86,14 +86,14 @@ def test_what_makes_a_map_bake_again(maps, tmp_path):
     """Touched but the same bytes: skipped.  Content changed: baked.  One option changed:
     every map baked (and then rewritten, as its bytes differ).  With --jobs 2 too."""
     out = tmp_path / "out"
-    assert run_cli("bake", *maps, "-o", out, "--skip-unchanged", "-q").returncode == 0
+    assert run_cli("bake", *maps, "-o", f"{out}/", "--skip-unchanged", "-q").returncode == 0
     for n in ("m0.json", "m1.json", "m2.json"):
         _later(out / n)
     before = _state(out)
 
     os.utime(maps[0])  # touched: new mtime, same bytes
     write_exr(maps[1], {"RGB": sun_map(16, sun=(0.0, 1.0, 0.0))})  # new content
-    r = run_cli("bake", *maps, "-o", out, "--skip-unchanged", "--jobs", "2")
+    r = run_cli("bake", *maps, "-o", f"{out}/", "--skip-unchanged", "--jobs", "2")
     assert r.returncode == 0, r.stderr
     after = _state(out)
     assert after["m0.json"] == before["m0.json"] and after["m2.json"] == before["m2.json"]
@@ -110,7 +110,7 @@ def test_what_makes_a_map_bake_again(maps, tmp_path):
     for n in ("m0.json", "m1.json", "m2.json"):
         _later(out / n)
     before = _state(out)
-    r = run_cli("bake", *maps, "-o", out, "--skip-unchanged", "--lmax", "3", "-q")
+    r = run_cli("bake", *maps, "-o", f"{out}/", "--skip-unchanged", "--lmax", "3", "-q")
     assert r.returncode == 0, r.stderr
     after = _state(out)
     for n in before:
@@ -138,11 +138,11 @@ def test_a_new_shbake_version_or_variant_bakes_again(maps, tmp_path, monkeypatch
 def test_an_output_edited_since_is_baked_again(maps, tmp_path):
     """The sidecar records each output's hash: an output changed by hand is not trusted."""
     out = tmp_path / "out"
-    assert run_cli("bake", *maps, "-o", out, "--skip-unchanged", "-q").returncode == 0
+    assert run_cli("bake", *maps, "-o", f"{out}/", "--skip-unchanged", "-q").returncode == 0
     good = (out / "m2.json").read_bytes()
     (out / "m2.json").write_text("{}")
     (out / "m0.json").unlink()
-    r = run_cli("bake", *maps, "-o", out, "--skip-unchanged")
+    r = run_cli("bake", *maps, "-o", f"{out}/", "--skip-unchanged")
     assert r.returncode == 0, r.stderr
     assert (out / "m2.json").read_bytes() == good and (out / "m0.json").exists()
     assert "skipped 1 unchanged map of 3" in r.stderr
@@ -159,12 +159,12 @@ def test_an_identical_rebake_keeps_the_file_even_without_the_flag(maps, tmp_path
     """Without --skip-unchanged every map is baked, but a JSON whose bytes would not change is
     not replaced (same inode and mtime_ns); no sidecar is written."""
     out = tmp_path / "out"
-    assert run_cli("bake", *maps, "-o", out, "-q").returncode == 0
+    assert run_cli("bake", *maps, "-o", f"{out}/", "-q").returncode == 0
     for n in ("m0.json", "m1.json", "m2.json"):
         _later(out / n)
     before = _state(out)
     write_exr(maps[2], {"RGB": sun_map(16, sun=(0.0, -1.0, 0.0))})
-    assert run_cli("bake", *maps, "-o", out, "-q").returncode == 0
+    assert run_cli("bake", *maps, "-o", f"{out}/", "-q").returncode == 0
     after = _state(out)
     assert after["m0.json"] == before["m0.json"] and after["m1.json"] == before["m1.json"]
     assert after["m2.json"][0] != before["m2.json"][0]
@@ -207,7 +207,7 @@ def _outcomes(tmp_path, maps):
 def test_summary_csv_and_json_read_back(maps, tmp_path):
     inputs = _outcomes(tmp_path, maps)
     out = tmp_path / "out"
-    r = run_cli("bake", *inputs, "-o", out, "--summary", tmp_path / "s.csv", "-q")
+    r = run_cli("bake", *inputs, "-o", f"{out}/", "--summary", tmp_path / "s.csv", "-q")
     assert r.returncode == 1 and "bad magic number" in r.stderr
     with open(tmp_path / "s.csv", newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
@@ -228,8 +228,8 @@ def test_summary_csv_and_json_read_back(maps, tmp_path):
     assert rows[3]["l_max"] == rows[3]["min_irradiance_g"] == ""
 
     # JSON, strict, after a run that skips: the skipped column says so
-    r = run_cli("bake", *inputs, "-o", out, "--skip-unchanged", "-q")
-    r = run_cli("bake", *inputs, "-o", out, "--skip-unchanged", "--summary", tmp_path / "s.json",
+    r = run_cli("bake", *inputs, "-o", f"{out}/", "--skip-unchanged", "-q")
+    r = run_cli("bake", *inputs, "-o", f"{out}/", "--skip-unchanged", "--summary", tmp_path / "s.json",
                 "-q")
     text = (tmp_path / "s.json").read_text()
     data = json.loads(text, parse_constant=lambda c: pytest.fail(f"not strict JSON: {c}"))
@@ -257,17 +257,20 @@ def test_a_bad_summary_is_refused_before_any_work(maps, tmp_path):
     out = tmp_path / "out"
     for name, words in (("s.txt", "one of .csv, .json; got .txt"),
                         ("s", "one of .csv, .json; got none")):
-        r = run_cli("bake", *maps, "-o", out, "--summary", tmp_path / name)
+        r = run_cli("bake", *maps, "-o", f"{out}/", "--summary", tmp_path / name)
         assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
         assert f"--summary {tmp_path / name}" in r.stderr and words in r.stderr, r.stderr
         assert not out.exists() and not (tmp_path / name).exists()
-    r = run_cli("bake", *maps, "-o", out, "--summary", tmp_path / "nowhere" / "s.csv")
-    assert r.returncode == 2 and "does not exist" in r.stderr and not out.exists()
-    r = run_cli("bake", *maps, "-o", out, "--summary", out / "m0.json")
+    (tmp_path / "afile").write_text("x")  # a file where the summary's folder would be
+    r = run_cli("bake", *maps, "-o", f"{out}/", "--summary", tmp_path / "afile" / "s.csv")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and not out.exists(), r.stderr
+    r = run_cli("bake", *maps, "-o", f"{out}/", "--summary", out / "m0.json")
     assert r.returncode == 2 and "is also one of the batch's outputs" in r.stderr
-    # in the output folder the batch makes: fine
-    r = run_cli("bake", *maps, "-o", out, "--summary", out / "batch.csv", "-q")
+    # in the output folder the batch makes, or in a missing one (made, as every output's): fine
+    r = run_cli("bake", *maps, "-o", f"{out}/", "--summary", out / "batch.csv", "-q")
     assert r.returncode == 0 and (out / "batch.csv").exists()
+    r = run_cli("bake", *maps, "-o", f"{out}/", "--summary", tmp_path / "new" / "s.csv", "-q")
+    assert r.returncode == 0 and (tmp_path / "new" / "s.csv").exists(), r.stderr
 
 
 # ----------------------------------------------------------------------------------------------
@@ -321,7 +324,7 @@ def test_rows_stream_as_maps_finish_on_a_terminal(maps, tmp_path, monkeypatch):
 
     monkeypatch.setattr(batch, "bake_file", spy)
     with _terminal_stderr(started) as (err, out):
-        assert main(["bake", *maps, "-o", str(tmp_path / "out")]) == 0
+        assert main(["bake", *maps, "-o", str(tmp_path / "out") + "/"]) == 0
     # each map's row was on the terminal before the next map started
     for k, path in enumerate(maps):
         when = [n for n, s in err.writes if s.startswith(path)]
@@ -331,12 +334,12 @@ def test_rows_stream_as_maps_finish_on_a_terminal(maps, tmp_path, monkeypatch):
     assert [row.split()[0] for row in table[1:4]] == maps
     # quiet: nothing at all
     with _terminal_stderr(started) as (err, out):
-        assert main(["bake", *maps, "-o", str(tmp_path / "out"), "-q"]) == 0
+        assert main(["bake", *maps, "-o", str(tmp_path / "out") + "/", "-q"]) == 0
     assert err.getvalue() == "" and out.getvalue() == ""
 
 
 def test_no_terminal_no_progress(maps, tmp_path):
-    r = run_cli("bake", *maps, "-o", tmp_path / "out")
+    r = run_cli("bake", *maps, "-o", f"{tmp_path / 'out'}/")
     assert r.returncode == 0 and r.stderr == ""
     assert "3 maps: 3 baked, 0 failed" in r.stdout and "map/s" not in r.stdout
 
@@ -370,7 +373,7 @@ def _on_a_pty(args, timeout=PROCESS_TIMEOUT):
 def test_progress_with_forked_workers_on_a_real_terminal(maps, tmp_path):
     """--jobs 2 with stderr on a pty: a bar and every map's row on the terminal (in the order
     they finished), the table in input order on stdout."""
-    rc, shown, out = _on_a_pty(["bake", *maps, "-o", tmp_path / "out", "--jobs", "2"])
+    rc, shown, out = _on_a_pty(["bake", *maps, "-o", f"{tmp_path / 'out'}/", "--jobs", "2"])
     assert rc == 0, shown
     assert "maps:" in shown and "/3 [" in shown  # the bar (its last frame may be skipped)
     rows = [line.split("\r")[-1] for line in shown.split("\r\n")]

@@ -79,5 +79,5 @@ def test_installed_bake_and_compare_on_the_default_scene(installed, tmp_path):
     assert r.returncode == 0, r.stderr
     m = json.loads((tmp_path / "rep" / "metrics.json").read_text())
     assert m["scene"].endswith(os.path.join("shbake", "scenes", "sphere.xml")) and m["pixels"] > 0
-    assert sorted(os.listdir(tmp_path / "rep")) == ["error.exr", "groundtruth.exr", "metrics.json",
+    assert sorted(os.listdir(tmp_path / "rep")) == ["error.exr", "groundtruth.exr", "mask.exr", "metrics.json",
                                                      "sh.exr", "sheet.png"]
