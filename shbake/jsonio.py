@@ -179,7 +179,7 @@ def _lights(value, where: str) -> tuple:
         norm = float(np.linalg.norm(d))
         out.append(Light(direction=d if abs(norm - 1) < 1e-12 else d / norm, irradiance=e,
                          solid_angle=float(extra["solid_angle"]), texels=int(extra["texels"]),
-                         radius=math.radians(extra["radius_deg"])))
+                         radius_deg=float(extra["radius_deg"])))
     return tuple(out)
 
 

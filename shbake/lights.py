@@ -5,8 +5,12 @@ like Â_l [1], so a low-order fit rings and goes negative.  Engines already pair
 light with SH ambient; Sloan [2, "Extracting a directional light"] fits one to given SH.  shbake
 instead takes the light out of the map itself, exactly, and projects the rest:
 
-1. **Peak**: the texel of highest luminance (Rec.709) of the map still to explain.
-2. **Caps** around it, of radii r_k = ``R0`` · 1.3^k texel pitches up to ``MAX_RADIUS``.  The
+1. **Peaks**: the texel of highest luminance (Rec.709) of the map still to explain, and up to
+   ``PEAKS - 1`` more, each the brightest texel farther than ``MAX_RADIUS`` from the ones
+   before.  Each is scored (2-4) and the best scoring one is the candidate: a map's lamps often
+   peak within a few percent of each other (clipped or saturated sources), so which texel is
+   hottest is a matter of noise and of the layout's resampling, not of which lamp matters.
+2. **Caps** around each peak, of radii r_k = ``R0`` · 1.3^k texel pitches up to ``MAX_RADIUS``.  The
    *fill* is the per-channel median radiance of the ring r ≤ angle < 1.3 r + 2 pitches around
    the cap (the sky the light sits in); the *removed radiance* is ΔL = max(L - fill, 0) on the
    cap's texels, so the residual L - ΔL never exceeds the map.
@@ -21,7 +25,7 @@ instead takes the light out of the map itself, exactly, and projects the rest:
    rule (centres × solid angles), the kept one with its exact projection.
 5. **Only where it helps**: the radius with the lowest predicted error wins, and the light is
    kept only if it removes at least ``MIN_GAIN`` of the plain error (the error with no light):
-   err_new <= err_now - MIN_GAIN · err_plain.  Then the next peak of the residual is tried, up
+   err_new <= err_now - MIN_GAIN · err_plain.  Then the residual's peaks are scored again, up
    to the count asked for (``auto``: up to ``MAX_LIGHTS``).  So a map without a dominant
    compact light keeps none, and a room lit by several lamps keeps each lamp that matters.
 6. **Exact**: each kept light's ΔL image is projected by the model's own exact rule; the
@@ -54,6 +58,8 @@ MAX_RADIUS = math.radians(20.0)
 #: A light is kept only if it removes at least this share of the plain predicted error of E (a
 #: gain below 5 % of it is not worth a light in an engine).
 MIN_GAIN = 0.05
+#: How many separate peaks are scored for each light (module docstring, 1).
+PEAKS = 4
 #: The rule, as the diagnostics record it.
 RULE = ("kept where it removes at least 5% of the plain predicted error of E (shbake.lights)")
 #: ``lights="auto"`` tries up to this many lights.
@@ -76,15 +82,15 @@ class Light:
         The solid angle of the texels it was taken from (sr).
     texels : int
         How many texels gave radiance to it.
-    radius : float
-        The cap's angular radius (radians).
+    radius_deg : float
+        The cap's angular radius (degrees, as in the JSON and the report).
     """
 
     direction: np.ndarray
     irradiance: np.ndarray
     solid_angle: float = 0.0
     texels: int = 0
-    radius: float = 0.0
+    radius_deg: float = 0.0
 
     def __post_init__(self):
         d = np.array(self.direction, dtype=np.float64).reshape(3)
@@ -171,7 +177,7 @@ class Light:
         return {"direction": [float(v) for v in self.direction],
                 "irradiance": [float(v) for v in self.irradiance],
                 "solid_angle": float(self.solid_angle), "texels": int(self.texels),
-                "radius_deg": math.degrees(self.radius)}
+                "radius_deg": float(self.radius_deg)}
 
 
 def irradiance_of(lights, normals: np.ndarray) -> np.ndarray:
@@ -208,7 +214,8 @@ def _direction(coeffs: np.ndarray) -> np.ndarray | None:
 @dataclasses.dataclass
 class Extraction:
     """What :func:`extract` found: the kept lights, the residual map, the coefficients of the
-    lights' removed radiance (exact, to l_high) and how many peaks were tried."""
+    lights' removed radiance (exact, to l_high) and how many rounds were tried (each scores up
+    to :data:`PEAKS` peaks)."""
 
     lights: list
     residual: object
@@ -216,15 +223,40 @@ class Extraction:
     tried: int
 
 
+def _peaks(env, work: np.ndarray) -> list:
+    """The flat indices of up to :data:`PEAKS` separate peaks of ``work``'s luminance: the
+    brightest texel, then the brightest farther than :data:`MAX_RADIUS` from every peak before
+    it, ... (positive ones only)."""
+    lum = luminance(work.reshape(-1, 3)).astype(np.float64)
+    out = []
+    while len(out) < PEAKS:
+        peak = int(np.argmax(lum))
+        if not lum[peak] > 0:
+            break
+        out.append(peak)
+        index = env.texels_near(env.texel(peak)[0], MAX_RADIUS)[0]
+        lum[index] = -np.inf
+        lum[peak] = -np.inf  # a texel of no solid angle (outside an angular map's circle)
+    return out
+
+
 def _candidates(env, work: np.ndarray, high: np.ndarray, light_coeffs: np.ndarray, lights,
                 l_max: int):
-    """Score the caps around the brightest texel of ``work``; the best as (error, light, its
-    texels' flat indices, the fill) or None when the map has no positive peak."""
+    """Score the caps around each of the :func:`_peaks` of ``work``; the best as (error, light,
+    its texels' flat indices, the fill) or None when the map has no positive peak."""
+    best = None
+    for peak in _peaks(env, work):
+        found = _score(env, work, peak, high, light_coeffs, lights, l_max)
+        if found is not None and (best is None or found[0] < best[0]):
+            best = found
+    return best
+
+
+def _score(env, work: np.ndarray, peak: int, high: np.ndarray, light_coeffs: np.ndarray,
+           lights, l_max: int):
+    """The best cap around texel ``peak`` (module docstring, 2-4) as (error, light, its texels'
+    flat indices, the fill), or None when no cap removes any radiance."""
     flat = work.reshape(-1, 3)
-    lum = luminance(flat)
-    peak = int(np.argmax(lum))
-    if not lum[peak] > 0:
-        return None
     s0, omega = env.texel(peak)
     pitch = math.sqrt(omega)
     outer = MAX_RADIUS * GROWTH + 2 * pitch
@@ -256,7 +288,7 @@ def _candidates(env, work: np.ndarray, high: np.ndarray, light_coeffs: np.ndarra
             continue
         light = Light(direction=s, irradiance=2 * math.sqrt(math.pi) * c[0],
                       solid_angle=float(om[:inside].sum()), texels=int(np.count_nonzero(
-                          delta.any(axis=1))), radius=r)
+                          delta.any(axis=1))), radius_deg=math.degrees(r))
         err = split_error(high, light_coeffs + c, lights + [light], l_max)
         if err is not None and (best is None or err < best[0]):
             best = (err, light, index[:inside], fill)
