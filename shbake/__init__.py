@@ -18,6 +18,7 @@ from ._version import __version__
 #: Every public name and the module that is its home.
 _HOMES = {
     "bake": "baking", "load": "baking", "NegativePixelsWarning": "baking",
+    "NegativeIrradianceWarning": "baking",
     "BackendError": "backend", "set_variant": "backend", "variant": "backend",
     "Settings": "settings", "configure": "backend",
     "K": "basis", "sh_eval": "basis", "sh_eval_np": "basis",

@@ -16,6 +16,7 @@ from . import lights as lt
 from . import windows
 from . import atomic
 from .backend import start_while_decoding, variant
+from .color import LUMA
 from .errors import InputError, UsageError
 from .exr import write_exr
 from .jsonio import dumps
@@ -28,7 +29,23 @@ from .sky import default_sky
 
 
 class NegativePixelsWarning(UserWarning):
-    """The map has negative pixel values (kept unless clamp_negative)."""
+    """The map has negative pixel values holding at least :data:`QUIET_NEGATIVE_ENERGY` of its
+    energy (kept unless clamp_negative)."""
+
+
+class NegativeIrradianceWarning(UserWarning):
+    """The baked E(n) is negative on part of the sphere (ringing of a truncated bright source)."""
+
+
+#: Negative pixel values are kept without a warning while they hold less than this share of
+#: the map's energy (:func:`negative_energy`, f).  The mean of E over the sphere changes by
+#: f/(1 - 2f) of itself, and E at any normal by at most 4f of the mean E (|ΔE(n)| <=
+#: ∫ |L_neg| dω = f ∫ |L| dω, and mean E = ∫ L dω / 4): at 1e-4, within float32 noise of a
+#: bake, whereas a map whose negatives carry 1 % of its energy was made wrongly.
+QUIET_NEGATIVE_ENERGY = 1e-4
+#: E < 0 is reported where min E is below this share of the mean E (per channel): lower is
+#: rounding of an E that is 0 there (a black hemisphere).
+NEGATIVE_E_TOLERANCE = 1e-6
 
 
 NAN_POLICIES = ("refuse", "zero")
@@ -93,7 +110,8 @@ def condition(env, nan: str = "refuse", clamp: float | None = None,
 
     * ``nan="zero"`` sets NaN and ±Inf pixel values to 0 (default "refuse": bake() raises).
     * ``clamp=MAX`` limits values (and +Inf) to MAX.
-    * negative values are kept, with a :class:`NegativePixelsWarning` and their count, unless
+    * negative values are kept, with a :class:`NegativePixelsWarning`, their count and their
+      share of the energy (quiet below :data:`QUIET_NEGATIVE_ENERGY`), unless
       ``clamp_negative`` sets them to 0 (:func:`negative_policy`; ``negatives=False`` leaves
       that to the caller, who has counted them in its projection).
     """
@@ -120,18 +138,52 @@ def condition(env, nan: str = "refuse", clamp: float | None = None,
     return env
 
 
+def negative_energy(env) -> float:
+    """The share of the map's energy in its negative values: |Σ ω min(L, 0)| / Σ ω |L|, each
+    value weighted by its texel's solid angle ω and its channel's Rec.709 luminance weight
+    (0 for a map of zeros)."""
+    omega = env.texels()[1][..., None]
+    img = env.image.astype(np.float64) * LUMA
+    total = float(np.sum(np.abs(img) * omega))
+    return float(-np.sum(np.minimum(img, 0.0) * omega)) / total if total > 0 else 0.0
+
+
 def negative_policy(env, count: int, clamp_negative: bool, stacklevel: int = 3):
-    """``count`` negative pixel values in ``env``: set to 0 (``clamp_negative``) or kept with
-    a :class:`NegativePixelsWarning`; either way ``source`` records the count."""
+    """``count`` negative pixel values in ``env``: set to 0 (``clamp_negative``) or kept, with
+    a :class:`NegativePixelsWarning` where they hold at least :data:`QUIET_NEGATIVE_ENERGY` of
+    the energy; either way ``source`` records the count (and the share, when kept)."""
     if not count:
         return env
     if clamp_negative:
         return dataclasses.replace(env, image=np.maximum(env.image, np.float32(0)),
                                    source=env.source.with_(negative_clamped=count))
-    src = env.source.with_(negative_pixels=count)
-    warnings.warn(f"{src.label}: {count} negative pixel values kept "
-                  f"(clamp_negative=True sets them to 0)", NegativePixelsWarning, stacklevel=stacklevel)
+    share = negative_energy(env)
+    src = env.source.with_(negative_pixels=count, negative_energy=share)
+    if share >= QUIET_NEGATIVE_ENERGY:
+        warnings.warn(f"{src.label}: {count} negative pixel values kept, {100 * share:.2g}% of "
+                      f"the map's energy (clamp_negative=True sets them to 0)",
+                      NegativePixelsWarning, stacklevel=stacklevel)
     return dataclasses.replace(env, source=src)
+
+
+def warn_negative_irradiance(sh: SH, mean_e: np.ndarray, lights: int | str, window: str,
+                             stacklevel: int = 3) -> None:
+    """A :class:`NegativeIrradianceWarning` where the baked E(n) (SH and lights, windowed)
+    goes below 0 on the sphere: the share of it, the minimum, and the fixes not yet used."""
+    d = sh.diagnostics
+    if d is None:
+        return
+    mins = np.asarray(d.min_irradiance, np.float64)
+    low = mins < -NEGATIVE_E_TOLERANCE * np.maximum(np.asarray(mean_e, np.float64), 0.0)
+    if not low.any():
+        return
+    c = int(np.argmin(np.where(low, mins, np.inf)))
+    fixes = ([] if lights != 0 else ["lights=1 takes the sun out as a directional light"]) + (
+        [] if window != "none" else ["window=auto derings the SH"])
+    warnings.warn(f"{sh.source.label}: E < 0 on {100 * max(d.negative_fraction):.2g}% of the "
+                  f"sphere (min E {mins[c]:.4g} ({'RGB'[c]})"
+                  + (f"; {' or '.join(fixes)})" if fixes else ")"),
+                  NegativeIrradianceWarning, stacklevel=stacklevel)
 
 
 def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None = None,
@@ -237,9 +289,11 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
         diag = dataclasses.replace(diag, lights=LightsReport(
             requested=want, kept=len(kept), tried=found.tried, rule=lt.RULE))
     src = src.with_(projection=env.projection, variant=variant())
-    return SH(radiance=coeffs, source=src, lights=tuple(kept),
-              diagnostics=None if diag is None else dataclasses.replace(
-                  diag, window=info or WindowReport(type="none")))
+    sh = SH(radiance=coeffs, source=src, lights=tuple(kept),
+            diagnostics=None if diag is None else dataclasses.replace(
+                diag, window=info or WindowReport(type="none")))
+    warn_negative_irradiance(sh, math.sqrt(math.pi) / 2 * high[0], want, spec.name)
+    return sh
 
 
 def write_outputs(sh: SH, output: str | None, irradiance_map: str | None,

@@ -45,6 +45,7 @@ class Outcome:
     seconds: float = 0.0
     layout: str = ""
     lights: int = 0
+    negative_e: bool = False  # bake warned E < 0 on part of the sphere
 
 
 def _internal(path: str, e: BaseException) -> str:
@@ -94,8 +95,8 @@ def bake_file(path: str, output: str, options: dict, settings=None,
         parallel.in_force(settings)
     t0 = time.perf_counter()
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # per-file warnings are recorded in the JSON
+        with warnings.catch_warnings(record=True) as caught:  # recorded in the JSON
+            warnings.simplefilter("always")
             sh = baking.bake(path, **options)
         if staged:  # into the file the parent staged for it (it commits the batch as a set)
             fill(staged, jsonio.dumps(sh), output)
@@ -113,7 +114,8 @@ def bake_file(path: str, output: str, options: dict, settings=None,
                    min_irradiance=() if d is None else d.min_irradiance,
                    truncation_rel_rmse=None if d is None else d.truncation_rel_rmse,
                    seconds=time.perf_counter() - t0, layout=sh.source.layout or "",
-                   lights=len(sh.lights))
+                   lights=len(sh.lights), negative_e=any(
+                       issubclass(w.category, baking.NegativeIrradianceWarning) for w in caught))
 
 
 #: What a worker imports to bake a file: pure Python and numpy, never Dr.Jit (a forked

@@ -240,6 +240,7 @@ class Source(_Record):
     clamped_above: int | None = None
     negative_clamped: int | None = None
     negative_pixels: int | None = None
+    negative_energy: float | None = None  # their share of the map's energy (baking)
     mirror: str | None = None  # the file's directions were mirrored in this axis
     projection: str | None = None
     variant: str | None = None
@@ -267,6 +268,7 @@ class Source(_Record):
         "input_policy": lambda v, f, w: InputPolicy.from_dict(v, w, f),
         "position": _vector(3),
         "backface_fraction": _fraction,
+        "negative_energy": _fraction,
         "rotation": _rotation,
     }
 

@@ -141,13 +141,15 @@ class SH:
             e = e + irradiance_of(self.lights, n)
         return e
 
-    def irradiance_map(self, width: int, height: int) -> np.ndarray:
+    def irradiance_map(self, width: int, height: int | None = None) -> np.ndarray:
         """E(n) at every texel direction of a width×height lat-long map.
 
         Parameters
         ----------
-        width, height : int
-            The map's size (height >= 3).
+        width : int
+            The map's width.
+        height : int, optional
+            Its height (>= 3); default width // 2, the 2:1 lat-long.
 
         Returns
         -------
@@ -159,6 +161,8 @@ class SH:
         UsageError
             A size below 1×3.
         """
+        if height is None:
+            height = width // 2
         if width < 1 or height < cv.MIN_ROWS:
             raise UsageError(f"SH.irradiance_map(): size must be at least 1x{cv.MIN_ROWS}, "
                              f"got {width}x{height}")

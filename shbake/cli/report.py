@@ -71,6 +71,10 @@ def info_text(sh: SH, where: str) -> str:
              f"  window: {w.get('type', 'none')}" + (
                  f" ({w['spec']}, weights {', '.join(f'{x:.4g}' for x in w['weights'])}; costs "
                  f"{100 * w['cost_rel_rmse']:.3g}% RMS of E)" if "weights" in w else "")]
+    if src.negative_pixels:  # kept, with or without a warning (shbake.baking.negative_policy)
+        lines.insert(3, f"  negative pixel values: {src.negative_pixels} kept" + (
+            f" ({100 * src.negative_energy:.2g}% of the map's energy)"
+            if src.negative_energy is not None else ""))
     lines += lights_lines(sh, d)
     if sh.std_error is not None:
         lines.append(f"  std_error: max {sh.std_error.max():.3g} (|L00| {abs(sh.radiance[0]).max():.4g})")
@@ -208,6 +212,10 @@ def rotate_message(sh: SH, output: str) -> str:
     return f"shbake: wrote {output} (l_max {sh.l_max}, rotated)"
 
 
+#: Marks a batch row whose E(n) goes below 0 somewhere (shbake.baking.NegativeIrradianceWarning).
+NEGATIVE_MARK = "*"
+
+
 def batch_summary(results) -> str:
     """The table printed after a batch."""
     lit = any(r.ok and r.lights for r in results)  # a lights column where a map has lights
@@ -216,12 +224,15 @@ def batch_summary(results) -> str:
     for r in results:
         name = r.path if len(r.path) <= 40 else "…" + r.path[-39:]
         if r.ok:
-            e = f"{r.min_irradiance[1]:.4g}" if len(r.min_irradiance) > 1 else "-"
+            e = (f"{r.min_irradiance[1]:.4g}" if len(r.min_irradiance) > 1 else "-") + (
+                NEGATIVE_MARK if r.negative_e else "")
             t = f"{100 * r.truncation_rel_rmse:.2f}%" if r.truncation_rel_rmse is not None else "-"
             rows.append(f"{name:<40} {'ok':<7} {r.layout:<8} {r.l_max:>5} {e:>12} {t:>8} "
                         + (f"{r.lights:>6} " if lit else "") + f"{r.seconds:>6.2f}s")
         else:
             rows.append(f"{name:<40} {'FAILED':<7} {r.error}")
+    if any(r.ok and r.negative_e for r in results):
+        rows.append(f"{NEGATIVE_MARK} E < 0 on part of the sphere: bake it with --sun or --window auto")
     ok = sum(r.ok for r in results)
     rows.append(f"{len(results)} maps: {ok} baked, {len(results) - ok} failed")
     return "\n".join(rows) + "\n"
