@@ -1,7 +1,9 @@
-<!-- Ground truth on a second convex shape: a tilted diffuse ellipsoid (albedo 0.6, 0.7, 0.8), a
-     sphere scaled by (1.3, 0.65, 0.9) and rotated, so its normals are not those of a sphere and
-     the per-pixel normals must come from Mitsuba.  Direct lighting only (max_depth 2): each
-     pixel is albedo/pi * E(n).  Substituted at load time: envmap, spp, size. -->
+<!-- Ground truth on a second convex shape: a diffuse sphere (albedo 0.6, 0.7, 0.8) of radius
+     1.36648, seen from above and off-axis, its per-pixel normals from Mitsuba.  (It was written as
+     a sphere scaled by (1.3, 0.65, 0.9) and rotated, to be an ellipsoid; Mitsuba's sphere takes
+     no non-uniform scale: it warned and rendered this sphere, the one given here, so the stored
+     references still hold.  A true ellipsoid needs a mesh.)  Direct lighting only (max_depth 2):
+     each pixel is albedo/pi * E(n).  Substituted at load time: envmap, spp, size. -->
 <scene version="3.0.0">
     <default name="envmap" value="env.exr"/>
     <default name="spp" value="256"/>
@@ -33,10 +35,7 @@
     </emitter>
 
     <shape type="sphere">
-        <transform name="to_world">
-            <scale x="1.3" y="0.65" z="0.9"/>
-            <rotate x="1" y="0.5" z="0.2" angle="35"/>
-        </transform>
+        <float name="radius" value="1.36648"/>
         <bsdf type="diffuse">
             <rgb name="reflectance" value="0.6, 0.7, 0.8"/>
         </bsdf>

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import sys
 import tempfile
 
@@ -55,8 +56,16 @@ def _short(msg: str, limit: int = 200) -> str:
     return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
+def _unused(msg: str) -> list:
+    """The parameters Mitsuba's "Found unused parameters" report names (``  - $name=value``)."""
+    if "unused parameters" not in str(msg):
+        return []
+    return re.findall(r"^\s*-\s*\$(\w+)=", str(msg), flags=re.MULTILINE)
+
+
 def load_file(path, **params):
-    """mi.load_file with substitutions; a missing or broken scene is one InputError line."""
+    """mi.load_file with substitutions; a missing or broken scene is one InputError line, and
+    a scene that lacks a substituted parameter says which."""
     mi = backend.mitsuba()
     path = os.fspath(path)
     if not os.path.isfile(path):
@@ -64,6 +73,14 @@ def load_file(path, **params):
     try:
         return mi.load_file(path, **params)
     except Exception as e:  # Mitsuba raises RuntimeError with a multi-line report
+        unused = _unused(e)
+        if "envmap" in unused:
+            raise InputError(f"{path}: the scene has no $envmap parameter, so the map cannot "
+                             f"light it (an <emitter type=\"envmap\"> with <string "
+                             f"name=\"filename\" value=\"$envmap\"/>, as scenes/sphere.xml)") from None
+        if unused:
+            raise InputError(f"{path}: the scene has no "
+                             f"{', '.join('$' + n for n in unused)} parameter") from None
         raise InputError(f"{path}: Mitsuba could not load the scene ({_short(e)})") from None
 
 

@@ -206,7 +206,7 @@ def cmd_probe(args) -> int:
                    batches=args.batches, seed=args.seed)
     if args.output:
         jsonio.write_json(p.sh, args.output)
-    for line in report.probe_messages(p, args.at, args.output):
+    for line in report.probe_messages(p, args.output):
         print(line, file=sys.stderr) if "warning" in line else _say(args, line)
     if not args.output:
         sys.stdout.write(report.table(p.sh))

@@ -13,6 +13,7 @@ from .. import conventions as cv
 from ..diagnostics import minimum
 from ..jsonio import strict_dumps
 from ..irradiance import a_hat_per_index
+from ..probes.capture import ON_GEOMETRY_FRACTION
 from ..result import SH
 
 
@@ -141,12 +142,10 @@ def diff_line(result) -> str:
             f"{'pass' if r.passed else 'FAIL'}")
 
 
-def probe_messages(probe, at, output: str | None) -> list:
-    """(stderr lines) after ``shbake probe``: an inside-geometry warning and what was written."""
+def probe_messages(probe, output: str | None) -> list:
+    """(stderr lines) after ``shbake probe``: what was written (bake_probe warns about a probe
+    inside or on geometry, :class:`shbake.probes.probe.ProbeGeometryWarning`)."""
     out = []
-    if probe.inside:
-        out.append(f"shbake probe: warning: {tuple(at)} looks inside geometry "
-                   f"({100 * probe.backface_fraction:.0f}% of rays hit back faces)")
     if output:
         l00 = float(abs(probe.sh.radiance[0]).max())
         rel = f"max std_error / |L00| = {probe.std_error.max() / l00:.2g}" if l00 > 0 else \
@@ -186,7 +185,10 @@ def grid_info_text(grid, where: str) -> str:
              f"  box: {tuple(lo)} .. {tuple(hi)}; scene {grid.meta.get('scene', '?')}, "
              f"{grid.meta.get('spp', '?')} spp, capture {grid.meta.get('capture', '?')}, "
              f"{grid.meta.get('batches', '?')} batches",
-             f"  probes inside geometry: {int(grid.inside.sum())}",
+             f"  probes inside geometry: {int(grid.inside.sum())}"
+             + ("" if grid.on_geometry is None else
+                f"; seeing back faces in more than {100 * ON_GEOMETRY_FRACTION:.0f}% of "
+                f"directions (inside or on geometry): {int(grid.on_geometry.sum())}"),
              f"  {_grid_truncation(grid)}"]
     if grid.truncation is not None and np.isfinite(_grid_figures(grid)).any():
         k = np.unravel_index(np.nanargmax(_grid_figures(grid)), grid.res)

@@ -19,7 +19,8 @@ from __future__ import annotations
 from .capture import CAPTURE_HEIGHT, backface_fractions
 from .grid import ProbeGrid, bake_grid, grid_positions
 from .gridio import GRID_FORMAT, load_grid, save_grid
-from .probe import Probe, bake_probe
+from .probe import Probe, ProbeGeometryWarning, bake_probe
 
-__all__ = ["CAPTURE_HEIGHT", "GRID_FORMAT", "Probe", "ProbeGrid", "backface_fractions",
-           "bake_grid", "bake_probe", "grid_positions", "load_grid", "save_grid"]
+__all__ = ["CAPTURE_HEIGHT", "GRID_FORMAT", "Probe", "ProbeGeometryWarning", "ProbeGrid",
+           "backface_fractions", "bake_grid", "bake_probe", "grid_positions", "load_grid",
+           "save_grid"]

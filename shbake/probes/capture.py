@@ -22,7 +22,12 @@ one launch (:func:`capture_maps`); :mod:`shbake.probes.distribute` splits a grid
 launches.
 
 Inside geometry.  A probe is flagged when more than half of 512 rays in evenly spread
-directions hit the back side of a surface: from inside a closed object every ray does.
+directions hit the back side of a surface: from inside a closed object every ray does.  One
+that sees back faces in more than ``ON_GEOMETRY_FRACTION`` (5 %) of them is warned about
+(:class:`~shbake.probes.probe.ProbeGeometryWarning`): from open space a ray meets surfaces
+from the front (no back faces at all in the shipped rooms), while a point on a surface or
+a thin object sees about half of them from behind (the Cornell box's ceiling plane: 48 %, L00
+0.003 against 1.7 at the room's centre).
 """
 
 from __future__ import annotations
@@ -40,6 +45,7 @@ from ..diagnostics import diagnostic_order, fibonacci_sphere
 CAPTURE_HEIGHT = 64
 INSIDE_RAYS = 512
 INSIDE_FRACTION = 0.5
+ON_GEOMETRY_FRACTION = 0.05
 
 
 def check_capture(spp: int, batches: int, height: int, where: str) -> None:

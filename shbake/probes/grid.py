@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import warnings
 
 import numpy as np
 
@@ -20,9 +21,9 @@ from ..render import load_traced, progress_bar
 from ..result import SH
 from ..settings import check_pixels
 from ..diagnostics import diagnose, noisy_truncation
-from .capture import CAPTURE_HEIGHT, capture_meta, check_capture, l_high
+from .capture import CAPTURE_HEIGHT, ON_GEOMETRY_FRACTION, capture_meta, check_capture, l_high
 from .distribute import coefficients
-from .probe import probes_from_coefficients
+from .probe import ProbeGeometryWarning, probes_from_coefficients
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -64,6 +65,17 @@ class ProbeGrid:
     @property
     def l_max(self) -> int:
         return math.isqrt(self.radiance.shape[-2]) - 1
+
+    @property
+    def on_geometry(self) -> np.ndarray | None:
+        """(nx, ny, nz) bool: probes that see back faces in more than ``ON_GEOMETRY_FRACTION``
+        of directions (inside geometry included); None where the grid holds no fractions."""
+        back = self.meta.get("backface_fraction")
+        return None if back is None else np.asarray(back, np.float64) > ON_GEOMETRY_FRACTION
+
+    def __repr__(self) -> str:
+        return (f"ProbeGrid(res={self.res}, bbox={self.bbox}, l_max={self.l_max}, "
+                f"frame={cv.FRAME!r}, inside={int(np.sum(self.inside))})")
 
     def positions(self) -> np.ndarray:
         """The probe positions: the bbox corners and evenly spaced points between.
@@ -259,6 +271,12 @@ def bake_grid(scene, bbox, res=(4, 4, 4), spp: int = 64, l_max: int = 2,
         for p, c in enumerate(coeffs):
             figures[p] = [np.nan if v is None else v for v in noisy_truncation(c.astype(np.float64), l_max)]
 
+    flagged = sum(p.on_geometry for p in probes)
+    if flagged:
+        warnings.warn(f"{flagged} of {len(probes)} probes see back faces in more than "
+                      f"{100 * ON_GEOMETRY_FRACTION:.0f}% of directions (inside or on geometry; "
+                      f"{sum(p.inside for p in probes)} inside, skipped by irradiance())",
+                      ProbeGeometryWarning, stacklevel=2)
     return ProbeGrid(bbox=bbox, res=res,
                      radiance=np.stack([p.sh.radiance for p in probes]).reshape(shape),
                      std_error=np.stack([p.sh.std_error for p in probes]).reshape(shape),

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 
 import numpy as np
 
@@ -17,8 +18,21 @@ from ..irradiance import irradiance_coeffs
 from ..reconstruct import as_directions, eval_sh
 from ..render import load_traced
 from ..result import SH
-from .capture import CAPTURE_HEIGHT, INSIDE_FRACTION, capture_meta, check_capture, l_high
+from .capture import (CAPTURE_HEIGHT, INSIDE_FRACTION, ON_GEOMETRY_FRACTION, capture_meta,
+                      check_capture, l_high)
 from .distribute import coefficients
+
+
+class ProbeGeometryWarning(UserWarning):
+    """A probe sees back faces in more than ``ON_GEOMETRY_FRACTION`` of its directions: it is
+    inside or on geometry, and its lighting is not the room's (:mod:`shbake.probes.capture`)."""
+
+
+def geometry_phrase(backface_fraction: float) -> str:
+    """"inside geometry" or "on or next to geometry", and the share of back faces."""
+    where = "inside" if backface_fraction > INSIDE_FRACTION else "on or next to"
+    return (f"{where} geometry ({100 * backface_fraction:.0f}% of rays hit back faces, more "
+            f"than {100 * ON_GEOMETRY_FRACTION:.0f}%)")
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -45,6 +59,15 @@ class Probe:
     @property
     def inside(self) -> bool:
         return self.backface_fraction > INSIDE_FRACTION
+
+    @property
+    def on_geometry(self) -> bool:
+        """Back faces in more than ``ON_GEOMETRY_FRACTION`` of directions (inside included)."""
+        return self.backface_fraction > ON_GEOMETRY_FRACTION
+
+    def __repr__(self) -> str:
+        return (f"Probe(position={self.position}, l_max={self.sh.l_max}, frame={cv.FRAME!r}, "
+                f"batches={len(self.batches)}, backface_fraction={self.backface_fraction:.3g})")
 
     @property
     def std_error(self) -> np.ndarray:
@@ -149,7 +172,9 @@ def bake_probe(scene, position, spp: int = 256, l_max: int = 2, height: int = CA
     Returns
     -------
     Probe
-        The probe (``sh`` with ``std_error``, its batches, the back-face fraction).
+        The probe (``sh`` with ``std_error``, its batches, the back-face fraction); a
+        :class:`ProbeGeometryWarning` when it sees back faces in more than
+        ``ON_GEOMETRY_FRACTION`` of directions.
 
     Raises
     ------
@@ -164,4 +189,8 @@ def bake_probe(scene, position, spp: int = 256, l_max: int = 2, height: int = CA
     pos = np.asarray(position, dtype=np.float64).reshape(1, 3)
     coeffs, back = coefficients(sc, pos, spp, height, batches, seed, l_high(l_max))
     meta = capture_meta(name, spp, height, batches, seed)
-    return probes_from_coefficients(coeffs, pos, back, meta, l_max)[0]
+    probe = probes_from_coefficients(coeffs, pos, back, meta, l_max)[0]
+    if probe.on_geometry:
+        warnings.warn(f"probe at {probe.position} is {geometry_phrase(probe.backface_fraction)}; "
+                      f"move it into open space", ProbeGeometryWarning, stacklevel=2)
+    return probe
