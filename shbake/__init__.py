@@ -1,5 +1,13 @@
 """shbake: spherical-harmonic irradiance baking on Mitsuba 3 and Dr.Jit.
 
+Example::
+
+    import shbake
+    sh = shbake.bake("env.exr", lights="auto")        # SH to l_max 2, and the sun as a light
+    e = sh.irradiance_at([0, 1, 0])                   # E(n) on a surface facing up (RGB)
+    shbake.write_json(sh, "env.json")                 # the coefficients, conventions, diagnostics
+    shbake.export.write(sh, "threejs", "probe.json")  # an engine's own file (shbake.export)
+
 Lighting goes in (environment maps in any registered layout, :mod:`shbake.layouts`, read from
 any registered image format, :mod:`shbake.images`, exactly as Mitsuba reads them), SH
 coefficients come out (real orthonormal basis with the Condon–Shortley phase, index l(l+1)+m,
@@ -31,7 +39,7 @@ _HOMES = {
     "a_hat": "irradiance", "irradiance_coeffs": "irradiance", "quadratic_form": "irradiance",
     "LatLong": "layouts", "CubeMap": "layouts", "AngularMap": "layouts", "convert": "layouts",
     "resample": "layouts",
-    "Probe": "probes", "ProbeGrid": "probes", "bake_grid": "probes", "bake_probe": "probes",
+    "Probe": "probes", "ProbeGeometryWarning": "probes", "ProbeGrid": "probes", "bake_grid": "probes", "bake_probe": "probes",
     "load_grid": "probes", "measure_irradiance": "render", "save_grid": "probes",
     "project_latlong": "project", "project_angular": "texels", "project_cube": "texels",
     "SH": "result", "Light": "lights",

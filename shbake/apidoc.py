@@ -2,7 +2,8 @@
 
 ``python -m shbake.apidoc`` prints it; ``tests/test_docs.py`` checks that the README holds
 exactly this text, so the README cannot drift from the code.  One line per public name of
-:data:`shbake.__all__`: its signature and the first line of its docstring.
+:data:`shbake.__all__`: its signature and the first line of its docstring; a module's main
+functions (:data:`MODULE_FUNCTIONS`) follow its line.
 """
 
 from __future__ import annotations
@@ -11,6 +12,10 @@ import inspect
 import types
 
 import shbake
+
+
+#: Functions of a public module listed under it (their name alone would shadow the module).
+MODULE_FUNCTIONS = {"export": ("export", "write")}
 
 
 def signature(obj) -> str:
@@ -36,6 +41,9 @@ def markdown() -> str:
             rows.append(f"- `shbake.__version__`: the version string (`{obj}`)")
         elif isinstance(obj, types.ModuleType):
             rows.append(f"- `shbake.{name}` (module): {_summary(obj)}")
+            for fn in MODULE_FUNCTIONS.get(name, ()):
+                f = getattr(obj, fn)
+                rows.append(f"- `shbake.{name}.{fn}{signature(f)}`: {_summary(f)}")
         elif inspect.isclass(obj) and issubclass(obj, BaseException):
             rows.append(f"- `{name}` (exception): {_summary(obj)}")
         else:

@@ -29,8 +29,8 @@ from .sky import default_sky
 
 
 class NegativePixelsWarning(UserWarning):
-    """The map has negative pixel values holding at least :data:`QUIET_NEGATIVE_ENERGY` of its
-    energy (kept unless clamp_negative)."""
+    """The map has negative pixel values holding 1e-4 or more of its energy (kept unless
+    clamp_negative; :data:`QUIET_NEGATIVE_ENERGY`)."""
 
 
 class NegativeIrradianceWarning(UserWarning):

@@ -56,6 +56,10 @@ class Image:
     source: Source
     header: Header
 
+    def __repr__(self) -> str:
+        shape = "x".join(str(v) for v in getattr(self.pixels, "shape", ()))
+        return f"Image({self.source.label!r}, {self.header.format}, {shape}, linear Rec.709)"
+
 
 def module(name: str):
     """The module that implements format ``name``."""
