@@ -42,6 +42,7 @@ References
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -139,7 +140,7 @@ class Light:
         None
             Pure arithmetic.
         """
-        return basis_matrix(self.direction[None], l_max)[0][:, None] * self.irradiance[None]
+        return _basis_row(tuple(self.direction), l_max)[:, None] * self.irradiance[None]
 
     def transformed(self, m: np.ndarray) -> "Light":
         """The light with its direction mapped by an orthogonal matrix (a rotation or a mirror).
@@ -178,6 +179,14 @@ class Light:
                 "irradiance": [float(v) for v in self.irradiance],
                 "solid_angle": float(self.solid_angle), "texels": int(self.texels),
                 "radius_deg": float(self.radius_deg)}
+
+
+@functools.lru_cache(maxsize=64)
+def _basis_row(direction: tuple, l_max: int) -> np.ndarray:
+    """Y_lm(direction) to l_max, read-only: a kept light's, which every later score re-uses."""
+    row = basis_matrix(np.array([direction]), l_max)[0]
+    row.setflags(write=False)
+    return row
 
 
 def irradiance_of(lights, normals: np.ndarray) -> np.ndarray:
@@ -223,30 +232,21 @@ class Extraction:
     tried: int
 
 
-def _peaks(env, work: np.ndarray) -> list:
-    """The flat indices of up to :data:`PEAKS` separate peaks of ``work``'s luminance: the
-    brightest texel, then the brightest farther than :data:`MAX_RADIUS` from every peak before
-    it, ... (positive ones only)."""
+def _candidates(env, work: np.ndarray, high: np.ndarray, light_coeffs: np.ndarray, lights,
+                l_max: int):
+    """Score the caps around each of up to :data:`PEAKS` separate peaks of ``work``'s
+    luminance (the brightest texel, then the brightest farther than :data:`MAX_RADIUS` from
+    every peak before it, ...); the best as (error, light, its texels' flat indices, the fill)
+    or None when the map has no positive peak."""
     lum = luminance(work.reshape(-1, 3)).astype(np.float64)
-    out = []
-    while len(out) < PEAKS:
+    best = None
+    for _ in range(PEAKS):
         peak = int(np.argmax(lum))
         if not lum[peak] > 0:
             break
-        out.append(peak)
-        index = env.texels_near(env.texel(peak)[0], MAX_RADIUS)[0]
-        lum[index] = -np.inf
+        found, near = _score(env, work, peak, high, light_coeffs, lights, l_max)
+        lum[near] = -np.inf
         lum[peak] = -np.inf  # a texel of no solid angle (outside an angular map's circle)
-    return out
-
-
-def _candidates(env, work: np.ndarray, high: np.ndarray, light_coeffs: np.ndarray, lights,
-                l_max: int):
-    """Score the caps around each of the :func:`_peaks` of ``work``; the best as (error, light,
-    its texels' flat indices, the fill) or None when the map has no positive peak."""
-    best = None
-    for peak in _peaks(env, work):
-        found = _score(env, work, peak, high, light_coeffs, lights, l_max)
         if found is not None and (best is None or found[0] < best[0]):
             best = found
     return best
@@ -255,7 +255,8 @@ def _candidates(env, work: np.ndarray, high: np.ndarray, light_coeffs: np.ndarra
 def _score(env, work: np.ndarray, peak: int, high: np.ndarray, light_coeffs: np.ndarray,
            lights, l_max: int):
     """The best cap around texel ``peak`` (module docstring, 2-4) as (error, light, its texels'
-    flat indices, the fill), or None when no cap removes any radiance."""
+    flat indices, the fill), or None when no cap removes any radiance; and the flat indices of
+    the texels within :data:`MAX_RADIUS` of the peak."""
     flat = work.reshape(-1, 3)
     s0, omega = env.texel(peak)
     pitch = math.sqrt(omega)
@@ -270,6 +271,7 @@ def _score(env, work: np.ndarray, peak: int, high: np.ndarray, light_coeffs: np.
     if not radii:
         radii = [MAX_RADIUS]
     inside_max = int(np.searchsorted(ang, radii[-1], side="right"))
+    near = index[: int(np.searchsorted(ang, MAX_RADIUS, side="right"))]
     basis = basis_matrix(d[:inside_max], l_high)  # (T, N), nearest first
     values = flat[index].astype(np.float64)
     best = None
@@ -292,7 +294,7 @@ def _score(env, work: np.ndarray, peak: int, high: np.ndarray, light_coeffs: np.
         err = split_error(high, light_coeffs + c, lights + [light], l_max)
         if err is not None and (best is None or err < best[0]):
             best = (err, light, index[:inside], fill)
-    return best
+    return best, near
 
 
 def extract(env, high: np.ndarray, l_max: int, count) -> Extraction:
