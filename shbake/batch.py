@@ -58,6 +58,7 @@ class Outcome:
     lights: int = 0
     skipped: bool = False  # ok, and not baked: the output was unchanged (skip_unchanged)
     fingerprint: str = ""  # of what the output was baked from (skip_unchanged only)
+    negative_e: bool = False  # bake warned E < 0 on part of the sphere
 
 
 def _internal(path: str, e: BaseException) -> str:
@@ -119,8 +120,8 @@ def bake_file(path: str, output: str, options: dict, settings=None,
                     kept = _skipped(path, output, now, t0)
                     if kept is not None:
                         return kept
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # per-file warnings are recorded in the JSON
+        with warnings.catch_warnings(record=True) as caught:  # recorded in the JSON
+            warnings.simplefilter("always")
             sh = baking.bake(path, **options)
             text = jsonio.dumps(sh) if export is None else exports.export(sh, **export)
         if staged:  # into the file the parent staged for it (it commits the batch as a set)
@@ -136,7 +137,8 @@ def bake_file(path: str, output: str, options: dict, settings=None,
                        error=_internal(path, e))
     fp = _fingerprint(path, digest, options, sh.source.variant or backend.variant()) \
         if digest else ""
-    return _baked(path, output, sh, t0, fingerprint=fp)
+    return _baked(path, output, sh, t0, fingerprint=fp, negative_e=any(
+        issubclass(w.category, baking.NegativeIrradianceWarning) for w in caught))
 
 
 def _baked(path: str, output: str, sh, t0: float, **extra) -> Outcome:
@@ -168,7 +170,9 @@ def _skipped(path: str, output: str, fp: str, t0: float) -> Outcome | None:
         sh = jsonio.read_json(output)
     except InputError:
         return None
-    return _baked(path, output, sh, t0, skipped=True, fingerprint=fp)
+    d = sh.diagnostics  # E < 0 somewhere, as the bake that wrote it found (and warned of)
+    return _baked(path, output, sh, t0, skipped=True, fingerprint=fp,
+                  negative_e=d is not None and any(f > 0 for f in d.negative_fraction))
 
 
 #: What a worker imports to bake a file: pure Python and numpy, never Dr.Jit (a forked

@@ -284,7 +284,7 @@ def cmd_probe(args) -> int:
                    batches=args.batches, seed=args.seed)
     if out and out != STDOUT:
         jsonio.write_json(p.sh, out)
-    for line in report.probe_messages(p, args.at, out and _shown(out)):
+    for line in report.probe_messages(p, out and _shown(out)):
         print(line, file=sys.stderr) if "warning" in line else _say(args, line)
     if out == STDOUT:
         sys.stdout.write(jsonio.dumps(p.sh))

@@ -13,6 +13,7 @@ from .. import conventions as cv
 from ..diagnostics import minimum
 from ..jsonio import strict_dumps
 from ..irradiance import a_hat_per_index
+from ..probes.capture import ON_GEOMETRY_FRACTION
 from ..result import SH
 
 
@@ -71,6 +72,10 @@ def info_text(sh: SH, where: str) -> str:
              f"  window: {w.get('type', 'none')}" + (
                  f" ({w['spec']}, weights {', '.join(f'{x:.4g}' for x in w['weights'])}; costs "
                  f"{100 * w['cost_rel_rmse']:.3g}% RMS of E)" if "weights" in w else "")]
+    if src.negative_pixels:  # kept, with or without a warning (shbake.baking.negative_policy)
+        lines.insert(3, f"  negative pixel values: {src.negative_pixels} kept" + (
+            f" ({100 * src.negative_energy:.2g}% of the map's energy)"
+            if src.negative_energy is not None else ""))
     lines += lights_lines(sh, d)
     if sh.std_error is not None:
         lines.append(f"  std_error: max {sh.std_error.max():.3g} (|L00| {abs(sh.radiance[0]).max():.4g})")
@@ -143,12 +148,10 @@ def diff_line(result) -> str:
             f"±{c.shift_limit:.4g}; --tol {r.tol:g}): {verdict}")
 
 
-def probe_messages(probe, at, output: str | None) -> list:
-    """(stderr lines) after ``shbake probe``: an inside-geometry warning and what was written."""
+def probe_messages(probe, output: str | None) -> list:
+    """(stderr lines) after ``shbake probe``: what was written (bake_probe warns about a probe
+    inside or on geometry, :class:`shbake.probes.probe.ProbeGeometryWarning`)."""
     out = []
-    if probe.inside:
-        out.append(f"shbake probe: warning: {tuple(at)} looks inside geometry "
-                   f"({100 * probe.backface_fraction:.0f}% of rays hit back faces)")
     if output:
         l00 = float(abs(probe.sh.radiance[0]).max())
         rel = f"max std_error / |L00| = {probe.std_error.max() / l00:.2g}" if l00 > 0 else \
@@ -188,7 +191,10 @@ def grid_info_text(grid, where: str) -> str:
              f"  box: {tuple(lo)} .. {tuple(hi)}; scene {grid.meta.get('scene', '?')}, "
              f"{grid.meta.get('spp', '?')} spp, capture {grid.meta.get('capture', '?')}, "
              f"{grid.meta.get('batches', '?')} batches",
-             f"  probes inside geometry: {int(grid.inside.sum())}",
+             f"  probes inside geometry: {int(grid.inside.sum())}"
+             + ("" if grid.on_geometry is None else
+                f"; seeing back faces in more than {100 * ON_GEOMETRY_FRACTION:.0f}% of "
+                f"directions (inside or on geometry): {int(grid.on_geometry.sum())}"),
              f"  {_grid_truncation(grid)}"]
     if grid.truncation is not None and np.isfinite(_grid_figures(grid)).any():
         k = np.unravel_index(np.nanargmax(_grid_figures(grid)), grid.res)
@@ -214,6 +220,10 @@ def rotate_message(sh: SH, output: str) -> str:
     return f"shbake: wrote {output} (l_max {sh.l_max}, rotated)"
 
 
+#: Marks a batch row whose E(n) goes below 0 somewhere (shbake.baking.NegativeIrradianceWarning).
+NEGATIVE_MARK = "*"
+
+
 def batch_header(lit: bool) -> str:
     """The batch table's header line (``lit``: with a lights column)."""
     return (f"{'file':<40} {'status':<7} {'layout':<8} {'l_max':>5} {'min E (G)':>12} {'trunc.':>8} "
@@ -221,11 +231,13 @@ def batch_header(lit: bool) -> str:
 
 
 def batch_row(r, lit: bool) -> str:
-    """One map's line of the batch table (as it finishes, and in the table at the end)."""
+    """One map's line of the batch table (as it finishes, and in the table at the end); min E
+    is marked :data:`NEGATIVE_MARK` where E < 0 somewhere."""
     name = r.path if len(r.path) <= 40 else "…" + r.path[-39:]
     if not r.ok:
         return f"{name:<40} {'FAILED':<7} {r.error}"
-    e = f"{r.min_irradiance[1]:.4g}" if len(r.min_irradiance) > 1 else "-"
+    e = (f"{r.min_irradiance[1]:.4g}" if len(r.min_irradiance) > 1 else "-") + (
+        NEGATIVE_MARK if r.negative_e else "")
     t = f"{100 * r.truncation_rel_rmse:.2f}%" if r.truncation_rel_rmse is not None else "-"
     status = "skipped" if r.skipped else "ok"
     return (f"{name:<40} {status:<7} {r.layout:<8} {r.l_max:>5} {e:>12} {t:>8} "
@@ -236,6 +248,8 @@ def batch_summary(results) -> str:
     """The table printed after a batch (input order); skipped maps are marked ``skipped``."""
     lit = any(r.ok and r.lights for r in results)  # a lights column where a map has lights
     rows = [batch_header(lit)] + [batch_row(r, lit) for r in results]
+    if any(r.ok and r.negative_e for r in results):
+        rows.append(f"{NEGATIVE_MARK} E < 0 on part of the sphere: bake it with --sun or --window auto")
     ok, skipped = sum(r.ok for r in results), sum(r.skipped for r in results)
     rows.append(f"{len(results)} maps: {ok - skipped} baked, "
                 + (f"{skipped} skipped, " if skipped else "") + f"{len(results) - ok} failed")
