@@ -112,7 +112,7 @@ def test_cli_warns_in_flags_and_the_batch_marks_the_row(tmp_path):
     assert "--lights 1" in lines[0] and "--window auto" in lines[0]
     r = run_cli("bake", sunny, "--sun", "-o", tmp_path / "s.json")
     assert r.returncode == 0 and "E < 0" not in r.stderr
-    r = run_cli("bake", sunny, flat, "-o", tmp_path / "out")
+    r = run_cli("bake", sunny, flat, "-o", f"{tmp_path / 'out'}/")
     assert r.returncode == 0
     rows = {line.split()[0]: line for line in r.stdout.splitlines() if ".exr" in line}
     marked = [name for name, line in rows.items() if "*" in line]
