@@ -348,7 +348,7 @@ def main(argv=None) -> int:
         maps = sorted(os.path.join(mdir, f) for f in os.listdir(mdir))
 
         def batch(jobs):
-            out = os.path.join(tmp, f"out{jobs}")
+            out = os.path.join(tmp, f"out{jobs}", "")  # a folder: the trailing separator
             run_subprocess([sys.executable, os.path.join(ROOT, "cli.py"), "bake", *maps, "-o", out,
                             "--jobs", str(jobs), "-q"])
 
