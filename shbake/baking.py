@@ -142,10 +142,21 @@ def negative_energy(env) -> float:
     """The share of the map's energy in its negative values: |Σ ω min(L, 0)| / Σ ω |L|, each
     value weighted by its texel's solid angle ω and its channel's Rec.709 luminance weight
     (0 for a map of zeros)."""
-    omega = env.texels()[1][..., None]
-    img = env.image.astype(np.float64) * LUMA
-    total = float(np.sum(np.abs(img) * omega))
-    return float(-np.sum(np.minimum(img, 0.0) * omega)) / total if total > 0 else 0.0
+    img = env.image.reshape(-1, *env.image.shape[-2:])  # (rows, columns, 3): a view
+    omega = env.solid_angles()
+    omega = omega.reshape(img.shape[:2]) if omega.ndim != 2 else omega  # a view, as img
+    luma = np.asarray(LUMA, np.float32)
+    signed = negative = 0.0
+    for r in range(0, len(img), _ENERGY_ROWS):  # in blocks of rows: no copy of the map
+        block, w = img[r:r + _ENERGY_ROWS], omega[r:r + _ENERGY_ROWS]
+        signed += float(np.sum((block @ luma) * w, dtype=np.float64))
+        negative += float(np.sum((np.minimum(block, np.float32(0)) @ luma) * w, dtype=np.float64))
+    total = signed - 2.0 * negative  # Σ ω |L| = Σ ω L - 2 Σ ω min(L, 0), channel by channel
+    return -negative / total if total > 0 else 0.0
+
+
+#: Rows of the map :func:`negative_energy` sums at a time (bounds its temporaries).
+_ENERGY_ROWS = 256
 
 
 def negative_policy(env, count: int, clamp_negative: bool, stacklevel: int = 3):

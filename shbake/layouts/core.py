@@ -153,6 +153,22 @@ class Environment:
         """
         raise NotImplementedError
 
+    def solid_angles(self) -> np.ndarray:
+        """Every texel's solid angle (the shape of ``image[..., 0]``; 0 outside an angular
+        map's circle), without their directions where the model can (lat-long: one per row).
+
+        Returns
+        -------
+        numpy.ndarray
+            float64 solid angles summing to 4π (possibly a read-only broadcast view).
+
+        Raises
+        ------
+        None
+            Pure arithmetic.
+        """
+        return self.texels()[1]
+
     def texel(self, index: int) -> tuple:
         """One texel's centre direction and solid angle.
 

@@ -83,6 +83,9 @@ class LatLong(Environment):
         dirs = cv.latlong_directions(self.width, self.height)
         return dirs, np.broadcast_to(self.row_solid_angles()[:, None], dirs.shape[:2])
 
+    def solid_angles(self):
+        return np.broadcast_to(self.row_solid_angles()[:, None], (self.height, self.width))
+
     def texel(self, index):
         j, i = divmod(int(index), self.width)  # one row's solid angle: no need for every texel
         if not 0 <= j < self.height:
