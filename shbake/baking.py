@@ -147,19 +147,18 @@ def negative_energy(env) -> float:
     omega = omega.reshape(img.shape[:2]) if omega.ndim != 2 else omega  # a view, as img
     luma = np.asarray(LUMA, np.float32)
     rows_alike = omega.strides[1] == 0  # one solid angle a row (lat-long): sum rows first
-    signed = 0.0
-    for r in range(0, len(img), _ENERGY_ROWS):  # in blocks of rows: no copy of the map
+    width = img.shape[1]
+    signed = negative = 0.0
+    for r in range(0, len(img), _ENERGY_ROWS):  # in blocks of rows: small temporaries only
         block = img[r:r + _ENERGY_ROWS]
+        flat, w = block.reshape(-1), omega[r:r + _ENERGY_ROWS]
         lum = block.reshape(-1, 3).dot(luma).reshape(block.shape[:2])
-        w = omega[r:r + _ENERGY_ROWS]
         signed += float(lum.sum(axis=1, dtype=np.float64) @ w[:, 0]) if rows_alike else \
             float(np.sum(lum * w, dtype=np.float64))
-    at = np.flatnonzero(img < 0)  # the negative values alone (a bake counted them: few)
-    pixel, channel = np.divmod(at, 3)
-    negative = float(np.sum(img.reshape(-1)[at].astype(np.float64) * luma[channel]
-                            * omega.reshape(-1)[pixel] if omega.flags.c_contiguous else
-                            img.reshape(-1)[at].astype(np.float64) * luma[channel]
-                            * omega[np.divmod(pixel, img.shape[1])]))
+        at = np.flatnonzero(flat < 0)  # the block's negative values alone (few, as a rule)
+        pixel, channel = np.divmod(at, 3)
+        negative += float(np.sum(flat[at].astype(np.float64) * luma[channel]
+                                 * w[np.divmod(pixel, width)]))
     total = signed - 2.0 * negative  # Σ ω |L| = Σ ω L - 2 Σ ω min(L, 0), channel by channel
     return -negative / total if total > 0 else 0.0
 
