@@ -152,7 +152,9 @@ def negative_energy(env) -> float:
     for r in range(0, len(img), _ENERGY_ROWS):  # in blocks of rows: small temporaries only
         block = img[r:r + _ENERGY_ROWS]
         flat, w = block.reshape(-1), omega[r:r + _ENERGY_ROWS]
-        lum = block.reshape(-1, 3).dot(luma).reshape(block.shape[:2])
+        # per channel, not a BLAS product: OpenBLAS threads in every --jobs worker at once
+        # spin against each other (a 2-worker batch of 1024x512 maps took 2.4x as long)
+        lum = block[..., 0] * luma[0] + block[..., 1] * luma[1] + block[..., 2] * luma[2]
         signed += float(lum.sum(axis=1, dtype=np.float64) @ w[:, 0]) if rows_alike else \
             float(np.sum(lum * w, dtype=np.float64))
         at = np.flatnonzero(flat < 0)  # the block's negative values alone (few, as a rule)
