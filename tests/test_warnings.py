@@ -109,7 +109,7 @@ def test_cli_warns_in_flags_and_the_batch_marks_the_row(tmp_path):
     assert r.returncode == 0
     lines = [x for x in r.stderr.splitlines() if "E < 0" in x]
     assert len(lines) == 1 and lines[0].startswith("shbake bake: warning: ")
-    assert "--lights 1" in lines[0] and "--window auto" in lines[0]
+    assert "--sun takes the sun out" in lines[0] and "--window auto" in lines[0]
     r = run_cli("bake", sunny, "--sun", "-o", tmp_path / "s.json")
     assert r.returncode == 0 and "E < 0" not in r.stderr
     r = run_cli("bake", sunny, flat, "-o", f"{tmp_path / 'out'}/")

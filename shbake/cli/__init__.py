@@ -52,9 +52,16 @@ _PARAMETER = re.compile(r"\b(" + "|".join(sorted(PARAMETER_FLAGS, key=len, rever
                         + r")=(True\b| ?)")
 
 
+#: Values the command line has a flag of their own for (``--sun`` is ``--lights 1``).
+VALUE_FLAGS = {"lights=1": "--sun"}
+_VALUE = re.compile(r"\b(" + "|".join(re.escape(k) for k in VALUE_FLAGS) + r")(?![\w.])")
+
+
 def flagged(message: str) -> str:
     """A library message in the command line's terms: ``name=True`` becomes the flag alone,
-    ``name=value`` the flag and the value (:data:`PARAMETER_FLAGS`)."""
+    ``name=value`` the flag and the value (:data:`PARAMETER_FLAGS`), or a flag of its own
+    (:data:`VALUE_FLAGS`)."""
+    message = _VALUE.sub(lambda m: VALUE_FLAGS[m.group(1)], message)
     return _PARAMETER.sub(lambda m: PARAMETER_FLAGS[m.group(1)] + ("" if m.group(2) == "True" else " "),
                           message)
 
