@@ -138,25 +138,27 @@ def condition(env, nan: str = "refuse", clamp: float | None = None,
     return env
 
 
-def negative_energy(env) -> float:
+def negative_energy(env, signed: float | None = None) -> float:
     """The share of the map's energy in its negative values: |Σ ω min(L, 0)| / Σ ω |L|, each
     value weighted by its texel's solid angle ω and its channel's Rec.709 luminance weight
-    (0 for a map of zeros)."""
+    (0 for a map of zeros).  ``signed``, where known, is Σ ω L in luminance (a bake has it from
+    its projection: √(4π) L00), and only the negative values are then read."""
     img = env.image.reshape(-1, *env.image.shape[-2:])  # (rows, columns, 3): a view
     omega = env.solid_angles()
     omega = omega.reshape(img.shape[:2]) if omega.ndim != 2 else omega  # a view, as img
     luma = np.asarray(LUMA, np.float32)
     rows_alike = omega.strides[1] == 0  # one solid angle a row (lat-long): sum rows first
     width = img.shape[1]
-    signed = negative = 0.0
+    known, signed, negative = signed is not None, signed or 0.0, 0.0
     for r in range(0, len(img), _ENERGY_ROWS):  # in blocks of rows: small temporaries only
         block = img[r:r + _ENERGY_ROWS]
         flat, w = block.reshape(-1), omega[r:r + _ENERGY_ROWS]
-        # per channel, not a BLAS product: OpenBLAS threads in every --jobs worker at once
-        # spin against each other (a 2-worker batch of 1024x512 maps took 2.4x as long)
-        lum = block[..., 0] * luma[0] + block[..., 1] * luma[1] + block[..., 2] * luma[2]
-        signed += float(lum.sum(axis=1, dtype=np.float64) @ w[:, 0]) if rows_alike else \
-            float(np.sum(lum * w, dtype=np.float64))
+        if not known:
+            # per channel, not a BLAS product: OpenBLAS threads in every --jobs worker at once
+            # spin against each other (a 2-worker batch of 1024x512 maps took 2.4x as long)
+            lum = block[..., 0] * luma[0] + block[..., 1] * luma[1] + block[..., 2] * luma[2]
+            signed += float(lum.sum(axis=1, dtype=np.float64) @ w[:, 0]) if rows_alike else \
+                float(np.sum(lum * w, dtype=np.float64))
         at = np.flatnonzero(flat < 0)  # the block's negative values alone (few, as a rule)
         pixel, channel = np.divmod(at, 3)
         negative += float(np.sum(flat[at].astype(np.float64) * luma[channel]
@@ -169,7 +171,8 @@ def negative_energy(env) -> float:
 _ENERGY_ROWS = 256
 
 
-def negative_policy(env, count: int, clamp_negative: bool, stacklevel: int = 3):
+def negative_policy(env, count: int, clamp_negative: bool, stacklevel: int = 3,
+                    signed: float | None = None):
     """``count`` negative pixel values in ``env``: set to 0 (``clamp_negative``) or kept, with
     a :class:`NegativePixelsWarning` where they hold at least :data:`QUIET_NEGATIVE_ENERGY` of
     the energy; either way ``source`` records the count (and the share, when kept)."""
@@ -178,7 +181,7 @@ def negative_policy(env, count: int, clamp_negative: bool, stacklevel: int = 3):
     if clamp_negative:
         return dataclasses.replace(env, image=np.maximum(env.image, np.float32(0)),
                                    source=env.source.with_(negative_clamped=count))
-    share = negative_energy(env)
+    share = negative_energy(env, signed)
     src = env.source.with_(negative_pixels=count, negative_energy=share)
     if share >= QUIET_NEGATIVE_ENERGY:
         warnings.warn(f"{src.label}: {count} negative pixel values kept, {100 * share:.2g}% of "
@@ -280,7 +283,9 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
     # one pass over the pixels for both; the bands above l_max feed only the luminance figures
     # (truncation, window cost, the lights' scores), so they may be summed in luminance only
     high, negatives = env.project_counting(order, luminance_above=l_max)
-    env = negative_policy(env, negatives, clamp_negative)
+    # the map's signed energy Σ ω L = √(4π) L00 (luminance), from the projection just made
+    env = negative_policy(env, negatives, clamp_negative,
+                          signed=math.sqrt(4 * math.pi) * float(np.dot(LUMA, high[0])))
     if negatives and clamp_negative:  # the map changed: project what is baked
         high = env.project(order)
     _check_finite(env, high)
