@@ -78,6 +78,35 @@ def is_folder(output) -> bool:
     return text.endswith(("/", os.sep)) or os.path.isdir(text)
 
 
+#: Extensions of files that are not text: an output of text (JSON, a shader, a glTF) or of a
+#: probe grid (.npz) is refused under one of them (its name would not say what it is).
+BINARY_EXTENSIONS = (".exr", ".hdr", ".pic", ".rgbe", ".png", ".jpg", ".jpeg", ".tif", ".tiff",
+                     ".bmp", ".webp", ".ktx", ".ktx2", ".dds", ".npz")
+#: Extensions of the text files shbake writes (coefficients, export targets).
+TEXT_EXTENSIONS = (".json", ".gltf", ".txt", ".glsl", ".hlsl")
+
+
+def check_extension(output, extension: str, name: str = "output") -> None:
+    """Refuse a file output whose extension says another kind of file than it will be: text
+    (``extension`` one of :data:`TEXT_EXTENSIONS`) under an image's or a grid's extension, or
+    a grid (``.npz``) under any other known extension.
+
+    Raises
+    ------
+    UsageError
+        The mismatch, naming the parameter ``name``.
+    """
+    own = os.path.splitext(os.fspath(output))[1].lower()
+    if not own or own == extension:
+        return
+    text = extension in TEXT_EXTENSIONS
+    if (text and own in BINARY_EXTENSIONS) or (
+            extension == ".npz" and own in BINARY_EXTENSIONS + TEXT_EXTENSIONS):
+        what = "a probe grid (.npz)" if extension == ".npz" else f"text ({extension})"
+        raise UsageError(f"{os.fspath(output)}: {name}= ends in {own}, but the file is {what}: "
+                         f"name it {os.path.splitext(os.fspath(output))[0]}{extension}")
+
+
 def output_paths(inputs, output, extension: str, name: str = "output") -> list:
     """Where each input's output goes, by the one rule every command follows.
 
@@ -111,6 +140,7 @@ def output_paths(inputs, output, extension: str, name: str = "output") -> list:
         if len(inputs) > 1:
             raise UsageError(f"several inputs need {name}=OUTPUT_FOLDER (a folder: ending in / "
                              f"or existing), got {output}")
+        check_extension(output, extension, name)
         return [output]
     outs, seen = [], {}
     for p in inputs:

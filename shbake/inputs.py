@@ -165,7 +165,8 @@ def plan(inputs, layout: str = "auto", jobs: int = 1, scheduler=None, output=Non
     if rotation is not None:
         raise UsageError("a rotation takes one input (rotate the JSON files afterwards)")
     if not output:
-        raise UsageError("several inputs need output=OUTPUT_FOLDER")
+        raise UsageError("several inputs need output=OUTPUT_FOLDER" if len(inputs) > 1 else
+                         "jobs= and scheduler= bake into output=OUTPUT_FOLDER")
     if not is_folder(output):  # one input, with workers
         raise UsageError(f"jobs= and scheduler= bake into output=OUTPUT_FOLDER (a folder: ending "
                          f"in / or existing), got {os.fspath(output)}")
@@ -209,6 +210,11 @@ def convert_plan(inputs, to: str, output, layout: str = "auto") -> list:
     if layouts.get(to).files > 1:  # its output is a folder of its files
         if len(sources) > 1:
             raise UsageError(f"to={to} writes a folder per map: convert one map at a time")
+        ext = os.path.splitext(os.fspath(output).rstrip("/" + os.sep))[1]
+        if ext and not os.path.isdir(output):
+            raise UsageError(f"{os.fspath(output)}: output= of to={to} is a folder of its "
+                             f"{layouts.get(to).files} files, not a {ext} file: give a folder "
+                             f"(e.g. faces/)")
         return [(sources[0], os.fspath(output))]
     names = _stem_name(inputs, layout) if len(sources) == 1 else inputs
     outs = output_paths(names, output, ".exr")

@@ -33,7 +33,7 @@ import numpy as np
 from ._version import __version__
 from . import conventions as cv
 from .atomic import write_text
-from .errors import InputError
+from .errors import InputError, UsageError
 from .images import FORMATS
 from .lights import MAX_LIGHTS, Light
 from .provenance import Diagnostics, Source
@@ -109,17 +109,30 @@ def write_json(sh: SH, path) -> None:
 
     Parameters
     ----------
-    sh : SH
-        The coefficients.
+    sh : SH or shbake.Probe
+        The coefficients (a probe's are its ``sh``).
     path : str or os.PathLike
         The output file.
 
     Raises
     ------
+    UsageError
+        ``sh`` is neither coefficients nor a probe.
     OutputError
         The file cannot be written (nothing is left behind).
     """
-    write_text(path, dumps(sh))
+    write_text(path, dumps(_coefficients(sh, "write_json()")))
+
+
+def _coefficients(sh, where: str) -> SH:
+    """``sh``, or a probe's coefficients (``probe.sh``); UsageError for anything else."""
+    inner = getattr(sh, "sh", None)
+    if not isinstance(sh, SH) and isinstance(inner, SH):
+        return inner
+    if not isinstance(sh, SH):
+        raise UsageError(f"{where}: sh must be coefficients (shbake.SH) or a probe, got "
+                         f"{type(sh).__name__}")
+    return sh
 
 
 def from_dict(data, where: str = "coefficients") -> SH:

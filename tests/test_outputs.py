@@ -12,7 +12,7 @@ import pytest
 
 import shbake
 from shbake.atomic import write_text
-from tests.helpers import run_cli, sun_map, write_exr
+from tests.helpers import ROOT, run_cli, sun_map, write_exr
 
 
 def test_device_nodes_are_refused_and_symlinks_written_through(tmp_path):
@@ -44,10 +44,16 @@ def test_replaced_files_keep_their_mode_and_long_names_work(tmp_path):
 def test_outputs_that_are_inputs_or_collide_are_refused_first(tmp_path):
     src = write_exr(tmp_path / "x.exr", {"RGB": sun_map(8)})
     before = open(src, "rb").read()
-    r = run_cli("bake", src, "-o", src)
-    assert r.returncode == 2 and "x.exr: -o is also an input; choose another output" in r.stderr
+    r = run_cli("bake", src, "-o", src)  # refused twice over: an input, and JSON under .exr
+    assert r.returncode == 2 and "x.exr: -o ends in .exr, but the file is text (.json)" in r.stderr
     assert open(src, "rb").read() == before
-    out = tmp_path / "same.exr"
+    named = tmp_path / "x.json"  # an input named like JSON: still never overwritten
+    os.link(src, named)
+    r = run_cli("bake", named, "-o", named)
+    assert r.returncode == 2 and "x.json: -o is also an input; choose another output" in r.stderr
+    assert open(named, "rb").read() == before
+    os.unlink(named)
+    out = tmp_path / "same"
     r = run_cli("bake", src, "-o", out, "--irradiance-map", out)
     assert r.returncode == 2 and "-o and --irradiance-map name one file" in r.stderr
     assert not out.exists()
@@ -99,3 +105,30 @@ def test_a_set_of_files_is_committed_together_or_not_at_all(tmp_path):
     with atomic.files({"long": long}) as staged:
         open(staged["long"], "w").write("x")
     assert long.read_text() == "x" and sorted(os.listdir(tmp_path)) == sorted([*old, long.name])
+
+
+def test_an_output_named_as_another_kind_of_file_is_refused_first(tmp_path):
+    """JSON under an image's extension (or a grid under JSON's), a grid to stdout, and a file
+    name for convert's folder of faces are refused before any work, naming the output; a
+    probe given to write_json writes its coefficients."""
+    src = write_exr(tmp_path / "x.exr", {"RGB": sun_map(8)})
+    for argv in (("bake", src, "-o", tmp_path / "b.exr"), ("bake", src, "-o", tmp_path / "b.jpg"),
+                 ("bake", src, "--to", "threejs", "-o", tmp_path / "p.png")):
+        r = run_cli(*argv)
+        assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+        assert "but the file is text (.json)" in r.stderr, r.stderr
+    scene = os.path.join(ROOT, "scenes", "cbox.xml")
+    grid = ("grid", scene, "--bbox=-0.5,-0.5,-0.5,0.5,0.5,0.5", "--res", "1,1,1", "--spp", "4",
+            "--height", "8", "--batches", "4")
+    r = run_cli(*grid, "-o", tmp_path / "g.json")
+    assert r.returncode == 2 and "is a probe grid (.npz)" in r.stderr, r.stderr
+    r = run_cli(*grid, "-o", "-")
+    assert r.returncode == 2 and "a grid is a binary .npz file" in r.stderr and r.stdout == ""
+    r = run_cli("convert", src, "--to", "faces", "-o", tmp_path / "f.exr")
+    assert r.returncode == 2 and "is a folder of its 6 files" in r.stderr, r.stderr
+    assert sorted(os.listdir(tmp_path)) == ["x.exr"]
+    probe = shbake.bake_probe(scene, (0.0, 0.0, 0.0), spp=4, height=8, batches=4)
+    shbake.write_json(probe, tmp_path / "p.json")
+    assert (tmp_path / "p.json").read_text() == shbake.jsonio.dumps(probe.sh)
+    with pytest.raises(shbake.UsageError, match="sh must be coefficients"):
+        shbake.write_json({"radiance": []}, tmp_path / "q.json")

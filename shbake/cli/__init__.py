@@ -305,6 +305,9 @@ def cmd_grid(args) -> int:
     from . import report
 
     out = _output(args, [args.scene], ".npz")
+    if out == STDOUT:
+        raise UsageError("-o -: a grid is a binary .npz file, not text for stdout; give -o "
+                         "FILE.npz")
     _check_output(out, inputs=[args.scene])
     g = bake_grid(args.scene, args.bbox, res=tuple(int(v) for v in args.res), spp=args.spp,
                   l_max=args.lmax, height=args.height, batches=args.batches, seed=args.seed,
@@ -457,7 +460,7 @@ def _add_export_args(g, mirror: bool = False) -> None:
     the input file's mirror, applied before the export, as ``bake --mirror`` then ``export``)."""
     g.add_argument("--frame", choices=opt.frames(),
                    help="world axes in this frame, instead of lining up with how the engine "
-                        "shows the source file (the default; see README)")
+                        "shows the source file (the default; see docs/engines.md)")
     if mirror:
         g.add_argument("--mirror", choices=opt.mirror_axes(), help="mirror one more axis")
     g.add_argument("--map", metavar="IMAGE",
@@ -593,8 +596,9 @@ _COMMANDS = (
      cmd_rotate, _rotate_args),
     ("compare", "Mitsuba ground truth vs SH reconstruction, with a report",
      "Render a diffuse convex object lit by the map (Mitsuba, direct lighting only) and compare "
-     "it with the SH irradiance shading of the same pixels. Writes groundtruth.exr, sh.exr, "
-     "error.exr, sheet.png, metrics.json.",
+     "it with the SH irradiance shading of the same pixels. Writes groundtruth.exr, sh.exr "
+     "(and sh_lights.exr with --sun/--lights), error.exr, mask.exr (the pixels the metrics use: "
+     "diff --mask), sheet.png, metrics.json.",
      cmd_compare, _compare_args),
     ("diff", "image regression check: exit 0 pass, 1 fail",
      "Compare IMAGE against REFERENCE on luminance. rel-rmse and max-rel pass at or below "
@@ -619,8 +623,8 @@ _COMMANDS = (
      "truncation error, window and lights; or a probe grid's (.npz) layout and truncation.",
      cmd_info, _info_args),
     ("export", "write 9-term irradiance for an engine",
-     "Write the coefficients in a target's own convention (see README: one table of targets, "
-     "frames and units).",
+     "Write the coefficients in a target's own convention (docs/engines.md: the targets, their "
+     "frames, units and how to load each file).",
      cmd_export, _export_args),
 )
 

@@ -40,8 +40,9 @@ def bake_message(sh: SH, output: str | None) -> str:
         n = len(sh.lights)
         lights = f", {_lights_phrase(n)}" if sh.lights or (
             sh.diagnostics and sh.diagnostics.lights is not None) else ""
-        return (f"shbake: wrote {output} (l_max {sh.l_max}, {cv.n_coeffs(sh.l_max)} RGB "
-                f"coefficients{lights}{chose})")
+        n_c = cv.n_coeffs(sh.l_max)
+        return (f"shbake: wrote {output} (l_max {sh.l_max}, {n_c} RGB "
+                f"coefficient{'s' * (n_c != 1)}{lights}{chose})")
     return f"shbake: {chose[2:]}" if chose else ""
 
 
@@ -122,7 +123,7 @@ def compare_summary(metrics: dict) -> str:
 
 def compare_written(folder: str, files) -> str:
     """After ``shbake compare``: the folder and its files (:meth:`shbake.compare.Report.files`)."""
-    return f"shbake: wrote {folder}/ ({', '.join(files)})"
+    return f"shbake: wrote {folder.rstrip('/')}/ ({', '.join(files)})"
 
 
 def compare_failure(metrics: dict, tol: float) -> str | None:
