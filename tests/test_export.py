@@ -247,7 +247,7 @@ def test_a_new_target_is_one_registration(sh, normals, capsys):
             export.register(t)
     assert "throwaway" not in export.TARGETS and "throwaway" not in export.DEFAULT_FRAME
     assert "throwaway" not in to_choices() and "throwaway" not in export.table()
-    with pytest.raises(shbake.UsageError, match="export target must be one of gltf, threejs"):
+    with pytest.raises(shbake.UsageError, match="is not an export target: one of gltf, threejs"):
         export.export(sh, "throwaway")
     with pytest.raises(shbake.UsageError, match="frame must be one of"):
         export.register(dataclasses.replace(t, frame="x-up"))

@@ -164,7 +164,7 @@ def test_export_gltf_cli(tmp_path):
     assert r.returncode == 0, r.stderr
     assert json.loads(out.read_text())["extensions"]["EXT_lights_image_based"]["lights"][0]["specularImageSize"] == 32
     r = run_cli("export", js, "--to", "gltf", "-o", tmp_path / "x.gltf", "--specular-size", "48")
-    assert r.returncode == 2 and "specular_size must be a power of two in [32, 2048], got 48" in r.stderr
+    assert r.returncode == 2 and "--specular-size 48 must be a power of two in [32, 2048]" in r.stderr
     probe = tmp_path / "probe.json"
     shbake.write_json(shbake.SH(radiance=shbake.bake(sun_map(8)).radiance), probe)  # no source file
     r = run_cli("export", probe, "--to", "gltf", "-o", tmp_path / "y.gltf")

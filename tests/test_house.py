@@ -85,7 +85,7 @@ def test_every_registered_layout_reads_writes_and_projects(tmp_path):
 def test_unknown_names_list_the_registry():
     with pytest.raises(shbake.UsageError, match="layout must be one of latlong, hcross"):
         layouts.get("octahedral")
-    with pytest.raises(shbake.UsageError, match="export target must be one of gltf, threejs"):
+    with pytest.raises(shbake.UsageError, match="is not an export target: one of gltf, threejs"):
         export.target("unreal")
     with pytest.raises(shbake.UsageError, match=r"window must be one of none, hann, lanczos, "
                                                 r"sloan:<lambda>, auto, got 'box'"):

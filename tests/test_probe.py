@@ -239,4 +239,4 @@ def test_probe_and_grid_cli(tmp_path):
     r = run_cli("probe", tmp_path / "nope.xml", "--at", "0,0,0")
     assert r.returncode == 2 and "no such scene file" in r.stderr
     r = run_cli("probe", CBOX, "--at", "0,0,0", "--spp", "10")
-    assert r.returncode == 2 and "multiple of batches" in r.stderr
+    assert r.returncode == 2 and "--spp 10 must be a multiple of --batches 16" in r.stderr

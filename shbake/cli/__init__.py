@@ -44,7 +44,7 @@ PARAMETER_FLAGS = {
     "specular_size": "--specular-size", "height": "--height", "batches": "--batches",
     "res": "--res", "threads": "--threads", "variant": "--variant", "scheduler": "--scheduler",
     "window": "--window", "lights": "--lights", "frame": "--frame", "seed": "--seed",
-    "to": "--to", "irradiance_map": "--irradiance-map", "jobs": "--jobs", "output": "-o",
+    "to": "--to", "irradiance_map": "--irradiance-map", "bbox": "--bbox", "jobs": "--jobs", "output": "-o",
     "skip_unchanged": "--skip-unchanged", "summary": "--summary",
     "noise": "--noise",
 }
@@ -57,10 +57,14 @@ VALUE_FLAGS = {"lights=1": "--sun"}
 _VALUE = re.compile(r"\b(" + "|".join(re.escape(k) for k in VALUE_FLAGS) + r")(?![\w.])")
 
 
+_CALL = re.compile(r"^[A-Za-z_][\w.]*\(\): ")
+
+
 def flagged(message: str) -> str:
     """A library message in the command line's terms: ``name=True`` becomes the flag alone,
     ``name=value`` the flag and the value (:data:`PARAMETER_FLAGS`), or a flag of its own
     (:data:`VALUE_FLAGS`)."""
+    message = _CALL.sub("", message)  # "bake_probe(): ": the command line names its command
     message = _VALUE.sub(lambda m: VALUE_FLAGS[m.group(1)], message)
     return _PARAMETER.sub(lambda m: PARAMETER_FLAGS[m.group(1)] + ("" if m.group(2) == "True" else " "),
                           message)

@@ -238,7 +238,7 @@ def registered(t: Target):
 def target(name: str) -> Target:
     """The registered :class:`Target` ``name`` (UsageError lists the targets)."""
     if name not in TARGETS:
-        raise UsageError(f"export target must be one of {', '.join(TARGETS)}, got {name!r}")
+        raise UsageError(f"to={name} is not an export target: one of {', '.join(TARGETS)}")
     return TARGETS[name]
 
 

@@ -60,8 +60,8 @@ def check_size(size: int) -> int:
     others), or UsageError."""
     if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 2 * LOWEST_MIP \
             or size > MAX_SIZE or size & (size - 1):
-        raise UsageError(f"specular_size must be a power of two in [{2 * LOWEST_MIP}, "
-                         f"{MAX_SIZE}], got {size!r}")
+        raise UsageError(f"specular_size={size!r} must be a power of two in [{2 * LOWEST_MIP}, "
+                         f"{MAX_SIZE}]")
     return int(size)
 
 

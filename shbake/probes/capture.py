@@ -52,10 +52,11 @@ def check_capture(spp: int, batches: int, height: int, where: str) -> None:
     """Refuse capture settings that cannot be traced: spp not a multiple of batches, a
     height under conventions.MIN_ROWS, one capture map over the pixel limit."""
     if batches < 2 or spp < batches or spp % batches:
-        raise UsageError(f"{where}: spp must be a multiple of batches ({batches}) and at least "
-                         f"{batches}, got {spp}")
+        raise UsageError(f"{where}: spp={spp} must be a multiple of batches={batches} and at "
+                         f"least as large")
     if height < cv.MIN_ROWS:
-        raise UsageError(f"{where}: capture height must be >= {cv.MIN_ROWS}, got {height}")
+        raise UsageError(f"{where}: height={height} is below {cv.MIN_ROWS}, the capture's "
+                         f"fewest rows")
     # one capture map's rays are traced in one launch (capture_maps): the memory that grows
     check_pixels(2 * height * height * (spp // batches),
                  f"height={height}, spp={spp}, batches={batches}: one capture map of "

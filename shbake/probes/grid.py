@@ -236,7 +236,8 @@ def bake_grid(scene, bbox, res=(4, 4, 4), spp: int = 64, l_max: int = 2,
     bbox = tuple(float(v) for v in bbox)
     res = tuple(int(v) for v in res)
     if len(bbox) != 6 or any(bbox[a + 3] < bbox[a] for a in range(3)):
-        raise UsageError(f"bake_grid(): bbox must be x0,y0,z0,x1,y1,z1 with x0<=x1 etc., got {bbox}")
+        raise UsageError(f"bake_grid(): bbox={','.join(f'{v:g}' for v in bbox)} must be "
+                         f"x0,y0,z0,x1,y1,z1 with x0 <= x1, y0 <= y1, z0 <= z1")
     if len(res) != 3 or min(res) < 1:
         raise UsageError(f"bake_grid(): res must be 3 positive integers, got {res}")
     n_probes = res[0] * res[1] * res[2]
