@@ -366,3 +366,22 @@ def test_convert_from_faces_round_trip(tmp_path):
     assert r.returncode == 2 and "several inputs need -o OUTPUT_FOLDER" in r.stderr
     r = run_cli("convert", *paths[:2], "--layout", "faces", "--to", "hcross", "-o", tmp_path / "y.exr")
     assert r.returncode == 2 and "--layout faces takes 6 inputs" in r.stderr
+
+
+def test_convert_size_as_the_written_images_shape(tmp_path):
+    """convert --size takes the image's WxH where it is one of the target's shapes (a
+    lat-long 256x128 is --size 128, an hcross 128x96 --size 32, a strip 16x96 --size 16), and
+    refuses one no image of the target has, before any file is written."""
+    from shbake.layouts.core import size_of
+
+    assert [size_of(t, s) for t, s in (("latlong", (256, 128)), ("hcross", (128, 96)),
+                                      ("vcross", (96, 128)), ("strip", (16, 96)),
+                                      ("angular", (64, 64)), ("faces", (8, 8)))] == \
+        [128, 32, 32, 16, 64, 8]
+    src = write_exr(tmp_path / "m.exr", {"RGB": sun_map(16)})
+    r = run_cli("convert", src, "--to", "hcross", "--size", "128x96", "-o", tmp_path / "c.exr")
+    assert r.returncode == 0, r.stderr
+    assert shbake.read_exr(tmp_path / "c.exr").pixels.shape == (96, 128, 3)
+    r = run_cli("convert", src, "--to", "latlong", "--size", "300x128", "-o", tmp_path / "x.exr")
+    assert r.returncode == 2 and "--size 300x128 is no latlong image's shape" in r.stderr
+    assert not (tmp_path / "x.exr").exists()

@@ -551,10 +551,10 @@ def _convert_args(cv_) -> None:
     cv_.add_argument("-o", "--output", required=True,
                      help=f"output image ({opt.image_help()}); {OUTPUT_HELP} (each keeps its "
                           f"own .exr or .hdr); for --to faces a folder: px.exr ... nz.exr")
-    cv_.add_argument("--size", type=_t(opt.count("--size")), metavar="N",
-                     help="one number: face size (cube layouts), height (latlong, always 2:1: "
-                          "--size 128 is 256x128) or diameter (angular); default: about as "
-                          "many pixels as the input")
+    cv_.add_argument("--size", type=_t(opt.convert_size), metavar="N|WxH",
+                     help="face size (cube layouts), height (latlong, always 2:1) or diameter "
+                          "(angular), or the written image's WxH (latlong 256x128 = 128, "
+                          "hcross 1024x768 = 256); default: about as many pixels as the input")
     cv_.add_argument("--layer", metavar="NAME", help="EXR layer to read")
     _add_layout_args(cv_)
 

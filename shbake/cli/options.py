@@ -120,6 +120,20 @@ def count(name: str, low: int = 1):
     return parse
 
 
+def convert_size(text: str):
+    """``convert --size``: one number N, or the image's WxH (:func:`shbake.layouts.core.size_of`
+    turns it into N for the target layout)."""
+    if "x" in text.lower():
+        try:
+            w, h = (int(v) for v in text.lower().split("x"))
+        except ValueError:
+            raise UsageError(f"--size must be N or WIDTHxHEIGHT, got {text!r}") from None
+        if w < 1 or h < 1:
+            raise UsageError(f"--size must be at least 1x1, got {text!r}")
+        return w, h
+    return count("--size")(text)
+
+
 def image_size(text: str) -> tuple:
     """``--size WxH`` of an irradiance map: at least 1x3 (its upper limit is the pixel limit in
     force, :func:`shbake.settings.check_pixels`, checked before the bake)."""

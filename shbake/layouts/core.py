@@ -594,6 +594,25 @@ _STRUCTURAL = {"channels", "compression", "dataWindow", "displayWindow", "lineOr
                "tiles", "chunkCount", "version", "name", "envmap", "chromaticities"}
 
 
+def size_of(to: str, size):
+    """A target size as one number: ``size`` itself, or for (width, height) the number whose
+    image of layout ``to`` is exactly that (a lat-long 256x128 is 128).
+
+    Raises
+    ------
+    UsageError
+        A (width, height) that no size of ``to`` gives.
+    """
+    if size is None or not isinstance(size, (tuple, list)):
+        return size
+    w, h = (int(v) for v in size)
+    rw, rh = get(to).ratio or (1, 1)  # the image is rw·n × rh·n (one square file: n × n)
+    if w > 0 and h > 0 and w % rw == 0 and w // rw * rh == h:
+        return w // rw
+    raise UsageError(f"size={w}x{h} is no {to} image's shape: give one number (the face size, "
+                     f"a lat-long's height or an angular map's diameter)")
+
+
 def convert(paths, to: str, output, size: int | None = None, layout: str = "auto",
             layer: str | None = None, flip: bool = False) -> dict:
     """Convert an environment file to another layout and write it atomically.
@@ -637,6 +656,7 @@ def convert(paths, to: str, output, size: int | None = None, layout: str = "auto
     target = get(to)
     if target.files == 1:
         format_for_output(output, "output")
+    size = size_of(to, size)
     if size is not None:  # before the input is read
         shape = target.model_shape(int(size))
         check_pixels(int(np.prod(shape, dtype=object)),
