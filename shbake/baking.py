@@ -190,18 +190,30 @@ def negative_policy(env, count: int, clamp_negative: bool, stacklevel: int = 3,
     return dataclasses.replace(env, source=src)
 
 
-def warn_negative_irradiance(sh: SH, mean_e: np.ndarray, lights: int | str, window: str,
-                             stacklevel: int = 3) -> None:
-    """A :class:`NegativeIrradianceWarning` where the baked E(n) (SH and lights, windowed)
-    goes below 0 on the sphere: the share of it, the minimum, and the fixes not yet used."""
+def negative_channel(sh: SH) -> int | None:
+    """The channel whose baked E(n) (SH and lights, windowed) goes lowest below 0 on the
+    sphere, beyond :data:`NEGATIVE_E_TOLERANCE` of its mean E; None where it does not (or the
+    coefficients carry no diagnostics).  The mean is the coefficients' own: √π/2 L00 plus E⊥/4
+    for each light (the window leaves band 0 as it is)."""
     d = sh.diagnostics
     if d is None:
-        return
+        return None
+    mean_e = math.sqrt(math.pi) / 2 * sh.radiance[0] + sum(
+        (np.asarray(light.irradiance, np.float64) / 4 for light in sh.lights), np.zeros(3))
     mins = np.asarray(d.min_irradiance, np.float64)
-    low = mins < -NEGATIVE_E_TOLERANCE * np.maximum(np.asarray(mean_e, np.float64), 0.0)
-    if not low.any():
+    low = mins < -NEGATIVE_E_TOLERANCE * np.maximum(mean_e, 0.0)
+    return int(np.argmin(np.where(low, mins, np.inf))) if low.any() else None
+
+
+def warn_negative_irradiance(sh: SH, lights: int | str, window: str,
+                             stacklevel: int = 3) -> None:
+    """A :class:`NegativeIrradianceWarning` where the baked E(n) goes below 0 on the sphere
+    (:func:`negative_channel`): the share of it, the minimum, and the fixes not yet used."""
+    c = negative_channel(sh)
+    if c is None:
         return
-    c = int(np.argmin(np.where(low, mins, np.inf)))
+    d = sh.diagnostics
+    mins = np.asarray(d.min_irradiance, np.float64)
     fixes = ([] if lights != 0 else ["lights=1 takes the sun out as a directional light"]) + (
         [] if window != "none" else ["window=auto derings the SH"])
     warnings.warn(f"{sh.source.label}: E < 0 on {100 * max(d.negative_fraction):.2g}% of the "
@@ -318,7 +330,7 @@ def bake(source=None, l_max: int = 2, *, window: str = "none", layer: str | None
     sh = SH(radiance=coeffs, source=src, lights=tuple(kept),
             diagnostics=None if diag is None else dataclasses.replace(
                 diag, window=info or WindowReport(type="none")))
-    warn_negative_irradiance(sh, math.sqrt(math.pi) / 2 * high[0], want, spec.name)
+    warn_negative_irradiance(sh, want, spec.name)
     return sh
 
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import csv
 import dataclasses
+import hashlib
 import io
 import importlib
 import math
@@ -58,7 +59,8 @@ class Outcome:
     lights: int = 0
     skipped: bool = False  # ok, and not baked: the output was unchanged (skip_unchanged)
     fingerprint: str = ""  # of what the output was baked from (skip_unchanged only)
-    negative_e: bool = False  # bake warned E < 0 on part of the sphere
+    negative_e: bool = False  # E < 0 on part of the sphere (shbake.baking.negative_channel)
+    output_sha256: str = ""  # of the bytes written (or kept), for the fingerprint sidecar
 
 
 def _internal(path: str, e: BaseException) -> str:
@@ -117,11 +119,11 @@ def bake_file(path: str, output: str, options: dict, settings=None,
             if digest and previous:
                 now = _fingerprint(path, digest, options, backend.variant())
                 if fingerprints.unchanged(output, previous, now):
-                    kept = _skipped(path, output, now, t0)
+                    kept = _skipped(path, output, now, t0, previous["output_sha256"])
                     if kept is not None:
                         return kept
-        with warnings.catch_warnings(record=True) as caught:  # recorded in the JSON
-            warnings.simplefilter("always")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # per-file warnings are recorded in the JSON
             sh = baking.bake(path, **options)
             text = jsonio.dumps(sh) if export is None else exports.export(sh, **export)
         if staged:  # into the file the parent staged for it (it commits the batch as a set)
@@ -137,8 +139,8 @@ def bake_file(path: str, output: str, options: dict, settings=None,
                        error=_internal(path, e))
     fp = _fingerprint(path, digest, options, sh.source.variant or backend.variant()) \
         if digest else ""
-    return _baked(path, output, sh, t0, fingerprint=fp, negative_e=any(
-        issubclass(w.category, baking.NegativeIrradianceWarning) for w in caught))
+    return _baked(path, output, sh, t0, fingerprint=fp,
+                  output_sha256=hashlib.sha256(text.encode("utf-8")).hexdigest() if fp else "")
 
 
 def _baked(path: str, output: str, sh, t0: float, **extra) -> Outcome:
@@ -148,7 +150,8 @@ def _baked(path: str, output: str, sh, t0: float, **extra) -> Outcome:
                    min_irradiance=() if d is None else d.min_irradiance,
                    truncation_rel_rmse=None if d is None else d.truncation_rel_rmse,
                    seconds=time.perf_counter() - t0, layout=sh.source.layout or "",
-                   lights=len(sh.lights), **extra)
+                   lights=len(sh.lights), negative_e=baking.negative_channel(sh) is not None,
+                   **extra)
 
 
 def _content(path: str) -> str | None:
@@ -163,16 +166,14 @@ def _fingerprint(path: str, digest: str, options: dict, variant: str) -> str:
     return fingerprints.fingerprint(path, digest, options, current().max_pixels, variant)
 
 
-def _skipped(path: str, output: str, fp: str, t0: float) -> Outcome | None:
-    """The Outcome of an unchanged output, with its figures; None if it cannot be read (it is
-    then baked again)."""
+def _skipped(path: str, output: str, fp: str, t0: float, digest: str) -> Outcome | None:
+    """The Outcome of an unchanged output (of SHA-256 ``digest``), with its figures; None if it
+    cannot be read (it is then baked again)."""
     try:
         sh = jsonio.read_json(output)
     except InputError:
         return None
-    d = sh.diagnostics  # E < 0 somewhere, as the bake that wrote it found (and warned of)
-    return _baked(path, output, sh, t0, skipped=True, fingerprint=fp,
-                  negative_e=d is not None and any(f > 0 for f in d.negative_fraction))
+    return _baked(path, output, sh, t0, skipped=True, fingerprint=fp, output_sha256=digest)
 
 
 #: What a worker imports to bake a file: pure Python and numpy, never Dr.Jit (a forked
@@ -306,9 +307,9 @@ def _record(out_dir, known: dict, results) -> None:
     entries of other outputs stay); not rewritten when nothing changed."""
     entries = dict(known)
     for r in results:
-        if r.ok and r.fingerprint:
+        if r.ok and r.fingerprint:  # the digest of the bytes the worker wrote (or kept)
             entries[os.path.basename(r.output)] = {
-                "fingerprint": r.fingerprint, "output_sha256": fingerprints.file_sha256(r.output)}
+                "fingerprint": r.fingerprint, "output_sha256": r.output_sha256}
     if entries != known:
         fingerprints.write(out_dir, entries)
 

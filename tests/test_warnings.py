@@ -118,3 +118,9 @@ def test_cli_warns_in_flags_and_the_batch_marks_the_row(tmp_path):
     marked = [name for name, line in rows.items() if "*" in line]
     assert [n.endswith("sunny.exr") for n in marked] == [True], r.stdout
     assert "* E < 0 on part of the sphere" in r.stdout
+    # a skipped map's row is marked by the same rule, from the JSON it kept
+    for _ in range(2):
+        r = run_cli("bake", sunny, flat, "-o", f"{tmp_path / 'again'}/", "--skip-unchanged")
+    rows = {line.split()[0]: line for line in r.stdout.splitlines() if ".exr" in line}
+    assert all("skipped" in line for line in rows.values()), r.stdout
+    assert [n.endswith("sunny.exr") for n, line in rows.items() if "*" in line] == [True]
