@@ -22,6 +22,7 @@ import math
 import numpy as np
 
 from .color import luminance, srgb_encode as _srgb
+from . import png
 from .png import write_8bit as write_png  # noqa: F401  (compare writes sheet.png with it)
 
 GREY = np.array([0.35, 0.35, 0.35])
@@ -76,8 +77,7 @@ def render_sheet(report) -> np.ndarray:
 
     gt, mask, m = report.groundtruth, report.mask, report.metrics
     lum = luminance(gt)
-    ref = np.percentile(lum[mask], 99) if mask.any() else 1.0
-    expo = 0.9 / max(ref, 1e-12)
+    expo = png.exposure(gt[mask]) if mask.any() else png.WHITE  # the previews' one tone map
     best = report.sh if report.sh_lights is None else report.sh_lights
     mean = lum[mask].mean() if mask.any() else 1.0
     rel = (luminance(best) - lum) / max(mean, 1e-12)

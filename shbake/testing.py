@@ -38,6 +38,7 @@ import os
 import numpy as np
 import pytest
 
+from .atomic import make_folder
 from .color import luminance
 from .exr import read_exr, write_exr
 from .errors import InputError, UsageError
@@ -57,7 +58,7 @@ def write_reference(path, image: np.ndarray, noise: float) -> None:
     """Store a reference: half-float ZIP EXR with its noise in the header (atomic); its folder
     is created if missing."""
     folder = os.path.dirname(os.path.abspath(os.fspath(path)))
-    os.makedirs(folder, exist_ok=True)
+    make_folder(folder)
     write_exr(path, np.asarray(image, np.float32), pixel_type="float16",
               attributes=noise_attributes(noise))
 

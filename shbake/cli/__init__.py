@@ -156,7 +156,7 @@ def _bake_options(args) -> dict:
             "mirror": args.mirror, "lights": args.lights}
 
 
-def cmd_bake_many(args, inputs) -> int:
+def cmd_bake_many(args, inputs, export) -> int:
     from .. import batch
     from . import report
 
@@ -176,7 +176,7 @@ def cmd_bake_many(args, inputs) -> int:
         results = batch.bake_many(inputs, args.output, jobs=args.jobs, scheduler=args.scheduler,
                                   options=_bake_options(args), progress=progress,
                                   skip_unchanged=args.skip_unchanged, summary=args.summary,
-                                  export=_export_options(args))
+                                  export=export)
     finally:
         if bar is not None:
             bar.close()
@@ -204,7 +204,7 @@ def cmd_bake(args) -> int:
                 skip_unchanged=args.skip_unchanged, summary=args.summary,
                 extension=ext, map_path=args.map)
     if todo.batch:
-        return cmd_bake_many(args, todo.source)
+        return cmd_bake_many(args, todo.source, to)
     from ..baking import bake, write_outputs
     from . import report
 

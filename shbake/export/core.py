@@ -20,6 +20,7 @@ References
 
 from __future__ import annotations
 
+import collections.abc
 import contextlib
 import dataclasses
 import math
@@ -145,8 +146,21 @@ class Target:
 #: The export targets, in the order they were registered: the order the command line and the
 #: README list them (:mod:`shbake.export` imports the built-in modules in that order).
 TARGETS: dict = {}
-#: Kept for callers: each target's default frame (follows :data:`TARGETS`).
-DEFAULT_FRAME: dict = {}
+class _DefaultFrames(collections.abc.Mapping):
+    """Each registered target's default frame: a read-only view of :data:`TARGETS`."""
+
+    def __getitem__(self, name):
+        return TARGETS[name].frame
+
+    def __iter__(self):
+        return iter(TARGETS)
+
+    def __len__(self):
+        return len(TARGETS)
+
+
+#: Kept for callers: each target's default frame (a view of :data:`TARGETS`).
+DEFAULT_FRAME = _DefaultFrames()
 
 
 def register(t: Target) -> Target:
@@ -182,7 +196,6 @@ def register(t: Target) -> Target:
         if not callable(hook) and not (field == "prepare" and hook is None):
             raise UsageError(f"register(): target {t.name!r}: {field} must be callable, got {hook!r}")
     TARGETS[t.name] = t
-    DEFAULT_FRAME[t.name] = t.frame
     return t
 
 
@@ -205,7 +218,7 @@ def unregister(name: str) -> Target:
         An unknown name.
     """
     t = target(name)
-    del TARGETS[name], DEFAULT_FRAME[name]
+    del TARGETS[name]
     return t
 
 

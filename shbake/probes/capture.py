@@ -39,7 +39,7 @@ from .. import conventions as cv
 from ..errors import UsageError
 from ..project import project_latlong
 from ..settings import check_pixels
-from ..diagnostics import diagnostic_order, fibonacci_sphere
+from ..diagnostics import fibonacci_sphere
 
 #: Default capture map height (width = 2 × height): see the module docstring for its bias.
 CAPTURE_HEIGHT = 64
@@ -129,6 +129,3 @@ def capture_meta(name: str, spp: int, height: int, batches: int, seed: int) -> d
             "seed": seed, "projection": "exact-bilinear", "variant": backend.variant()}
 
 
-def l_high(l_max: int) -> int:
-    """The order probes are projected to for their truncation figure (as ``bake()``)."""
-    return diagnostic_order(l_max)

@@ -20,8 +20,8 @@ from ..reconstruct import as_directions, basis_matrix
 from ..render import load_traced, progress_bar
 from ..result import SH
 from ..settings import check_pixels
-from ..diagnostics import diagnose, noisy_truncation
-from .capture import CAPTURE_HEIGHT, ON_GEOMETRY_FRACTION, capture_meta, check_capture, l_high
+from ..diagnostics import diagnose, diagnostic_order, noisy_truncation
+from .capture import CAPTURE_HEIGHT, ON_GEOMETRY_FRACTION, capture_meta, check_capture
 from .distribute import coefficients
 from .probe import ProbeGeometryWarning, probes_from_coefficients
 
@@ -242,10 +242,11 @@ def bake_grid(scene, bbox, res=(4, 4, 4), spp: int = 64, l_max: int = 2,
         raise UsageError(f"bake_grid(): res must be 3 positive integers, got {res}")
     n_probes = res[0] * res[1] * res[2]
     # the (probes, batches, N, 3) coefficient sets are held until the standard errors
-    n_high = cv.n_coeffs(l_high(l_max))
+    l_high = diagnostic_order(l_max)  # as bake(): the truncation figure's order
+    n_high = cv.n_coeffs(l_high)
     check_pixels(n_probes * batches * n_high,
                  f"res={','.join(map(str, res))}: {n_probes:,} probes x {batches} batches x "
-                 f"{n_high} coefficients (to l {l_high(l_max)}, for the truncation figure)",
+                 f"{n_high} coefficients (to l {l_high}, for the truncation figure)",
                  unit="RGB values")
     if scheduler is None:
         sc, name = load_traced(scene)
@@ -259,7 +260,7 @@ def bake_grid(scene, bbox, res=(4, 4, 4), spp: int = 64, l_max: int = 2,
     pos = grid_positions(bbox, res).reshape(-1, 3)
     total = len(pos) * 2 * height * height * spp
     bar = progress_bar(total, "probes", quiet)
-    coeffs, back = coefficients(sc, pos, spp, height, batches, seed, l_high(l_max),
+    coeffs, back = coefficients(sc, pos, spp, height, batches, seed, l_high,
                                 scheduler=scheduler,
                                 progress=(lambda k: bar.update(k)) if bar is not None else None)
     if bar is not None:
@@ -268,7 +269,7 @@ def bake_grid(scene, bbox, res=(4, 4, 4), spp: int = 64, l_max: int = 2,
     probes = probes_from_coefficients(coeffs, pos, back, meta, l_max, diagnostics=False)
     shape = res + (cv.n_coeffs(l_max), 3)
     figures = np.full((len(coeffs), 2), np.nan)  # (P, 2): truncation, its noise (NaN: none)
-    if l_high(l_max) > l_max:
+    if l_high > l_max:
         for p, c in enumerate(coeffs):
             figures[p] = [np.nan if v is None else v for v in noisy_truncation(c.astype(np.float64), l_max)]
 
@@ -283,6 +284,6 @@ def bake_grid(scene, bbox, res=(4, 4, 4), spp: int = 64, l_max: int = 2,
                      std_error=np.stack([p.sh.std_error for p in probes]).reshape(shape),
                      inside=np.array([p.inside for p in probes]).reshape(res),
                      meta=dict(meta, backface_fraction=back.reshape(res).tolist(),
-                               l_high=l_high(l_max)),
+                               l_high=l_high),
                      truncation=figures[:, 0].reshape(res),
                      truncation_noise=figures[:, 1].reshape(res))

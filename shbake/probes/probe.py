@@ -19,7 +19,7 @@ from ..reconstruct import as_directions, eval_sh
 from ..render import load_traced
 from ..result import SH
 from .capture import (CAPTURE_HEIGHT, INSIDE_FRACTION, ON_GEOMETRY_FRACTION, capture_meta,
-                      check_capture, l_high)
+                      check_capture)
 from .distribute import coefficients
 
 
@@ -187,7 +187,7 @@ def bake_probe(scene, position, spp: int = 256, l_max: int = 2, height: int = CA
     check_capture(spp, batches, height, "bake_probe()")
     sc, name = load_traced(scene)
     pos = np.asarray(position, dtype=np.float64).reshape(1, 3)
-    coeffs, back = coefficients(sc, pos, spp, height, batches, seed, l_high(l_max))
+    coeffs, back = coefficients(sc, pos, spp, height, batches, seed, dg.diagnostic_order(l_max))
     meta = capture_meta(name, spp, height, batches, seed)
     probe = probes_from_coefficients(coeffs, pos, back, meta, l_max)[0]
     if probe.on_geometry:
