@@ -19,29 +19,46 @@ clamped.  That interpolated map is not exactly Y_k; its exact SH coefficients (t
 are the rows of M (N × N, ≈ the identity), so the fitted lighting is L = Mᵀ a, with
 covariance Mᵀ Cov(a) M.
 
-**The fit** [1, §4.1 (weighted least squares); 2], per channel, over the pixels of the mask::
+**The fit** [1, §4.1 (weighted least squares); 2], per channel, over the pixels of the mask.
+Plain weighted least squares, â = (ĀᵀWĀ)⁻¹ĀᵀW y with Ā the basis renders' mean (the design
+matrix, P pixels × N), is biased: Ā holds the basis renders' own noise, and noise in the
+regressors pulls every coefficient toward 0 (attenuation, [6, §1.1]), by up to tens of percent
+along a direction the views barely see (the environment a floor hides).  shbake removes it to
+first order by corrected least squares [6, §2.2], with the noise's covariance
+measured by the ``passes`` independent basis renders A_q (q = 1..Q)::
 
-    â = (AᵀWA + λΓ)⁻¹ (AᵀW y + λΓ a₀)                                                      (2)
+    â = (ĀᵀWĀ - S + λΓ)⁻¹ (ĀᵀW y + λΓ a₀),    S = Σ_p w_p Σ_q (A_qp - Ā_p)(A_qp - Ā_p)ᵀ / (Q(Q-1))
+                                                                                           (2')
 
-with A the (pixels × N) design matrix (column k: B_kc over every image's masked pixels), y = I - F,
-W = diag(1/σ²) from a per-pixel noise estimate (4), and Tikhonov regularisation [3] toward the
-prior a₀ when ``regularize`` = λ' > 0: λ = λ' · tr(AᵀWA) / N (λ' is relative to the mean
-diagonal of the data term, so it does not depend on the images' units), Γ = I.
+(S is unbiased for E[(Ā - A)ᵀW(Ā - A)], so ĀᵀWĀ - S is unbiased for the noiseless AᵀWA: it
+equals the mean of A_qᵀWA_q' over pairs of different passes), with y = I - F, W = diag(w) the
+weights of (4), and Tikhonov regularisation [3] toward the prior a₀ when ``regularize`` = λ' > 0:
+λ = λ' · tr(ĀᵀWĀ) / N (λ' is relative to the mean diagonal of the data term, so it does not
+depend on the images' units), Γ = I.  A direction whose corrected signal ĀᵀWĀ - S keeps less
+than :data:`MU_MIN` of its observed ĀᵀWĀ (the generalized eigenvalue μ of the pair: the share
+of what the basis shows along it that is not its noise) is not solved: there the noise would be
+amplified over 1/MU_MIN times; the solution is the least-norm one in that direction (as a
+pseudo-inverse gives), and ``Fit.noise_limited`` counts them per channel.
 
-**Its covariance** is the sandwich [4] (White's heteroskedasticity-consistent estimator, HC1),
-which stays right when the weights are only proportional to, or only near, the true inverse
-variances, and which holds the basis renders' own noise (it is in the residual r = y - Aâ; every
-pixel's samples are independent of every other pixel's)::
+**Its covariance** is the sandwich [4] (White's heteroskedasticity-consistent estimator, HC1)
+of the estimating equation of (2'), whose score per pixel is
+ψ_p = w_p Ā_p r_p + w_p Σ_q (A_qp - Ā_p)(A_qp - Ā_p)ᵀ â / (Q(Q-1)), r = y - Āâ: it holds the
+images' noise and the basis renders' (both are in r; every pixel's samples are independent of
+every other pixel's), and stays right when the weights are only near the inverse variances::
 
-    Cov(â) = G⁻¹ AᵀW diag(r²) W A G⁻¹ · P / (P - N),    G = AᵀWA + λΓ                     (3)
+    Cov(â) = G⁻¹ (Σ_p ψ_p ψ_pᵀ) G⁻¹ · P / (P - N),    G = ĀᵀWĀ - S + λΓ                   (3')
 
 (P pixels; channels are fitted independently, and their cross-covariance is not given.)
 
-**The noise estimate** σ²(p): the basis is rendered in ``passes`` independent passes; σ² is the
+**The weights** w_p = 1/σ²(p) (4): the basis is rendered in ``passes`` independent passes; the
 pass-to-pass variance of the prediction F + Σ_k â⁰_k B_k of a first unweighted fit â⁰, divided
-by the passes (the noise of a render of the scene under the fitted lighting, as
-:mod:`shbake.compare` measures noise), floored at 10⁻⁴ of its median so no pixel gets an
-unbounded weight.
+by the passes, is the noise of a render of the scene under the fitted lighting (as
+:mod:`shbake.compare` measures noise).  σ²(p) is its mean over the other fitted pixels of p's
+image within 2 pixels (:func:`neighbour_mean`), not p's own: a weight made from a pixel's own
+passes correlates with its own basis values (a Monte-Carlo estimate that came out low tends to
+have a low spread), which biases the fit as much as the regressors' noise does (measured: L00's
+mean z-score over 20 seeds -1.2 with each pixel's own variance, -0.3 with its neighbours').  It
+is floored at 10⁻⁴ of its median so no pixel gets an unbounded weight.
 
 **What the views constrain**: the singular values s_i of the unweighted design matrix (mean over
 the channels), relative to the largest.  A diffuse object seen from every side has
@@ -50,8 +67,9 @@ A right singular vector whose relative singular value is below ``rcond`` (defaul
 :data:`RCOND`, 2.5x below that; a sphere seen from one side only has 0.04) is a direction in
 coefficient space the images do not constrain; each is reported with the coefficients (l, m)
 that make up at least :data:`SHARE` of it (v_k² >= SHARE).  At l_max >= 3 a diffuse object
-never constrains the odd bands (Â_l = 0).  The basis renders' noise raises the small singular
-values a little (the one-sided sphere's 0.04 reads 0.08 with a 16-spp basis).
+never constrains the odd bands (Â_l = 0).  The singular values are those of the noiseless
+design, estimated without the basis noise's bias (:func:`corrected_gram`; noise would raise the
+small ones: a floor's hidden direction, 0.015, read 0.05 from a 64-spp basis).
 
 **Residual** per image: sqrt(mean over its masked pixels and channels of (I - F - Σ L B)²) /
 mean of I there.
@@ -68,6 +86,8 @@ References
     Econometrics 29, 1985 (the P/(P-N) factor, "HC1").
 [5] R. Ramamoorthi, P. Hanrahan. An Efficient Representation for Irradiance Environment Maps.
     SIGGRAPH 2001, eqs. (7)-(8) (E_lm = Â_l L_lm; Â_0 = π, Â_1 = 2π/3, Â_2 = π/4, Â_odd>1 = 0).
+[6] W. A. Fuller. Measurement Error Models. Wiley 1987, §1.1 (attenuation) and §2.2 (the
+    estimator corrected by a known or estimated error covariance).
 """
 
 from __future__ import annotations
@@ -111,6 +131,10 @@ RCOND = 0.1
 SHARE = 0.1
 #: The noise estimate's floor, relative to its median (module docstring).
 NOISE_FLOOR = 1e-4
+#: A direction of the coefficients is solved only where the basis renders' noise leaves at
+#: least this share of its observed signal (the generalized eigenvalue μ of eq. (2'); module
+#: docstring); below, the noise would be amplified more than 1/MU_MIN = 20 times.
+MU_MIN = 0.05
 #: ``lights=1``: rows of the lobe maps, the lobe's width (radians), the coarse candidates,
 #: and the finest ring angle of the direction search (degrees; :func:`fit_light`).
 LOBE_HEIGHT = 256
@@ -152,7 +176,9 @@ class Fit:
     ``unconstrained``: :class:`Unconstrained` directions below ``rcond``; ``regularize`` (λ') and
     ``prior`` (what it pulls toward, or None); ``saturated``: per image, the pixels the fit
     left out as saturated (:data:`SATURATED`; 0 for a linear image) of those it would
-    otherwise fit; ``linearisation``: per image, how its values became linear radiance."""
+    otherwise fit; ``linearisation``: per image, how its values became linear radiance;
+    ``noise_limited``: per channel, the directions not solved because the basis renders' noise
+    hides them (eq. (2'), :data:`MU_MIN`; 0 unless ``spp`` is too low for what the views see)."""
 
     sh: SH
     covariance: np.ndarray
@@ -171,6 +197,7 @@ class Fit:
     linearisation: tuple = ()
     light_std_error: tuple = ()
     light_step_deg: float = 0.0
+    noise_limited: tuple = (0, 0, 0)
 
     def to_dict(self) -> dict:
         """The ``fit`` object of the coefficient file (docs/conventions.md)."""
@@ -192,6 +219,7 @@ class Fit:
             "spp": self.spp, "passes": self.passes, "seed": self.seed,
             "saturated": list(self.saturated),
             "linearisation": list(self.linearisation),
+            "noise_limited": list(self.noise_limited),
         })
 
 
@@ -331,6 +359,105 @@ def _weak(sv_rel, vt, rcond) -> tuple:
     return tuple(out)
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class Solution:
+    """One channel's solution of eq. (2'): the weights a (N,), their covariance (N, N) by eq.
+    (3'), and the number of directions dropped as below :data:`MU_MIN` (module docstring)."""
+
+    a: np.ndarray
+    cov: np.ndarray
+    dropped: int
+
+
+def solve(aq: np.ndarray, fq: np.ndarray, y: np.ndarray, neighbours,
+          regularize: float = 0.0, target: np.ndarray | None = None) -> Solution:
+    """Eq. (2') and (3') for one channel (module docstring): ``aq`` (Q, N, P) the basis
+    renders of each pass, ``fq`` (Q, P) the fixed emitters' renders, ``y`` (P,) the image with
+    F removed, ``neighbours`` maps a value per pixel (P,) to the mean of its neighbours'
+    (:func:`neighbour_mean`), ``regularize`` λ' and ``target`` a₀ (N,) for eq. (2')'s Tikhonov
+    term."""
+    q, n, p = aq.shape
+    assert q >= 2 and fq.shape == (q, p) and y.shape == (p,), (aq.shape, fq.shape, y.shape)
+    a_mat = aq.mean(axis=0).T  # (P, N)
+    dev = aq - aq.mean(axis=0)  # (Q, N, P): each pass's deviation from the mean
+    # the weights, from a first unweighted fit: the passes' spread of its prediction (4)
+    a0 = np.linalg.lstsq(a_mat, y, rcond=None)[0]
+    var = (fq + np.einsum("k,qkp->qp", a0, aq)).var(axis=0, ddof=1) / q
+    var = neighbours(var)  # not the pixel's own: its weight is independent of its noise
+    wgt = 1.0 / np.maximum(var, NOISE_FLOOR * max(float(np.median(var)), 1e-300))
+    g_obs = a_mat.T @ (wgt[:, None] * a_mat)
+    # Σ_p w_p S_p / Q, S_p the passes' sample covariance of pixel p's basis values (2')
+    noise = np.einsum("qkp,p,qjp->kj", dev, wgt, dev) / (q * (q - 1))
+    g = g_obs - noise
+    rhs = a_mat.T @ (wgt * y)
+    if regularize > 0:
+        lam = regularize * np.trace(g_obs) / n
+        g = g + lam * np.eye(n)
+        rhs = rhs + lam * target
+        g_obs = g_obs + lam * np.eye(n)
+    gi, dropped = _generalized_inverse(g, g_obs)
+    a = gi @ rhs
+    r = y - a_mat @ a
+    # the score of each pixel at the solution (3'): its data term and its correction term
+    psi = (wgt * r)[:, None] * a_mat + wgt[:, None] * np.einsum("qkp,qp->pk", dev,
+                                                                 np.einsum("qjp,j->qp", dev, a)) / (q * (q - 1))
+    cov = gi @ (psi.T @ psi) @ gi * (p / max(p - n, 1))
+    return Solution(a, 0.5 * (cov + cov.T), dropped)
+
+
+def neighbour_mean(values: np.ndarray, keep: np.ndarray, shapes, radius: int = 2) -> np.ndarray:
+    """For each kept pixel, the mean of ``values`` over the OTHER kept pixels of its image
+    within ``radius`` (a (2r+1)² window less the pixel itself); the median of ``values`` where a
+    pixel has no kept neighbour.  ``values`` (P,) over the kept pixels, ``keep`` (total,) over
+    every image's pixels concatenated, ``shapes`` the images' (H, W)."""
+    full = np.zeros(keep.shape)
+    full[keep] = values
+    out = np.zeros(keep.shape)
+    start = 0
+    for h, w in shapes:
+        sl = slice(start, start + h * w)
+        v = full[sl].reshape(h, w)
+        m = keep[sl].reshape(h, w).astype(float)
+        pv = np.pad(v * m, radius)
+        pm = np.pad(m, radius)
+        sv = np.zeros((h, w))
+        sm = np.zeros((h, w))
+        for dy in range(2 * radius + 1):
+            for dx in range(2 * radius + 1):
+                sv += pv[dy:dy + h, dx:dx + w]
+                sm += pm[dy:dy + h, dx:dx + w]
+        sv -= v * m
+        sm -= m
+        med = float(np.median(values)) if values.size else 0.0
+        out[sl] = np.where(sm > 0, sv / np.maximum(sm, 1), med).reshape(-1)
+        start += h * w
+    return out[keep]
+
+
+def _generalized_inverse(g: np.ndarray, g_obs: np.ndarray) -> tuple:
+    """The inverse of the corrected normal matrix ``g`` over the directions where it keeps at
+    least :data:`MU_MIN` of the observed ``g_obs`` (the generalized eigenvalues μ of
+    (g, g_obs), module docstring), and the number of directions left out.  A direction
+    ``g_obs`` itself does not see (a basis render that is exactly 0) is left out too: the
+    least-norm solution there, as a pseudo-inverse gives."""
+    ev, u = np.linalg.eigh(0.5 * (g_obs + g_obs.T))
+    ok = ev > 1e-12 * max(float(ev.max()), 1e-300)
+    t = u[:, ok] / np.sqrt(ev[ok])  # g_obs-whitening: tᵀ g_obs t = I
+    mu, v = np.linalg.eigh(t.T @ (0.5 * (g + g.T)) @ t)
+    keep = mu >= MU_MIN
+    w = t @ v[:, keep]
+    return (w / mu[keep]) @ w.T, int((~keep).sum() + (~ok).sum())
+
+
+def corrected_gram(aq: np.ndarray) -> np.ndarray:
+    """The unweighted Gram matrix of the noiseless basis, estimated without the basis noise's
+    bias: (Q² ĀᵀĀ - Σ_q A_qᵀ A_q) / (Q(Q - 1)), the mean of A_qᵀ A_q' over pairs of different
+    passes (independent, so their noise does not add): ``aq`` (Q, N, P) -> (N, N)."""
+    q = aq.shape[0]
+    tot = aq.sum(axis=0)
+    return (tot @ tot.T - np.einsum("qkp,qjp->kj", aq, aq)) / (q * (q - 1))
+
+
 @backend.serialized
 def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4, seed: int = 0,
         regularize: float = 0.0, prior=None, rcond: float = RCOND,
@@ -464,37 +591,28 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
     y = (y_all - f_passes.mean(axis=0))[keep]  # (P, 3)
     bq, fq = basis[:, :, keep], f_passes[:, keep]
     p = int(keep.sum())
+    shapes = [px.shape[:2] for px in pix]
+
+    def neighbours(v):
+        return neighbour_mean(v, keep, shapes)
 
     a_hat = np.zeros((n, 3))
     cov_a = np.zeros((3, n, n))
-    lam_used = np.zeros(3)
+    weak_noise = []
     for c in range(3):
-        a_mat = b_mean[:, :, c].T  # (P, N)
-        a0 = np.linalg.lstsq(a_mat, y[:, c], rcond=None)[0]
-        pred_q = fq[:, :, c] + np.einsum("k,qkp->qp", a0, bq[:, :, :, c])
-        var = pred_q.var(axis=0, ddof=1) / passes
-        var = np.maximum(var, NOISE_FLOOR * max(float(np.median(var)), 1e-300))
-        wgt = 1.0 / var
-        g = a_mat.T @ (wgt[:, None] * a_mat)
-        rhs = a_mat.T @ (wgt * y[:, c])
+        target, lam = None, 0.0
         if regularize > 0:
-            lam = regularize * np.trace(g) / n
             if prior_sh is not None:
                 target = np.linalg.solve(m_coeffs.T, _prior_coeffs(prior_sh, l_max)[:, c])
             else:
-                a_plain = np.linalg.pinv(g, hermitian=True) @ rhs
+                plain = solve(bq[:, :, :, c], fq[:, :, c], y[:, c], neighbours)
                 flat_sky = np.zeros(n)
-                flat_sky[0] = (m_coeffs.T @ a_plain)[0]
+                flat_sky[0] = (m_coeffs.T @ plain.a)[0]
                 target = np.linalg.solve(m_coeffs.T, flat_sky)
-            g = g + lam * np.eye(n)
-            rhs = rhs + lam * target
-            lam_used[c] = lam
-        gi = np.linalg.pinv(g, hermitian=True)  # a basis render that is exactly 0 leaves G
-        a_c = gi @ rhs  # singular: the least-norm solution there (its direction is reported)
-        r = y[:, c] - a_mat @ a_c
-        wa = (wgt * r)[:, None] * a_mat
-        cov_a[c] = gi @ (wa.T @ wa) @ gi * (p / (p - n))
-        a_hat[:, c] = a_c
+            lam = regularize
+        sol = solve(bq[:, :, :, c], fq[:, :, c], y[:, c], neighbours, lam, target)
+        a_hat[:, c], cov_a[c] = sol.a, sol.cov
+        weak_noise.append(sol.dropped)
     radiance = m_coeffs.T @ a_hat  # L = Mᵀ a
     cov = np.einsum("ki,ckl,lj->cij", m_coeffs, cov_a, m_coeffs)
     se = np.sqrt(np.maximum(0.0, np.einsum("cii->ic", cov)))
@@ -508,8 +626,10 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
             continue
         err = float(np.sqrt(np.mean((y[sel] - pred[sel]) ** 2)))
         resid.append(err / max(float(np.abs(y_all[keep][sel]).mean()), 1e-300))
-    grey = b_mean.mean(axis=2).T  # (P, N)
-    _, sv, vt = np.linalg.svd(grey, full_matrices=False)
+    ev, vecs = np.linalg.eigh(corrected_gram(bq.mean(axis=3)))  # grey: the channels' mean
+    order = np.argsort(-ev)
+    sv = np.sqrt(np.maximum(ev[order], 0.0))
+    vt = vecs[:, order].T
     rel = sv / sv[0] if sv[0] > 0 else np.zeros_like(sv)
     # directions in a (the basis maps' weights); L = Mᵀ a with M ≈ I, so they are L's too
     weak = _weak(rel, vt, rcond)
@@ -521,9 +641,9 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
                        else "given coefficients"))
     found, light_se = (), ()
     if lights:
-        light, se_light, radiance, cov, se, resid = fit_light(
+        light, se_light, radiance, cov, se, resid, weak_noise = fit_light(
             mi, scene, len(pix), per, passes, seed + count, keep, view_of, y, y_all, b_mean, bq,
-            fq, m_coeffs)
+            fq, m_coeffs, neighbours)
         found = (light,)
         light_se = (tuple(float(v) for v in se_light),)
     notes = [note for _, note in lin if note is not None]
@@ -537,7 +657,8 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
                images=tuple(names), spp=spp, passes=passes, seed=seed, saturated=saturated,
                linearisation=tuple(text if mask_saturated else text.replace(
                    "left out as saturated", "kept (mask_saturated=False)") for text, _ in lin),
-               light_std_error=light_se, light_step_deg=LIGHT_STEP_DEG if found else 0.0)
+               light_std_error=light_se, light_step_deg=LIGHT_STEP_DEG if found else 0.0,
+               noise_limited=tuple(weak_noise))
 
 
 def fibonacci_directions(count: int) -> np.ndarray:
@@ -590,7 +711,7 @@ def _light_scores(a_sh: np.ndarray, y: np.ndarray, cols: np.ndarray) -> np.ndarr
 
 
 def fit_light(mi, scene, views: int, per: int, passes: int, seed: int, keep, view_of, y, y_all,
-              b_mean, bq, fq, m_coeffs):
+              b_mean, bq, fq, m_coeffs, neighbours):
     """One directional light alongside the SH (``fit(lights=1)``).
 
     For a fixed direction s the images are linear in the light's E⊥, so the light is one more
@@ -604,7 +725,8 @@ def fit_light(mi, scene, views: int, per: int, passes: int, seed: int, keep, vie
     ``passes`` passes and the whole model refitted as :func:`fit` does (weights from the
     passes, the sandwich covariance), the light's E⊥ its last coefficient per channel.
 
-    Returns (Light, E⊥ standard errors (3,), radiance, covariance, std_error, residuals)."""
+    Returns (Light, E⊥ standard errors (3,), radiance, covariance, std_error, residuals, the
+    directions not solved per channel)."""
 
     def column(direction, seeds):
         _, r = _render(mi, scene, lobe_map(direction), views, per, seeds)
@@ -629,19 +751,11 @@ def fit_light(mi, scene, views: int, per: int, passes: int, seed: int, keep, vie
     p = y.shape[0]
     a_hat = np.zeros((n + 1, 3))
     cov_a = np.zeros((3, n + 1, n + 1))
+    dropped = []
     for c in range(3):
-        a_mat = full[:, :, c].T
-        a0 = np.linalg.lstsq(a_mat, y[:, c], rcond=None)[0]
-        pred_q = fq[:, :, c] + np.einsum("k,qkp->qp", a0, full_q[:, :, :, c])
-        var = pred_q.var(axis=0, ddof=1) / passes
-        var = np.maximum(var, NOISE_FLOOR * max(float(np.median(var)), 1e-300))
-        wgt = 1.0 / var
-        gi = np.linalg.pinv(a_mat.T @ (wgt[:, None] * a_mat), hermitian=True)
-        a_c = gi @ (a_mat.T @ (wgt * y[:, c]))
-        r = y[:, c] - a_mat @ a_c
-        wa = (wgt * r)[:, None] * a_mat
-        cov_a[c] = gi @ (wa.T @ wa) @ gi * (p / (p - n - 1))
-        a_hat[:, c] = a_c
+        sol = solve(full_q[:, :, :, c], fq[:, :, c], y[:, c], neighbours)
+        a_hat[:, c], cov_a[c] = sol.a, sol.cov
+        dropped.append(sol.dropped)
     radiance = m_coeffs.T @ a_hat[:n]
     cov = np.einsum("ki,ckl,lj->cij", m_coeffs, cov_a[:, :n, :n], m_coeffs)
     se = np.sqrt(np.maximum(0.0, np.einsum("cii->ic", cov)))
@@ -661,7 +775,7 @@ def fit_light(mi, scene, views: int, per: int, passes: int, seed: int, keep, vie
                          f"show no sun to fit; fit them without lights")
     light = Light(direction=best / np.linalg.norm(best), irradiance=a_hat[n],
                   radius_deg=math.degrees(LOBE_SIGMA))
-    return light, se_light, radiance, cov, se, tuple(resid)
+    return light, se_light, radiance, cov, se, tuple(resid), dropped
 
 
 def _prior_coeffs(prior: SH, l_max: int) -> np.ndarray:

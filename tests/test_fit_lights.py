@@ -168,20 +168,18 @@ def test_a_sphere_on_a_plane_names_what_the_plane_hides(on_plane):
 
 @pytest.mark.slow
 def test_the_95_percent_intervals_cover(tmp_path):
-    """Over 20 seeds of tiny renders (six views, 16x16, images and basis at 16 spp in 4
+    """Over 50 seeds of tiny renders (six views, 16x16, images and basis at 16 spp in 4
     passes, the degree-2 sky), the share of the 27 radiance coefficients (9 x RGB) whose error
-    against the exact bake is within 1.96 of their reported standard error.  Nominal: 95%.
-    Measured: 88.9% (per seed 67-100%, in ninths: the grey sky moves the three channels
-    together, so about 180 independent draws; binomial σ ≈ 1.6%), below the 90% target; the
-    95th percentile of |z| is 2.59 and std(z) 1.32.  The shortfall is a bias, not the
-    covariance's shape: L00's mean z over the seeds is -1.44 (σ of that mean 0.22), least
-    squares pulled toward 0 by the 16-spp basis's own noise (errors in the regressors, which
-    the sandwich does not hold); it grows with the pixels (32x32 at 16 spp: 80.6%).  The test
-    holds the measured 85%, not the target.
-    """
+    against the exact bake is within 1.96 of their reported standard error: nominal 95%, at
+    least 90% asked.  The grey sky moves the three channels together, so there are about 450
+    independent draws: binomial σ ≈ 1%, and 90% is 5σ below the nominal.  Measured: 93.9% over
+    the first 20 seeds, std(z) 1.02.  Without the correction of eq. (2') (plain weighted least
+    squares) it was 88.9%, with L00's mean z -1.44; with the correction but each pixel's own
+    variance as its weight, 88.9% and -1.19 (shbake.fit's module docstring).  And the z-scores'
+    mean is no bias: |mean z| of L00 within 3 of its σ = 1/√50."""
     ref = None
-    covered = []
-    for k in range(20):
+    covered, z00 = [], []
+    for k in range(50):
         scene, sky, paths = make_views(str(tmp_path / f"s{k}"), list(VIEWS), env=degree_two_sky(),
                                        spp=16, seed=1000 + 10 * k, size=16)
         if ref is None:
@@ -189,5 +187,8 @@ def test_the_95_percent_intervals_cover(tmp_path):
         r = shbake.fit(scene, paths, l_max=2, spp=16, passes=4, seed=100 * k)
         z = (r.sh.radiance - ref.radiance) / r.sh.std_error
         covered.append(float((np.abs(z) <= 1.96).mean()))
+        z00.append(float(z[0].mean()))
     share = float(np.mean(covered))
-    assert 0.85 <= share <= 1.0, (share, covered)
+    print(f"coverage {share:.3f}; L00 mean z {np.mean(z00):.2f}")
+    assert share >= 0.90, (share, covered)
+    assert abs(np.mean(z00)) < 3 / math.sqrt(50), z00

@@ -198,6 +198,10 @@ def fit_lines(result, output: str) -> list:
         names = ", ".join(f"L{l},{m}" for l, m in u.coefficients) or "spread over many"
         out.append(f"  unconstrained: singular value {u.relative_singular_value:.2g} of the "
                    f"largest (below {result.rcond:g}), mostly {names}")
+    if any(result.noise_limited):
+        out.append(f"  not solved: {max(result.noise_limited)} direction(s) whose signal the "
+                   f"basis renders' noise hides (the least-norm value there); more --spp "
+                   f"solves them")
     if result.regularize:
         out.append(f"  regularized toward {result.prior} (lambda {result.regularize:g})")
     elif result.unconstrained:
