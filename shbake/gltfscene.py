@@ -56,9 +56,17 @@ https://mitsuba.readthedocs.io/en/latest/src/generated/plugins_bsdfs.html and
 * **Integrator**: probes trace the scene's integrator, and a glTF file has none, so the scene
   gets Mitsuba's ``path`` integrator with ``max_depth`` = :data:`DEFAULT_MAX_DEPTH` unless
   ``max_depth=`` is given.
-* **Cameras** are used only by ``compare`` (the first perspective camera of the default scene:
-  ``yfov``, the node's transform; glTF's camera looks along −Z with +X right, Mitsuba's along
-  +Z with +X left, so its ``to_world`` is the node's times diag(−1, 1, −1)).
+* **Cameras** (§3.10 "Cameras") are met in the **node traversal order**: depth first,
+  pre-order, from the default scene's ``nodes`` in their listed order, a node before its
+  children and the children in the order of its ``children`` list (without a scene, every root
+  node in index order); a node's camera comes in where its node is met.  :func:`cameras`
+  lists them so.  ``compare`` renders the first perspective camera (square, its ``size``);
+  ``fit`` renders every one, each a sensor whose film is its image's size (``films=``; glTF
+  cameras have no resolution), and refuses orthographic ones (:func:`cameras`).  A
+  perspective camera becomes Mitsuba's ``perspective`` sensor with ``fov`` = ``yfov`` on
+  ``fov_axis`` y (glTF's yfov is vertical), ``near_clip`` = ``znear`` (``zfar`` is not used)
+  and the node's transform; glTF's camera looks along −Z with +X right, Mitsuba's along +Z
+  with +X left, so its ``to_world`` is the node's times diag(−1, 1, −1).
 
 Everything else that a file holds and that changes what it looks like (other material
 extensions, normal and occlusion textures, KHR_texture_transform, alpha modes, vertex colours,
@@ -71,6 +79,7 @@ be loaded) is refused.
 from __future__ import annotations
 
 import base64
+import dataclasses
 import io
 import json
 import math
@@ -394,7 +403,8 @@ class _Builder:
         self.unsupported: Counter = Counter()
         self.materials: dict = {}
         self.objects: dict = {}
-        self.cameras: list = []
+        self.cameras: list = []  # (camera index, world transform, node index), as met
+        self.geometry = True  # False: walk the hierarchy for its cameras only
 
     def skip(self, what: str, n: int = 1):
         self.unsupported[what] += n
@@ -642,15 +652,16 @@ class _Builder:
                 world = parent @ local_matrix(node)
             except ValueError as e:
                 raise InputError(f"{doc.path}: nodes[{index}]: {e}") from None
-            if node.mesh is not None:
+            if node.mesh is not None and self.geometry:
                 self.mesh(node.mesh, world, index)
             if node.skin is not None:
                 self.skip("skins")
             if node.camera is not None:
-                self.cameras.append((node.camera, world))
+                self.cameras.append((node.camera, world, index))
             for ext, body in (node.extensions or {}).items():
                 if ext == "KHR_lights_punctual":
-                    self.light((body or {}).get("light"), world, index)
+                    if self.geometry:
+                        self.light((body or {}).get("light"), world, index)
                 else:
                     self.skip(ext)
             for child in reversed(node.children or []):
@@ -688,24 +699,108 @@ def _warn_unsupported(path: str, doc: _Doc, b: _Builder, camera_used: bool) -> N
                       GltfUnsupportedWarning, stacklevel=4)
 
 
-def _sensor(doc: _Doc, b: _Builder, spp: int, size: int) -> dict:
-    mi = backend.mitsuba()
-    for cam_index, world in b.cameras:
-        cam = doc.item("cameras", cam_index, "a node")
-        if cam.type != "perspective" or cam.perspective is None:
-            continue
-        yfov = float(cam.perspective.yfov)
+@dataclasses.dataclass(frozen=True)
+class Camera:
+    """A camera of the scene as :func:`cameras` meets it: ``cameras[index]`` of the file on
+    ``nodes[node]``, its ``type`` (``perspective`` or ``orthographic``), ``yfov`` (radians) and
+    ``aspect_ratio`` (width / height, or None) of a perspective camera, ``znear``, and the
+    node's world transform (4 × 4, glTF's camera frame: looking along −Z, +Y up)."""
+
+    index: int
+    node: int
+    type: str
+    yfov: float | None
+    aspect_ratio: float | None
+    znear: float | None
+    world: np.ndarray
+
+
+def _camera(doc: _Doc, cam_index: int, world: np.ndarray, node: int) -> Camera:
+    cam = doc.item("cameras", cam_index, f"nodes[{node}]")
+    if cam.type == "perspective" and cam.perspective is not None:
+        p = cam.perspective
+        yfov = float(p.yfov)
         if not 0 < yfov < math.pi:
             raise InputError(f"{doc.path}: cameras[{cam_index}] has yfov {yfov}, not in (0, pi)")
-        m = world @ np.diag([-1.0, 1.0, -1.0, 1.0])
-        return {"type": "perspective", "fov": math.degrees(yfov), "fov_axis": "y",
-                "near_clip": float(cam.perspective.znear or 0.01),
-                "to_world": mi.ScalarTransform4f(m.tolist()),
-                "sampler": {"type": "independent", "sample_count": int(spp)},
-                "film": {"type": "hdrfilm", "width": int(size), "height": int(size),
-                         "pixel_format": "rgba", "rfilter": {"type": "box"}}}
+        ratio = None if p.aspectRatio is None else float(p.aspectRatio)
+        if ratio is not None and not (math.isfinite(ratio) and ratio > 0):
+            raise InputError(f"{doc.path}: cameras[{cam_index}] has aspectRatio {ratio}, not a "
+                             f"positive number")
+        return Camera(cam_index, node, "perspective", yfov, ratio, p.znear, world)
+    kind = str(cam.type) if cam.type != "perspective" else "perspective without its parameters"
+    return Camera(cam_index, node, kind, None, None, None, world)
+
+
+def _cameras(doc: _Doc, b: _Builder) -> list:
+    return [_camera(doc, c, world, node) for c, world, node in b.cameras]
+
+
+def cameras(path) -> list:
+    """The cameras of a glTF file's default scene as :class:`Camera` records, in the node
+    traversal order (module docstring): what ``fit`` pairs with its images, in order.  Reads
+    the hierarchy only (no mesh is built).
+
+    Raises
+    ------
+    InputError
+        What :func:`load_gltf` refuses in the document, or a bad camera.
+    """
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise InputError(f"{path}: {'a folder, not' if os.path.isdir(path) else 'no such'} "
+                         f"scene file")
+    doc = _Doc(path)
+    check_document(doc)
+    b = _Builder(doc)
+    b.geometry = False
+    b.walk(_roots(doc))
+    return _cameras(doc, b)
+
+
+def camera_sensor(camera: Camera, width: int, height: int, spp: int) -> dict:
+    """A perspective :class:`Camera` as Mitsuba's ``perspective`` sensor dict with a
+    ``width`` × ``height`` RGBA film (box filter) and ``spp`` samples."""
+    mi = backend.mitsuba()
+    m = camera.world @ np.diag([-1.0, 1.0, -1.0, 1.0])
+    return {"type": "perspective", "fov": math.degrees(camera.yfov), "fov_axis": "y",
+            "near_clip": float(camera.znear or 0.01),
+            "to_world": mi.ScalarTransform4f(m.tolist()),
+            "sampler": {"type": "independent", "sample_count": int(spp)},
+            "film": {"type": "hdrfilm", "width": int(width), "height": int(height),
+                     "pixel_format": "rgba", "rfilter": {"type": "box"}}}
+
+
+def _sensor(doc: _Doc, b: _Builder, spp: int, size: int) -> dict:
+    for camera in _cameras(doc, b):
+        if camera.type == "perspective":
+            return camera_sensor(camera, size, size, spp)
     raise InputError(f"{doc.path}: the scene has no perspective camera; compare renders the "
                      f"glTF scene through its first perspective camera")
+
+
+def _sensors(doc: _Doc, b: _Builder, films, spp: int) -> dict:
+    """Every camera as a sensor (keys in traversal order), film k of size ``films[k]``."""
+    cams = _cameras(doc, b)
+    other = [c for c in cams if c.type != "perspective"]
+    if other:
+        raise InputError(f"{doc.path}: cameras[{other[0].index}] (nodes[{other[0].node}]) is "
+                         f"{other[0].type}; only perspective cameras are rendered")
+    if len(cams) != len(films):
+        raise InputError(f"{doc.path}: the scene has {len(cams)} camera(s) and {len(films)} "
+                         f"film size(s) were given")
+    return {f"sensor_{k:04d}": camera_sensor(c, w, h, spp)
+            for k, (c, (w, h)) in enumerate(zip(cams, films))}
+
+
+def _roots(doc: _Doc) -> list:
+    """The root nodes of the default scene (§3.5.1)."""
+    scenes = doc._list("scenes")
+    if scenes:
+        which = doc.gltf.scene if doc.gltf.scene is not None else 0
+        return doc.item("scenes", which, "the file's scene").nodes or []
+    # §3.5.1: no scene: the file holds no scene to render, only parts; take every root
+    children = {c for n in doc._list("nodes") for c in (n.children or [])}
+    return [i for i in range(len(doc._list("nodes"))) if i not in children]
 
 
 def check_max_depth(max_depth, where: str) -> int:
@@ -718,7 +813,7 @@ def check_max_depth(max_depth, where: str) -> int:
 
 
 def load_gltf(path, env_image=None, max_depth: int = DEFAULT_MAX_DEPTH, spp: int | None = None,
-              size: int | None = None):
+              size: int | None = None, films=None):
     """A glTF 2.0 file as a loaded ``mi.Scene`` (module docstring for what becomes what).
 
     Parameters
@@ -732,6 +827,9 @@ def load_gltf(path, env_image=None, max_depth: int = DEFAULT_MAX_DEPTH, spp: int
     spp, size : int, optional
         With both, the scene gets the file's first perspective camera as a sensor of
         ``size``×``size`` pixels and ``spp`` samples (what ``compare`` renders).
+    films : sequence of (width, height), optional
+        With ``spp``: every camera of the file (:func:`cameras`, in that order; all must be
+        perspective) as a sensor, sensor k's film ``films[k]`` (what ``fit`` renders).
 
     Returns
     -------
@@ -743,7 +841,9 @@ def load_gltf(path, env_image=None, max_depth: int = DEFAULT_MAX_DEPTH, spp: int
     InputError
         A file that is not glTF 2.0 or is broken (truncated, a missing buffer or image file, a
         bad accessor or index, a mesh without triangles), a required extension shbake does not
-        read, EXT_lights_image_based, or (with ``spp``) no perspective camera.
+        read, EXT_lights_image_based, (with ``spp`` and ``size``) no perspective camera, or
+        (with ``films``) a camera that is not perspective or a number of films that is not
+        the number of cameras.
     UsageError
         A bad max_depth, or a texture over the pixel limit.
     """
@@ -756,22 +856,17 @@ def load_gltf(path, env_image=None, max_depth: int = DEFAULT_MAX_DEPTH, spp: int
     doc = _Doc(path)
     check_document(doc)
     b = _Builder(doc)
-    scenes = doc._list("scenes")
-    if scenes:
-        which = doc.gltf.scene if doc.gltf.scene is not None else 0
-        roots = doc.item("scenes", which, "the file's scene").nodes or []
-    else:  # §3.5.1: no scene: the file holds no scene to render, only parts; take every root
-        children = {c for n in doc._list("nodes") for c in (n.children or [])}
-        roots = [i for i in range(len(doc._list("nodes"))) if i not in children]
-    b.walk(roots)
+    b.walk(_roots(doc))
     mi = backend.mitsuba()
     d = {"type": "scene", "integrator": {"type": "path", "max_depth": max_depth}}
     d.update(b.objects)
     if env_image is not None:
         d["environment"] = {"type": "envmap",
                             "bitmap": mi.Bitmap(np.ascontiguousarray(env_image, np.float32))}
-    camera_used = spp is not None and size is not None
-    if camera_used:
+    camera_used = spp is not None and (size is not None or films is not None)
+    if films is not None:
+        d.update(_sensors(doc, b, films, spp))
+    elif camera_used:
         d["sensor"] = _sensor(doc, b, spp, size)
     _warn_unsupported(path, doc, b, camera_used)
     try:
