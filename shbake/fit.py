@@ -88,6 +88,7 @@ from .basis import sh_eval_np
 from .conventions import check_l_max, latlong_directions, n_coeffs, sh_lm
 from .errors import InputError, OutputError, UsageError
 from .exr import write_exr
+from .fitscene import scene_source
 from .imagediff import mask_from_image
 from .images import read_image
 from .jsonio import jsonable, read_json, to_dict
@@ -299,7 +300,10 @@ def _read_masks(mask, pix, names):
 
 def _render(mi, scene_path, image: np.ndarray, sensors: int, spp: int, seeds):
     """The scene lit by ``image`` (H, W, 3): every sensor in ``spp`` samples, once per seed in
-    ``seeds``; (passes, sensors) list of (H, W, C) float64 renders."""
+    ``seeds``; (passes, sensors) list of (H, W, C) float64 renders.  ``scene_path``: an XML
+    scene's path, or a :class:`shbake.fitscene.GltfScene`, which renders itself."""
+    if not isinstance(scene_path, str):
+        return scene_path.render(image, sensors, spp, seeds)
     with tempfile.TemporaryDirectory(prefix="shbake-fit-") as tmp:
         env = os.path.join(tmp, os.path.basename(tmp) + ".exr")
         try:
@@ -334,18 +338,21 @@ def _weak(sv_rel, vt, rcond) -> tuple:
 @backend.serialized
 def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4, seed: int = 0,
         regularize: float = 0.0, prior=None, rcond: float = RCOND,
-        mask_saturated: bool = True, lights: int = 0) -> Fit:
+        mask_saturated: bool = True, lights: int = 0, max_depth=None) -> Fit:
     """Fit the environment lighting of ``scene`` to ``images`` of it (module docstring).
 
     Parameters
     ----------
     scene : str or os.PathLike
         A Mitsuba scene XML whose environment is an envmap emitter reading ``$envmap`` (as
-        :mod:`shbake.compare`'s scenes), with one sensor per image, in order.  Its geometry,
-        materials and other emitters are known; its environment is the unknown.
+        :mod:`shbake.compare`'s scenes), with one sensor per image, in order; or a glTF 2.0
+        file (``.gltf``, ``.glb``; told by content) whose perspective cameras, in the node
+        traversal order, are the sensors, each of its image's size (:mod:`shbake.fitscene`).
+        Its geometry, materials and other emitters are known; its environment is the unknown.
     images : sequence of str, os.PathLike or array_like
         The images (any registered format, or (H, W, 3) arrays), one per sensor, each of its
-        sensor's film size; linear radiance, as Mitsuba renders, or a display-referred 8- or
+        sensor's film size (a glTF camera's aspectRatio, when given, its width / height within
+        1%); linear radiance, as Mitsuba renders, or a display-referred 8- or
         16-bit sRGB PNG or JPEG (a photograph), decoded to linear as :func:`read_image`
         decodes it, whose saturated pixels are left out (``mask_saturated``).
     l_max : int
@@ -373,6 +380,10 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
     lights : int
         0, or 1: fit a directional light (a sun) alongside the SH (:func:`fit_light`); it is
         the result's ``sh.lights``.  Not with ``regularize``.
+    max_depth : int, optional
+        A glTF scene's path integrator ``max_depth`` (default
+        :data:`shbake.gltfscene.DEFAULT_MAX_DEPTH`); not with an XML scene (its own
+        ``<integrator>`` decides).
 
     Returns
     -------
@@ -382,11 +393,13 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
     Raises
     ------
     UsageError
-        Bad settings, or a number of images that is not the scene's number of sensors.
+        Bad settings, or a number of images that is not the scene's number of sensors
+        (cameras), ``max_depth`` with an XML scene.
     InputError
-        A missing or unreadable image, one not of its sensor's size, a bad mask, a scene
-        Mitsuba cannot load or whose environment is not its ``$envmap``, fewer pixels than
-        coefficients.
+        A missing or unreadable image, one not of its sensor's size (of its glTF camera's
+        aspectRatio), a bad mask, a scene Mitsuba cannot load or whose environment is not its
+        ``$envmap``, a glTF scene without a perspective camera or with an orthographic one,
+        fewer pixels than coefficients.
     """
     check_fit(l_max, spp, passes, regularize, rcond)
     if not isinstance(mask_saturated, (bool, np.bool_)):
@@ -402,6 +415,7 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
     seed = check_seed(seed, 1, "fit()")
     pix, masks, names, clipped, lin = _read_images(images, mask)
     scene = os.fspath(scene)
+    source = scene_source(scene, pix, names, max_depth)  # an XML scene: its path
     prior_sh = None
     if regularize > 0 and prior is not None:
         prior_sh = prior if isinstance(prior, SH) else read_json(prior)
@@ -409,7 +423,7 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
     ys = basis_maps(l_max)
     h, w = ys.shape[1:]
     # the geometry once, with a black environment: sensors, film sizes, and F of eq. (1)
-    sc, _ = _render(mi, scene, np.zeros((h, w, 3)), 0, spp, [])
+    sc, _ = _render(mi, source, np.zeros((h, w, 3)), 0, spp, [])
     sensors = sc.sensors()
     if len(sensors) != len(pix):
         raise UsageError(f"{scene}: the scene has {len(sensors)} sensor(s) and images= has "
@@ -429,7 +443,7 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
     seeds = iter(range(seed, seed + count))
 
     def renders(image):
-        _, r = _render(mi, scene, image, len(pix), per, [next(seeds) for _ in range(passes)])
+        _, r = _render(mi, source, image, len(pix), per, [next(seeds) for _ in range(passes)])
         return r  # [pass][view] (H, W, C)
 
     # basis[q, k, pixel, c] over the concatenated pixels of every view
@@ -522,7 +536,7 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
     found, light_se = (), ()
     if lights:
         light, se_light, radiance, cov, se, resid = fit_light(
-            mi, scene, len(pix), per, passes, seed + count, keep, view_of, y, y_all, b_mean, bq,
+            mi, source, len(pix), per, passes, seed + count, keep, view_of, y, y_all, b_mean, bq,
             fq, m_coeffs)
         found = (light,)
         light_se = (tuple(float(v) for v in se_light),)

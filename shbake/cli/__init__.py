@@ -889,7 +889,8 @@ def cmd_fit(args) -> int:
     mask = args.mask[0] if args.mask and len(args.mask) == 1 else args.mask
     result = fit.fit(args.scene, args.image, l_max=args.lmax, mask=mask, spp=args.spp,
                      passes=args.passes, seed=args.seed, regularize=args.regularize,
-                     prior=args.prior, rcond=args.rcond, lights=args.lights)
+                     prior=args.prior, rcond=args.rcond, lights=args.lights,
+                     max_depth=args.max_depth)
     fit.write_fit(result, args.output)
     for line in report.fit_lines(result, args.output):
         _say(args, line)
@@ -906,11 +907,16 @@ def _fit_args(f) -> None:
     from .. import fit
 
     f.add_argument("scene", help="Mitsuba scene XML whose environment is an envmap emitter "
-                                 "reading $envmap, with one sensor per image, in order")
+                                 "reading $envmap, with one sensor per image, in order; or a "
+                                 "glTF 2.0 file (.gltf, .glb; told by content) whose perspective "
+                                 "cameras, in its node order, are the sensors")
     f.add_argument("--image", action="append", required=True, metavar="IMAGE",
-                   help="an image of the scene, one per sensor in the scene's order; repeat "
-                        "for each: EXR or HDR (linear), or an 8- or 16-bit sRGB PNG or JPEG "
-                        "(decoded to linear; its saturated pixels are left out)")
+                   help="an image of the scene, one per sensor (glTF camera) in the scene's "
+                        "order; repeat for each: EXR or HDR (linear), or an 8- or 16-bit sRGB "
+                        "PNG or JPEG (decoded to linear; its saturated pixels are left out)")
+    f.add_argument("--max-depth", type=_t(opt.count("--max-depth", 1)), default=None,
+                   help="a glTF scene's path integrator max_depth (default 8); not with an XML "
+                        "scene")
     f.add_argument("--mask", action="append", metavar="IMAGE",
                    help="an image whose pixels with luminance > 0.5 are fitted (as diff "
                         "--mask): once for every image, or once per --image, in order")
