@@ -15,7 +15,8 @@ import shbake
 
 
 #: Functions of a public module listed under it (their name alone would shadow the module).
-MODULE_FUNCTIONS = {"export": ("export", "write"), "ibl": ("write",), "fit": ("fit", "write_fit")}
+MODULE_FUNCTIONS = {"export": ("export", "write"), "ibl": ("write",),
+                    "fit": ("fit", "write_fit", "write_sheet")}
 
 
 def signature(obj) -> str:

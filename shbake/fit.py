@@ -143,6 +143,21 @@ class Unconstrained:
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
+class Refit:
+    """One image and its refit render, the prediction F + Σ_k a_k B_k of eq. (1) under the
+    fitted lighting (the light's column too with ``lights=1``), which is exact by linearity:
+    no render beyond the fit's own.  ``image``: the image as fitted (linear, (H, W, 3)
+    float32); ``render``: (H, W, 3) float32, 0 where not fitted; ``fitted``: (H, W) bool,
+    the pixels fitted (the mask, the basis renders' reach, not saturated).  The residual is
+    ``image - render`` there."""
+
+    name: str
+    image: np.ndarray
+    render: np.ndarray
+    fitted: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
 class Fit:
     """The fitted lighting and what the fit knows about it (module docstring).
 
@@ -153,7 +168,9 @@ class Fit:
     ``unconstrained``: :class:`Unconstrained` directions below ``rcond``; ``regularize`` (λ') and
     ``prior`` (what it pulls toward, or None); ``saturated``: per image, the pixels the fit
     left out as saturated (:data:`SATURATED`; 0 for a linear image) of those it would
-    otherwise fit; ``linearisation``: per image, how its values became linear radiance."""
+    otherwise fit; ``linearisation``: per image, how its values became linear radiance;
+    ``refit``: per image, its :class:`Refit` (the refit render; not in :meth:`to_dict`: the
+    coefficient file does not hold images; :func:`write_sheet` draws them)."""
 
     sh: SH
     covariance: np.ndarray
@@ -172,6 +189,7 @@ class Fit:
     linearisation: tuple = ()
     light_std_error: tuple = ()
     light_step_deg: float = 0.0
+    refit: tuple = ()
 
     def to_dict(self) -> dict:
         """The ``fit`` object of the coefficient file (docs/conventions.md)."""
@@ -535,7 +553,7 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
                        else "given coefficients"))
     found, light_se = (), ()
     if lights:
-        light, se_light, radiance, cov, se, resid = fit_light(
+        light, se_light, radiance, cov, se, resid, pred = fit_light(
             mi, source, len(pix), per, passes, seed + count, keep, view_of, y, y_all, b_mean, bq,
             fq, m_coeffs)
         found = (light,)
@@ -551,7 +569,24 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
                images=tuple(names), spp=spp, passes=passes, seed=seed, saturated=saturated,
                linearisation=tuple(text if mask_saturated else text.replace(
                    "left out as saturated", "kept (mask_saturated=False)") for text, _ in lin),
-               light_std_error=light_se, light_step_deg=LIGHT_STEP_DEG if found else 0.0)
+               light_std_error=light_se, light_step_deg=LIGHT_STEP_DEG if found else 0.0,
+               refit=_refits(pix, names, keep, f_passes.mean(axis=0), pred))
+
+
+def _refits(pix, names, keep, f_mean, pred) -> tuple:
+    """Per image, its :class:`Refit`: F (``f_mean``, every pixel of every image, concatenated)
+    plus the fitted model's prediction ``pred`` of I - F over the ``keep`` pixels."""
+    total = np.zeros((len(keep), 3))
+    total[keep] = f_mean[keep] + pred
+    out, at = [], 0
+    for name, px in zip(names, pix):
+        h, w = px.shape[:2]
+        sel = slice(at, at + h * w)
+        out.append(Refit(name=name, image=px.astype(np.float32),
+                         render=total[sel].reshape(h, w, 3).astype(np.float32),
+                         fitted=keep[sel].reshape(h, w).copy()))
+        at += h * w
+    return tuple(out)
 
 
 def fibonacci_directions(count: int) -> np.ndarray:
@@ -618,7 +653,8 @@ def fit_light(mi, scene, views: int, per: int, passes: int, seed: int, keep, vie
     ``passes`` passes and the whole model refitted as :func:`fit` does (weights from the
     passes, the sandwich covariance), the light's E⊥ its last coefficient per channel.
 
-    Returns (Light, E⊥ standard errors (3,), radiance, covariance, std_error, residuals)."""
+    Returns (Light, E⊥ standard errors (3,), radiance, covariance, std_error, residuals, the
+    prediction (P, 3) of y: SH and light)."""
 
     def column(direction, seeds):
         _, r = _render(mi, scene, lobe_map(direction), views, per, seeds)
@@ -675,7 +711,7 @@ def fit_light(mi, scene, views: int, per: int, passes: int, seed: int, keep, vie
                          f"show no sun to fit; fit them without lights")
     light = Light(direction=best / np.linalg.norm(best), irradiance=a_hat[n],
                   radius_deg=math.degrees(LOBE_SIGMA))
-    return light, se_light, radiance, cov, se, tuple(resid)
+    return light, se_light, radiance, cov, se, tuple(resid), pred
 
 
 def _prior_coeffs(prior: SH, l_max: int) -> np.ndarray:
@@ -703,6 +739,22 @@ def write_fit(result: Fit, path) -> None:
         The file cannot be written (nothing is left behind).
     """
     write_text(path, json.dumps(fit_dict(result), allow_nan=False, indent=1) + "\n")
+
+
+def write_sheet(result: Fit, path) -> None:
+    """Write the fit's sheet, a PNG for a person to look at: one row per image, input | refit
+    render | signed residual (:mod:`shbake.fitsheet`), atomically.
+
+    Raises
+    ------
+    UsageError
+        ``result`` holds no refit renders (a Fit not made by :func:`fit`).
+    OutputError
+        The file cannot be written (nothing is left behind).
+    """
+    from . import fitsheet
+
+    fitsheet.write(result, path)
 
 
 class _Callable(types.ModuleType):

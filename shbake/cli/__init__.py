@@ -884,16 +884,23 @@ def cmd_fit(args) -> int:
 
     if args.output == STDOUT:
         raise UsageError("-o -: give a file; the fit's file is large (its covariance)")
-    _check_output(args.output, inputs=[args.scene, *args.image, *(args.mask or [])]
-                  + ([args.prior] if args.prior else []))
+    if args.sheet is not None and (args.sheet == STDOUT
+                                   or not args.sheet.lower().endswith(".png")):
+        raise UsageError(f"--sheet {args.sheet}: the sheet is a PNG file; name it *.png")
+    _check_output(args.output, args.sheet, inputs=[args.scene, *args.image, *(args.mask or [])]
+                  + ([args.prior] if args.prior else []), names=["-o", "--sheet"])
     mask = args.mask[0] if args.mask and len(args.mask) == 1 else args.mask
     result = fit.fit(args.scene, args.image, l_max=args.lmax, mask=mask, spp=args.spp,
                      passes=args.passes, seed=args.seed, regularize=args.regularize,
                      prior=args.prior, rcond=args.rcond, lights=args.lights,
                      max_depth=args.max_depth)
     fit.write_fit(result, args.output)
+    if args.sheet is not None:
+        fit.write_sheet(result, args.sheet)
     for line in report.fit_lines(result, args.output):
         _say(args, line)
+    if args.sheet is not None:
+        _say(args, f"shbake: wrote {args.sheet} (input | refit | residual, one row per image)")
     return 0
 
 
@@ -925,6 +932,9 @@ def _fit_args(f) -> None:
     f.add_argument("-o", "--output", required=True,
                    help="coefficient JSON (shbake.sh/1, with the fit's covariance, residuals "
                         "and singular values under 'fit')")
+    f.add_argument("--sheet", metavar="PNG",
+                   help="also write a sheet: one row per image, input | refit render (the "
+                        "scene under the fitted lighting) | signed residual")
     f.add_argument("--spp", type=_t(opt.count("--spp", 2)), default=64,
                    help="samples per pixel of every basis render (default 64)")
     f.add_argument("--passes", type=_t(opt.count("--passes", 2)), default=4,
