@@ -194,8 +194,8 @@ def test_the_same_scene_as_xml_gives_the_same_fit(sphere):
     """The same images fitted with the scene written by hand as XML (the same mesh as an
     OBJ, ``lookat`` sensors) agree with the glTF fit within 4·sqrt(se₁² + se₂²) (measured:
     largest |z| 0.63; the fits share their images, so the bound is conservative).  It has
-    power: the images mirrored left-right move L1,1 by 2400 of that bound (what a camera
-    axis flipped in gltfscene would do)."""
+    power: the images mirrored left-right (what a camera axis flipped in gltfscene would do)
+    moved L1,1 by 2400 combined standard errors when tried."""
     folder, gl, paths, result, _, _ = sphere
     v, f = uv_sphere()
     write_obj(folder / "sphere.obj", v, f)
