@@ -108,6 +108,7 @@ from .basis import sh_eval_np
 from .conventions import check_l_max, latlong_directions, n_coeffs, sh_lm
 from .errors import InputError, OutputError, UsageError
 from .exr import write_exr
+from .fitscene import scene_source
 from .imagediff import mask_from_image
 from .images import read_image
 from .jsonio import jsonable, read_json, to_dict
@@ -166,6 +167,21 @@ class Unconstrained:
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
+class Refit:
+    """One image and its refit render, the prediction F + Σ_k a_k B_k of eq. (1) under the
+    fitted lighting (the light's column too with ``lights=1``), which is exact by linearity:
+    no render beyond the fit's own.  ``image``: the image as fitted (linear, (H, W, 3)
+    float32); ``render``: (H, W, 3) float32, 0 where not fitted; ``fitted``: (H, W) bool,
+    the pixels fitted (the mask, the basis renders' reach, not saturated).  The residual is
+    ``image - render`` there."""
+
+    name: str
+    image: np.ndarray
+    render: np.ndarray
+    fitted: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
 class Fit:
     """The fitted lighting and what the fit knows about it (module docstring).
 
@@ -178,7 +194,9 @@ class Fit:
     left out as saturated (:data:`SATURATED`; 0 for a linear image) of those it would
     otherwise fit; ``linearisation``: per image, how its values became linear radiance;
     ``noise_limited``: per channel, the directions not solved because the basis renders' noise
-    hides them (eq. (2'), :data:`MU_MIN`; 0 unless ``spp`` is too low for what the views see)."""
+    hides them (eq. (2'), :data:`MU_MIN`; 0 unless ``spp`` is too low for what the views see);
+    ``refit``: per image, its :class:`Refit` (the refit render; not in :meth:`to_dict`: the
+    coefficient file does not hold images; :func:`write_sheet` draws them)."""
 
     sh: SH
     covariance: np.ndarray
@@ -198,6 +216,7 @@ class Fit:
     light_std_error: tuple = ()
     light_step_deg: float = 0.0
     noise_limited: tuple = (0, 0, 0)
+    refit: tuple = ()
 
     def to_dict(self) -> dict:
         """The ``fit`` object of the coefficient file (docs/conventions.md)."""
@@ -327,7 +346,10 @@ def _read_masks(mask, pix, names):
 
 def _render(mi, scene_path, image: np.ndarray, sensors: int, spp: int, seeds):
     """The scene lit by ``image`` (H, W, 3): every sensor in ``spp`` samples, once per seed in
-    ``seeds``; (passes, sensors) list of (H, W, C) float64 renders."""
+    ``seeds``; (passes, sensors) list of (H, W, C) float64 renders.  ``scene_path``: an XML
+    scene's path, or a :class:`shbake.fitscene.GltfScene`, which renders itself."""
+    if not isinstance(scene_path, str):
+        return scene_path.render(image, sensors, spp, seeds)
     with tempfile.TemporaryDirectory(prefix="shbake-fit-") as tmp:
         env = os.path.join(tmp, os.path.basename(tmp) + ".exr")
         try:
@@ -461,18 +483,21 @@ def corrected_gram(aq: np.ndarray) -> np.ndarray:
 @backend.serialized
 def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4, seed: int = 0,
         regularize: float = 0.0, prior=None, rcond: float = RCOND,
-        mask_saturated: bool = True, lights: int = 0) -> Fit:
+        mask_saturated: bool = True, lights: int = 0, max_depth=None) -> Fit:
     """Fit the environment lighting of ``scene`` to ``images`` of it (module docstring).
 
     Parameters
     ----------
     scene : str or os.PathLike
         A Mitsuba scene XML whose environment is an envmap emitter reading ``$envmap`` (as
-        :mod:`shbake.compare`'s scenes), with one sensor per image, in order.  Its geometry,
-        materials and other emitters are known; its environment is the unknown.
+        :mod:`shbake.compare`'s scenes), with one sensor per image, in order; or a glTF 2.0
+        file (``.gltf``, ``.glb``; told by content) whose perspective cameras, in the node
+        traversal order, are the sensors, each of its image's size (:mod:`shbake.fitscene`).
+        Its geometry, materials and other emitters are known; its environment is the unknown.
     images : sequence of str, os.PathLike or array_like
         The images (any registered format, or (H, W, 3) arrays), one per sensor, each of its
-        sensor's film size; linear radiance, as Mitsuba renders, or a display-referred 8- or
+        sensor's film size (a glTF camera's aspectRatio, when given, its width / height within
+        1%); linear radiance, as Mitsuba renders, or a display-referred 8- or
         16-bit sRGB PNG or JPEG (a photograph), decoded to linear as :func:`read_image`
         decodes it, whose saturated pixels are left out (``mask_saturated``).
     l_max : int
@@ -500,6 +525,10 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
     lights : int
         0, or 1: fit a directional light (a sun) alongside the SH (:func:`fit_light`); it is
         the result's ``sh.lights``.  Not with ``regularize``.
+    max_depth : int, optional
+        A glTF scene's path integrator ``max_depth`` (default
+        :data:`shbake.gltfscene.DEFAULT_MAX_DEPTH`); not with an XML scene (its own
+        ``<integrator>`` decides).
 
     Returns
     -------
@@ -509,11 +538,13 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
     Raises
     ------
     UsageError
-        Bad settings, or a number of images that is not the scene's number of sensors.
+        Bad settings, or a number of images that is not the scene's number of sensors
+        (cameras), ``max_depth`` with an XML scene.
     InputError
-        A missing or unreadable image, one not of its sensor's size, a bad mask, a scene
-        Mitsuba cannot load or whose environment is not its ``$envmap``, fewer pixels than
-        coefficients.
+        A missing or unreadable image, one not of its sensor's size (of its glTF camera's
+        aspectRatio), a bad mask, a scene Mitsuba cannot load or whose environment is not its
+        ``$envmap``, a glTF scene without a perspective camera or with an orthographic one,
+        fewer pixels than coefficients.
     """
     check_fit(l_max, spp, passes, regularize, rcond)
     if not isinstance(mask_saturated, (bool, np.bool_)):
@@ -529,6 +560,7 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
     seed = check_seed(seed, 1, "fit()")
     pix, masks, names, clipped, lin = _read_images(images, mask)
     scene = os.fspath(scene)
+    source = scene_source(scene, pix, names, max_depth)  # an XML scene: its path
     prior_sh = None
     if regularize > 0 and prior is not None:
         prior_sh = prior if isinstance(prior, SH) else read_json(prior)
@@ -536,7 +568,7 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
     ys = basis_maps(l_max)
     h, w = ys.shape[1:]
     # the geometry once, with a black environment: sensors, film sizes, and F of eq. (1)
-    sc, _ = _render(mi, scene, np.zeros((h, w, 3)), 0, spp, [])
+    sc, _ = _render(mi, source, np.zeros((h, w, 3)), 0, spp, [])
     sensors = sc.sensors()
     if len(sensors) != len(pix):
         raise UsageError(f"{scene}: the scene has {len(sensors)} sensor(s) and images= has "
@@ -556,7 +588,7 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
     seeds = iter(range(seed, seed + count))
 
     def renders(image):
-        _, r = _render(mi, scene, image, len(pix), per, [next(seeds) for _ in range(passes)])
+        _, r = _render(mi, source, image, len(pix), per, [next(seeds) for _ in range(passes)])
         return r  # [pass][view] (H, W, C)
 
     # basis[q, k, pixel, c] over the concatenated pixels of every view
@@ -641,8 +673,8 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
                        else "given coefficients"))
     found, light_se = (), ()
     if lights:
-        light, se_light, radiance, cov, se, resid, weak_noise = fit_light(
-            mi, scene, len(pix), per, passes, seed + count, keep, view_of, y, y_all, b_mean, bq,
+        light, se_light, radiance, cov, se, resid, weak_noise, pred = fit_light(
+            mi, source, len(pix), per, passes, seed + count, keep, view_of, y, y_all, b_mean, bq,
             fq, m_coeffs, neighbours)
         found = (light,)
         light_se = (tuple(float(v) for v in se_light),)
@@ -658,7 +690,24 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
                linearisation=tuple(text if mask_saturated else text.replace(
                    "left out as saturated", "kept (mask_saturated=False)") for text, _ in lin),
                light_std_error=light_se, light_step_deg=LIGHT_STEP_DEG if found else 0.0,
-               noise_limited=tuple(weak_noise))
+               noise_limited=tuple(weak_noise),
+               refit=_refits(pix, names, keep, f_passes.mean(axis=0), pred))
+
+
+def _refits(pix, names, keep, f_mean, pred) -> tuple:
+    """Per image, its :class:`Refit`: F (``f_mean``, every pixel of every image, concatenated)
+    plus the fitted model's prediction ``pred`` of I - F over the ``keep`` pixels."""
+    total = np.zeros((len(keep), 3))
+    total[keep] = f_mean[keep] + pred
+    out, at = [], 0
+    for name, px in zip(names, pix):
+        h, w = px.shape[:2]
+        sel = slice(at, at + h * w)
+        out.append(Refit(name=name, image=px.astype(np.float32),
+                         render=total[sel].reshape(h, w, 3).astype(np.float32),
+                         fitted=keep[sel].reshape(h, w).copy()))
+        at += h * w
+    return tuple(out)
 
 
 def fibonacci_directions(count: int) -> np.ndarray:
@@ -726,7 +775,7 @@ def fit_light(mi, scene, views: int, per: int, passes: int, seed: int, keep, vie
     passes, the sandwich covariance), the light's E⊥ its last coefficient per channel.
 
     Returns (Light, E⊥ standard errors (3,), radiance, covariance, std_error, residuals, the
-    directions not solved per channel)."""
+    directions not solved per channel, the prediction (P, 3) of y: SH and light)."""
 
     def column(direction, seeds):
         _, r = _render(mi, scene, lobe_map(direction), views, per, seeds)
@@ -775,7 +824,7 @@ def fit_light(mi, scene, views: int, per: int, passes: int, seed: int, keep, vie
                          f"show no sun to fit; fit them without lights")
     light = Light(direction=best / np.linalg.norm(best), irradiance=a_hat[n],
                   radius_deg=math.degrees(LOBE_SIGMA))
-    return light, se_light, radiance, cov, se, tuple(resid), dropped
+    return light, se_light, radiance, cov, se, tuple(resid), dropped, pred
 
 
 def _prior_coeffs(prior: SH, l_max: int) -> np.ndarray:
@@ -803,6 +852,22 @@ def write_fit(result: Fit, path) -> None:
         The file cannot be written (nothing is left behind).
     """
     write_text(path, json.dumps(fit_dict(result), allow_nan=False, indent=1) + "\n")
+
+
+def write_sheet(result: Fit, path) -> None:
+    """Write the fit's sheet, a PNG for a person to look at: one row per image, input | refit
+    render | signed residual (:mod:`shbake.fitsheet`), atomically.
+
+    Raises
+    ------
+    UsageError
+        ``result`` holds no refit renders (a Fit not made by :func:`fit`).
+    OutputError
+        The file cannot be written (nothing is left behind).
+    """
+    from . import fitsheet
+
+    fitsheet.write(result, path)
 
 
 class _Callable(types.ModuleType):

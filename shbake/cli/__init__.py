@@ -884,15 +884,23 @@ def cmd_fit(args) -> int:
 
     if args.output == STDOUT:
         raise UsageError("-o -: give a file; the fit's file is large (its covariance)")
-    _check_output(args.output, inputs=[args.scene, *args.image, *(args.mask or [])]
-                  + ([args.prior] if args.prior else []))
+    if args.sheet is not None and (args.sheet == STDOUT
+                                   or not args.sheet.lower().endswith(".png")):
+        raise UsageError(f"--sheet {args.sheet}: the sheet is a PNG file; name it *.png")
+    _check_output(args.output, args.sheet, inputs=[args.scene, *args.image, *(args.mask or [])]
+                  + ([args.prior] if args.prior else []), names=["-o", "--sheet"])
     mask = args.mask[0] if args.mask and len(args.mask) == 1 else args.mask
     result = fit.fit(args.scene, args.image, l_max=args.lmax, mask=mask, spp=args.spp,
                      passes=args.passes, seed=args.seed, regularize=args.regularize,
-                     prior=args.prior, rcond=args.rcond, lights=args.lights)
+                     prior=args.prior, rcond=args.rcond, lights=args.lights,
+                     max_depth=args.max_depth)
     fit.write_fit(result, args.output)
+    if args.sheet is not None:
+        fit.write_sheet(result, args.sheet)
     for line in report.fit_lines(result, args.output):
         _say(args, line)
+    if args.sheet is not None:
+        _say(args, f"shbake: wrote {args.sheet} (input | refit | residual, one row per image)")
     return 0
 
 
@@ -906,11 +914,16 @@ def _fit_args(f) -> None:
     from .. import fit
 
     f.add_argument("scene", help="Mitsuba scene XML whose environment is an envmap emitter "
-                                 "reading $envmap, with one sensor per image, in order")
+                                 "reading $envmap, with one sensor per image, in order; or a "
+                                 "glTF 2.0 file (.gltf, .glb; told by content) whose perspective "
+                                 "cameras, in its node order, are the sensors")
     f.add_argument("--image", action="append", required=True, metavar="IMAGE",
-                   help="an image of the scene, one per sensor in the scene's order; repeat "
-                        "for each: EXR or HDR (linear), or an 8- or 16-bit sRGB PNG or JPEG "
-                        "(decoded to linear; its saturated pixels are left out)")
+                   help="an image of the scene, one per sensor (glTF camera) in the scene's "
+                        "order; repeat for each: EXR or HDR (linear), or an 8- or 16-bit sRGB "
+                        "PNG or JPEG (decoded to linear; its saturated pixels are left out)")
+    f.add_argument("--max-depth", type=_t(opt.count("--max-depth", 1)), default=None,
+                   help="a glTF scene's path integrator max_depth (default 8); not with an XML "
+                        "scene")
     f.add_argument("--mask", action="append", metavar="IMAGE",
                    help="an image whose pixels with luminance > 0.5 are fitted (as diff "
                         "--mask): once for every image, or once per --image, in order")
@@ -919,6 +932,9 @@ def _fit_args(f) -> None:
     f.add_argument("-o", "--output", required=True,
                    help="coefficient JSON (shbake.sh/1, with the fit's covariance, residuals "
                         "and singular values under 'fit')")
+    f.add_argument("--sheet", metavar="PNG",
+                   help="also write a sheet: one row per image, input | refit render (the "
+                        "scene under the fitted lighting) | signed residual")
     f.add_argument("--spp", type=_t(opt.count("--spp", 2)), default=64,
                    help="samples per pixel of every basis render (default 64)")
     f.add_argument("--passes", type=_t(opt.count("--passes", 2)), default=4,
