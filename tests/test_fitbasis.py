@@ -5,8 +5,9 @@ under the envmap of Y_k's positive part minus that of its negative part, here at
 (512 rows, :data:`REF_ROWS`), where the bilinear map differs from Y_k by at most
 :data:`INTERP_ERR` (1.8e-5 for l <= 2; measured over 2·10⁵ random directions, and checked by
 a test; 1.2e-3 at fit.BASIS_HEIGHT = 64): at most 0.1 σ of the noise in every block (checked
-in the test), so it moves the χ² below by a non-centrality of at most 0.01 per block.  Both sides are rendered in :data:`PASSES` independent passes
-(fixed seeds, disjoint between the two), 16x16, one view.
+in the test), so it moves the χ² below by a non-centrality of at most 0.01 per block.  Both
+sides are rendered in :data:`PASSES` independent passes (fixed seeds, disjoint between the
+two), 16x16, one view.
 
 **The statistic.**  Per pixel, the channels' sum; per 4x4 block of pixels, the difference D_b
 of the two pass means' block sums, and its variance V_b = Σ_pixels (s²_ours/P + s²_ref/P) from
@@ -15,6 +16,8 @@ the pass-to-pass sample variances.  Blocks and passes are independent, V_b is es
 degrees of freedom (B: blocks with any noise).  It must lie below the χ²_B quantile 1 - 10⁻⁴.
 Blocks with no noise (the background, hidden) must agree exactly (both 0).  The controls (a
 swapped basis function, a wrong sign, the envmap's rotation ignored) must exceed that bound.
+Measured at these seeds: the 17 χ² lie in 7.4 .. 29.1 on 16 blocks (bound 45.9), summing to
+296 over 272 degrees of freedom; a swapped Y_1^±1 gives ~4·10⁴.
 """
 
 import os
