@@ -33,8 +33,12 @@ weight f·cos/pdf; a ray that leaves the scene at depth d adds
 Mitsuba's path integrator adds the environment both on BSDF-sampled escapes and by emitter
 sampling, combined by MIS.  Emitter sampling is left out here: it is only variance reduction,
 and BSDF sampling alone is unbiased for any environment (each escape's weight is the exact
-f·cos/pdf).  For these smooth L_k it costs little; it would be poor for a small, bright light
-seen through near-delta BSDFs, which is not what a basis of band-limited functions is.
+f·cos/pdf).  For smooth L_k it costs little: measured on tests/test_fitbasis.py's diffuse
+scenes at equal spp, a basis image's variance is 0.4-3.7x that of shbake.fit's signed pair
+R(Y_k⁺) - R(Y_k⁻), which takes two renders that importance-sample the map, while the batch
+renders all N images in about half the time of one such render (bench/run.py --fit).  It would
+be poor for a small, bright light seen through near-delta BSDFs, which is not what a basis of
+band-limited functions is.
 Max depth is Mitsuba's (``max_depth`` = 1: only what the camera sees directly; 2: one bounce;
 -1: unbounded, ended by Russian roulette), and so is the Russian roulette: from depth
 ``rr_depth`` on a path continues with probability min(0.95, max(throughput)·η²) and its
