@@ -4,7 +4,7 @@
     python bench/run.py --quick    # 1024×512 and 2048×1024, 3 repeats (about 2 min)
     python bench/run.py --ibl      # only the image-based-lighting rows (printed; saved with --out)
     python bench/run.py --gltf     # only the glTF capture row (printed)
-    python bench/run.py --fit      # only the lighting-fit row (printed)
+    python bench/run.py --fit      # only the lighting-fit rows: the fit, the batched basis (printed)
     python bench/run.py --grid     # only the 16x8x16 grid of the glTF room (printed, a progress bar)
 
 Prints one table (work, shbake time, baseline, baseline time, ratio) and saves the raw numbers
@@ -300,6 +300,40 @@ def fit_rows(tmp: str, reps: int) -> list:
                      f"environments); target <= 20 renders (ratio >= 0.05)"}]
 
 
+def basis_rows(tmp: str, reps: int) -> list:
+    """The batched basis (:func:`shbake.fitbasis.render_basis`: the 9 basis images of l_max 2,
+    4 views at 128², one 64-spp render of each view) against what :func:`shbake.fit` renders
+    for the same basis: the 4 views under its 17 signed basis environments (Y_00 has no
+    negative part), 64 spp each (mi.render, scenes loaded beforehand, to numpy).  Every basis
+    image of the batch has all 64 samples too; ideal ratio 17 (one render instead of 17)."""
+    from shbake import fitbasis
+    from shbake.fit import basis_maps
+    from shbake.render import load_file
+
+    mi = shbake.backend.mitsuba()
+    scene = fit_scene(os.path.join(tmp, "basis_views.xml"), 128)
+    ys = basis_maps(2)
+    scenes = []
+    for k in range(ys.shape[0]):
+        for sign in (1.0, -1.0):
+            part = np.maximum(0.0, sign * ys[k])
+            if not (part > 0).any():
+                continue
+            env = os.path.join(tmp, f"basis{k}{'p' if sign > 0 else 'n'}.exr")
+            shbake.write_exr(env, np.repeat(part[..., None], 3, -1).astype(np.float32))
+            scenes.append(load_file(scene, envmap=env))
+    sc = scenes[0]
+    t_batch, t_maps = paired(lambda: fitbasis.render_basis(sc, 2, 64, 0),
+                             lambda: [np.asarray(mi.render(s, sensor=i, spp=64))
+                                      for s in scenes for i in range(4)], reps)
+    return [{"work": "batched SH basis: 9 basis images of 4 views at 128^2, 64 spp "
+                     "(fitbasis.render_basis)", "shbake_s": t_batch,
+             "baseline": f"the fit's {len(scenes)} signed basis envmaps, 64 spp each (mi.render)",
+             "baseline_s": t_maps, "ratio": t_maps / t_batch,
+             "note": f"one batched render costs {t_batch / t_maps * len(scenes):.2f} of the "
+                     f"{len(scenes)} renders; ideal ratio {len(scenes)}"}]
+
+
 #: The grid row's probes and capture: 256 rays per probe, read literally.  A probe's rays are
 #: a 2h x h lat-long capture with spp rays a texel, split into batches >= 2 (its error bar), so
 #: 2 h^2 spp = 256 takes (h, spp) = (8, 2) or (4, 8): height 8 is the finer map (the capture's
@@ -398,7 +432,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", help="results JSON (default bench/results/<date>.json)")
     ap.add_argument("--ibl", action="store_true", help="only the image-based-lighting rows")
     ap.add_argument("--gltf", action="store_true", help="only the glTF capture row (printed)")
-    ap.add_argument("--fit", action="store_true", help="only the lighting-fit row (printed)")
+    ap.add_argument("--fit", action="store_true",
+                    help="only the lighting-fit rows: the fit, the batched basis (printed)")
     ap.add_argument("--grid", action="store_true",
                     help="only the 16x8x16 grid of the glTF room (printed; a progress bar on a terminal)")
     args = ap.parse_args(argv)
@@ -423,7 +458,7 @@ def main(argv=None) -> int:
 
     if args.fit:
         with tempfile.TemporaryDirectory() as tmp:
-            for r in fit_rows(tmp, reps):
+            for r in fit_rows(tmp, reps) + basis_rows(tmp, reps):
                 print(f"{r['work']}: {r['shbake_s']:.2f} s; {r['baseline']}: "
                       f"{r['baseline_s']:.3f} s; ratio {r['ratio']:.3f}; {r['note']}")
         return 0
