@@ -1,64 +1,70 @@
-"""Lighting fitted from images of known geometry: weighted linear least squares in SH.
+"""Lighting fitted from images of known geometry: linear least squares in SH.
 
 The image of a scene is linear in its lighting.  With the environment written as SH, every pixel
 p of every image, in every channel c, is
 
     I_c(p) = F_c(p) + Σ_k a_kc B_kc(p)                                                     (1)
 
-where B_k is the scene rendered (by Mitsuba, through the scene's own integrator and sensors)
-lit by the basis map of Y_k alone, and F the scene rendered with a black environment (what its
-other emitters add; zero, and not rendered, when it has none).
+where B_k is the scene rendered lit by Y_k alone (the environment Y_k, every other emitter
+off), and F the scene rendered with a black environment (what its other emitters add; zero, and
+not rendered, when it has none).  Y_k takes negative values and no emitter can, so B_k is
+rendered by one of two routes (``fit(basis=)``):
 
-**Signed basis maps.**  Y_k takes negative values and no emitter can.  The basis map of Y_k is
-Y_k at the texel centres of a lat-long map (:data:`BASIS_HEIGHT` rows); its positive part
-max(0, Y_k) and its negative part max(0, -Y_k) are rendered as two environments and subtracted,
-B_k = R(Y_k⁺) - R(Y_k⁻).  Mitsuba's envmap interpolates its texels bilinearly, a linear
-operation, so the difference is exactly the scene under the interpolated signed map: nothing is
-clamped.  That interpolated map is not exactly Y_k; its exact SH coefficients (the projection of
-:func:`shbake.project.project_latlong`, which integrates the lighting Mitsuba's envmap defines)
-are the rows of M (N × N, ≈ the identity), so the fitted lighting is L = Mᵀ a, with
-covariance Mᵀ Cov(a) M.
+* **batched** (the default when the scene's integrator is Mitsuba's ``path``):
+  :mod:`shbake.fitbasis` traces the scene's paths as that integrator does and, where a path
+  leaves the scene, adds its throughput times Y_k of its direction for every k at once: one
+  render per pass gives all N images, signed, with Y_k exact (M below is the identity).  It is
+  Sloan, Kautz and Snyder's transfer vector [7] per pixel.
+* **maps** (any integrator): Y_k at the texel centres of a lat-long map (:data:`BASIS_HEIGHT`
+  rows); its positive part max(0, Y_k) and its negative part max(0, -Y_k) are rendered through
+  the scene's own integrator as two environments and subtracted, B_k = R(Y_k⁺) - R(Y_k⁻).
+  Mitsuba's envmap interpolates its texels bilinearly, a linear operation, so the difference is
+  exactly the scene under the interpolated signed map: nothing is clamped.  That interpolated
+  map is not exactly Y_k; its exact SH coefficients (the projection of
+  :func:`shbake.project.project_latlong`, which integrates the lighting Mitsuba's envmap
+  defines) are the rows of M (N × N, ≈ the identity).
 
-**The fit** [1, §4.1 (weighted least squares); 2], per channel, over the pixels of the mask.
-Plain weighted least squares, â = (ĀᵀWĀ)⁻¹ĀᵀW y with Ā the basis renders' mean (the design
-matrix, P pixels × N), is biased: Ā holds the basis renders' own noise, and noise in the
-regressors pulls every coefficient toward 0 (attenuation, [6, §1.1]), by up to tens of percent
-along a direction the views barely see (the environment a floor hides).  shbake removes it to
-first order by corrected least squares [6, §2.2], with the noise's covariance
-measured by the ``passes`` independent basis renders A_q (q = 1..Q)::
+The fitted lighting is L = Mᵀ a, with covariance Mᵀ Cov(a) M.
 
-    â = (ĀᵀWĀ - S + λΓ)⁻¹ (ĀᵀW y + λΓ a₀),    S = Σ_p w_p Σ_q (A_qp - Ā_p)(A_qp - Ā_p)ᵀ / (Q(Q-1))
-                                                                                           (2')
+**The fit** [1, §1.1; 2], per channel, over the pixels of the mask.  Plain least squares,
+â = (ĀᵀĀ)⁻¹Āᵀy with Ā the basis renders' mean (the design matrix, P pixels × N) and y = I - F,
+is biased: Ā holds the basis renders' own noise, and noise in the regressors pulls every
+coefficient toward 0 (attenuation, [6, §1.1]), by up to tens of percent along a direction the
+views barely see (the environment a floor hides).  shbake removes it to first order by
+corrected least squares [6, §2.2], with the noise's covariance measured by the ``passes``
+independent basis renders A_q (q = 1..Q)::
 
-(S is unbiased for E[(Ā - A)ᵀW(Ā - A)], so ĀᵀWĀ - S is unbiased for the noiseless AᵀWA: it
-equals the mean of A_qᵀWA_q' over pairs of different passes), with y = I - F, W = diag(w) the
-weights of (4), and Tikhonov regularisation [3] toward the prior a₀ when ``regularize`` = λ' > 0:
-λ = λ' · tr(ĀᵀWĀ) / N (λ' is relative to the mean diagonal of the data term, so it does not
-depend on the images' units), Γ = I.  A direction whose corrected signal ĀᵀWĀ - S keeps less
-than :data:`MU_MIN` of its observed ĀᵀWĀ (the generalized eigenvalue μ of the pair: the share
-of what the basis shows along it that is not its noise) is not solved: there the noise would be
-amplified over 1/MU_MIN times; the solution is the least-norm one in that direction (as a
-pseudo-inverse gives), and ``Fit.noise_limited`` counts them per channel.
+    â = (ĀᵀĀ - S + λΓ)⁻¹ (Āᵀy + λΓ a₀),    S = Σ_p Σ_q (A_qp - Ā_p)(A_qp - Ā_p)ᵀ / (Q(Q-1))  (2')
+
+(S is unbiased for E[(Ā - A)ᵀ(Ā - A)], so ĀᵀĀ - S is unbiased for the noiseless AᵀA: it equals
+the mean of A_qᵀA_q' over pairs of different passes), with Tikhonov regularisation [3] toward
+the prior a₀ when ``regularize`` = λ' > 0: λ = λ' · tr(ĀᵀĀ) / N (λ' is relative to the mean
+diagonal of the data term, so it does not depend on the images' units), Γ = I.  A direction
+whose corrected signal ĀᵀĀ - S keeps less than :data:`MU_MIN` of its observed ĀᵀĀ (the
+generalized eigenvalue μ of the pair: the share of what the basis shows along it that is not
+its noise) is not solved: there the noise would be amplified over 1/MU_MIN times; the solution
+is the least-norm one in that direction (as a pseudo-inverse gives), and ``Fit.noise_limited``
+counts them per channel.
 
 **Its covariance** is the sandwich [4] (White's heteroskedasticity-consistent estimator, HC1)
 of the estimating equation of (2'), whose score per pixel is
-ψ_p = w_p Ā_p r_p + w_p Σ_q (A_qp - Ā_p)(A_qp - Ā_p)ᵀ â / (Q(Q-1)), r = y - Āâ: it holds the
-images' noise and the basis renders' (both are in r; every pixel's samples are independent of
-every other pixel's), and stays right when the weights are only near the inverse variances::
+ψ_p = Ā_p r_p + Σ_q (A_qp - Ā_p)(A_qp - Ā_p)ᵀ â / (Q(Q-1)), r = y - Āâ: it holds the images'
+noise and the basis renders' (both are in r; every pixel's samples are independent of every
+other pixel's), whatever their size per pixel::
 
-    Cov(â) = G⁻¹ (Σ_p ψ_p ψ_pᵀ) G⁻¹ · P / (P - N),    G = ĀᵀWĀ - S + λΓ                   (3')
+    Cov(â) = G⁻¹ (Σ_p ψ_p ψ_pᵀ) G⁻¹ · P / (P - N),    G = ĀᵀĀ - S + λΓ                     (3')
 
 (P pixels; channels are fitted independently, and their cross-covariance is not given.)
 
-**The weights** w_p = 1/σ²(p) (4): the basis is rendered in ``passes`` independent passes; the
-pass-to-pass variance of the prediction F + Σ_k â⁰_k B_k of a first unweighted fit â⁰, divided
-by the passes, is the noise of a render of the scene under the fitted lighting (as
-:mod:`shbake.compare` measures noise).  σ²(p) is its mean over the other fitted pixels of p's
-image within 2 pixels (:func:`neighbour_mean`), not p's own: a weight made from a pixel's own
-passes correlates with its own basis values (a Monte-Carlo estimate that came out low tends to
-have a low spread), which biases the fit as much as the regressors' noise does (measured: L00's
-mean z-score over 20 seeds -1.2 with each pixel's own variance, -0.3 with its neighbours').  It
-is floored at 10⁻⁴ of its median so no pixel gets an unbounded weight.
+**Why not weighted.**  The images' own noise is not known (a photograph's least of all), and
+weights made from the basis renders' spread are wrong twice over: a weight made from a pixel's
+own passes correlates with its own basis values (a Monte-Carlo estimate that came out low tends
+to have a low spread), which biased L00 by about one standard error (mean z-score -1.2 over 20
+seeds, the 95% intervals covering 88.9%), and under a map with more than l_max bands (any real
+one) the weights decide how the bands above l_max alias into the fit: weights 1/σ² of the
+batched basis, which follow E² over a sphere under a low sun, put 1.7% of |E00| into the
+irradiance coefficients, against 0.15% unweighted.  Ordinary least squares with the sandwich
+covariance is unbiased and its intervals stay right.
 
 **What the views constrain**: the singular values s_i of the unweighted design matrix (mean over
 the channels), relative to the largest.  A diffuse object seen from every side has
@@ -76,8 +82,8 @@ mean of I there.
 
 References
 ----------
-[1] Å. Björck. Numerical Methods for Least Squares Problems. SIAM 1996, §4.1 (weighted
-    problems) and §1.1.4 (the covariance of the estimate).
+[1] Å. Björck. Numerical Methods for Least Squares Problems. SIAM 1996, §1.1 (the problem and
+    the covariance of its estimate).
 [2] C. L. Lawson, R. J. Hanson. Solving Least Squares Problems. SIAM 1995, ch. 25 (§5:
     regularisation toward a prior).
 [3] A. N. Tikhonov, V. Y. Arsenin. Solutions of Ill-Posed Problems. Winston 1977.
@@ -88,6 +94,8 @@ References
     SIGGRAPH 2001, eqs. (7)-(8) (E_lm = Â_l L_lm; Â_0 = π, Â_1 = 2π/3, Â_2 = π/4, Â_odd>1 = 0).
 [6] W. A. Fuller. Measurement Error Models. Wiley 1987, §1.1 (attenuation) and §2.2 (the
     estimator corrected by a known or estimated error covariance).
+[7] P.-P. Sloan, J. Kautz, J. Snyder. Precomputed Radiance Transfer for Real-Time Rendering in
+    Dynamic, Low-Frequency Lighting Environments. SIGGRAPH 2002, §4-5.
 """
 
 from __future__ import annotations
@@ -130,8 +138,10 @@ FIT_L_MAX = 8
 RCOND = 0.1
 #: A coefficient is named in an unconstrained direction v when v_k² >= SHARE.
 SHARE = 0.1
-#: The noise estimate's floor, relative to its median (module docstring).
-NOISE_FLOOR = 1e-4
+#: How a fit renders its basis (``fit(basis=)``), and the default samples per pixel of each.
+BASIS_ROUTES = ("auto", "batched", "maps")
+SPP_BATCHED = 256
+SPP_MAPS = 64
 #: A direction of the coefficients is solved only where the basis renders' noise leaves at
 #: least this share of its observed signal (the generalized eigenvalue μ of eq. (2'); module
 #: docstring); below, the noise would be amplified more than 1/MU_MIN = 20 times.
@@ -369,6 +379,23 @@ def _render(mi, scene_path, image: np.ndarray, sensors: int, spp: int, seeds):
                  for s in range(sensors)] for seed in seeds]
 
 
+def _basis_route(basis: str, sc, scene) -> str:
+    """``basis`` ("auto", "batched" or "maps") as the route taken for the loaded scene ``sc``:
+    "batched" (:mod:`shbake.fitbasis`: one render gives every basis image) needs Mitsuba's
+    ``path`` integrator, which "auto" takes when the scene has it."""
+    if basis == "maps":
+        return basis
+    kind = sc.integrator().class_name() if sc.integrator() is not None else None
+    if kind == "PathIntegrator":
+        return "batched"
+    if basis == "batched":
+        raise InputError(f"{scene}: the scene's integrator is {kind or 'missing'}; basis="
+                         f"'batched' traces Mitsuba's path integrator, so it needs "
+                         f"<integrator type=\"path\">; basis='maps' renders the basis through "
+                         f"the scene's own integrator")
+    return "maps"
+
+
 def _weak(sv_rel, vt, rcond) -> tuple:
     """The :class:`Unconstrained` directions: right singular vectors below ``rcond``."""
     out = []
@@ -391,27 +418,19 @@ class Solution:
     dropped: int
 
 
-def solve(aq: np.ndarray, fq: np.ndarray, y: np.ndarray, neighbours,
-          regularize: float = 0.0, target: np.ndarray | None = None) -> Solution:
+def solve(aq: np.ndarray, y: np.ndarray, regularize: float = 0.0,
+          target: np.ndarray | None = None) -> Solution:
     """Eq. (2') and (3') for one channel (module docstring): ``aq`` (Q, N, P) the basis
-    renders of each pass, ``fq`` (Q, P) the fixed emitters' renders, ``y`` (P,) the image with
-    F removed, ``neighbours`` maps a value per pixel (P,) to the mean of its neighbours'
-    (:func:`neighbour_mean`), ``regularize`` λ' and ``target`` a₀ (N,) for eq. (2')'s Tikhonov
-    term."""
+    renders of each pass, ``y`` (P,) the image with F removed, ``regularize`` λ' and
+    ``target`` a₀ (N,) for eq. (2')'s Tikhonov term."""
     q, n, p = aq.shape
-    assert q >= 2 and fq.shape == (q, p) and y.shape == (p,), (aq.shape, fq.shape, y.shape)
+    assert q >= 2 and y.shape == (p,), (aq.shape, y.shape)
     a_mat = aq.mean(axis=0).T  # (P, N)
     dev = aq - aq.mean(axis=0)  # (Q, N, P): each pass's deviation from the mean
-    # the weights, from a first unweighted fit: the passes' spread of its prediction (4)
-    a0 = np.linalg.lstsq(a_mat, y, rcond=None)[0]
-    var = (fq + np.einsum("k,qkp->qp", a0, aq)).var(axis=0, ddof=1) / q
-    var = neighbours(var)  # not the pixel's own: its weight is independent of its noise
-    wgt = 1.0 / np.maximum(var, NOISE_FLOOR * max(float(np.median(var)), 1e-300))
-    g_obs = a_mat.T @ (wgt[:, None] * a_mat)
-    # Σ_p w_p S_p / Q, S_p the passes' sample covariance of pixel p's basis values (2')
-    noise = np.einsum("qkp,p,qjp->kj", dev, wgt, dev) / (q * (q - 1))
+    g_obs = a_mat.T @ a_mat
+    noise = np.einsum("qkp,qjp->kj", dev, dev) / (q * (q - 1))  # S of eq. (2')
     g = g_obs - noise
-    rhs = a_mat.T @ (wgt * y)
+    rhs = a_mat.T @ y
     if regularize > 0:
         lam = regularize * np.trace(g_obs) / n
         g = g + lam * np.eye(n)
@@ -419,41 +438,11 @@ def solve(aq: np.ndarray, fq: np.ndarray, y: np.ndarray, neighbours,
         g_obs = g_obs + lam * np.eye(n)
     gi, dropped = _generalized_inverse(g, g_obs)
     a = gi @ rhs
-    r = y - a_mat @ a
     # the score of each pixel at the solution (3'): its data term and its correction term
-    psi = (wgt * r)[:, None] * a_mat + wgt[:, None] * np.einsum("qkp,qp->pk", dev,
-                                                                 np.einsum("qjp,j->qp", dev, a)) / (q * (q - 1))
+    psi = (y - a_mat @ a)[:, None] * a_mat \
+        + np.einsum("qkp,qp->pk", dev, np.einsum("qjp,j->qp", dev, a)) / (q * (q - 1))
     cov = gi @ (psi.T @ psi) @ gi * (p / max(p - n, 1))
     return Solution(a, 0.5 * (cov + cov.T), dropped)
-
-
-def neighbour_mean(values: np.ndarray, keep: np.ndarray, shapes, radius: int = 2) -> np.ndarray:
-    """For each kept pixel, the mean of ``values`` over the OTHER kept pixels of its image
-    within ``radius`` (a (2r+1)² window less the pixel itself); the median of ``values`` where a
-    pixel has no kept neighbour.  ``values`` (P,) over the kept pixels, ``keep`` (total,) over
-    every image's pixels concatenated, ``shapes`` the images' (H, W)."""
-    full = np.zeros(keep.shape)
-    full[keep] = values
-    out = np.zeros(keep.shape)
-    start = 0
-    for h, w in shapes:
-        sl = slice(start, start + h * w)
-        v = full[sl].reshape(h, w)
-        m = keep[sl].reshape(h, w).astype(float)
-        pv = np.pad(v * m, radius)
-        pm = np.pad(m, radius)
-        sv = np.zeros((h, w))
-        sm = np.zeros((h, w))
-        for dy in range(2 * radius + 1):
-            for dx in range(2 * radius + 1):
-                sv += pv[dy:dy + h, dx:dx + w]
-                sm += pm[dy:dy + h, dx:dx + w]
-        sv -= v * m
-        sm -= m
-        med = float(np.median(values)) if values.size else 0.0
-        out[sl] = np.where(sm > 0, sv / np.maximum(sm, 1), med).reshape(-1)
-        start += h * w
-    return out[keep]
 
 
 def _generalized_inverse(g: np.ndarray, g_obs: np.ndarray) -> tuple:
@@ -481,9 +470,10 @@ def corrected_gram(aq: np.ndarray) -> np.ndarray:
 
 
 @backend.serialized
-def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4, seed: int = 0,
+def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes: int = 4,
+        seed: int = 0,
         regularize: float = 0.0, prior=None, rcond: float = RCOND,
-        mask_saturated: bool = True, lights: int = 0, max_depth=None) -> Fit:
+        mask_saturated: bool = True, lights: int = 0, basis: str = "auto", max_depth=None) -> Fit:
     """Fit the environment lighting of ``scene`` to ``images`` of it (module docstring).
 
     Parameters
@@ -506,8 +496,9 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
         The pixels to fit: one mask for every image, or one per image; an (H, W) boolean
         array, or an image file whose pixels with luminance > 0.5 count (as ``shbake diff
         --mask``).  Default: every pixel some basis render reaches; it always narrows that.
-    spp : int
-        Samples per pixel of every basis render, a multiple of ``passes``.
+    spp : int, optional
+        Samples per pixel of every basis render, a multiple of ``passes``; default
+        :data:`SPP_BATCHED` with the batched basis, :data:`SPP_MAPS` with the maps.
     passes : int
         Independent passes of the basis (the noise estimate), >= 2.
     seed : int
@@ -525,6 +516,12 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
     lights : int
         0, or 1: fit a directional light (a sun) alongside the SH (:func:`fit_light`); it is
         the result's ``sh.lights``.  Not with ``regularize``.
+    basis : str
+        How the basis images B_k are rendered: "batched" (:mod:`shbake.fitbasis`: one render
+        per pass gives every B_k, traced as Mitsuba's ``path`` integrator traces, with Y_k
+        evaluated where each path leaves the scene), "maps" (Y_k's positive and negative
+        parts as envmaps through the scene's own integrator, 2N - 1 renders per pass), or
+        "auto": "batched" when the scene's integrator is ``path``, else "maps".
     max_depth : int, optional
         A glTF scene's path integrator ``max_depth`` (default
         :data:`shbake.gltfscene.DEFAULT_MAX_DEPTH`); not with an XML scene (its own
@@ -546,7 +543,10 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
         ``$envmap``, a glTF scene without a perspective camera or with an orthographic one,
         fewer pixels than coefficients.
     """
-    check_fit(l_max, spp, passes, regularize, rcond)
+    check_fit(l_max, SPP_BATCHED if spp is None else spp, passes, regularize, rcond)
+    if basis not in BASIS_ROUTES:
+        raise UsageError(f"fit(): basis={basis!r} must be one of "
+                         f"{', '.join(repr(b) for b in BASIS_ROUTES)}")
     if not isinstance(mask_saturated, (bool, np.bool_)):
         raise UsageError(f"fit(): mask_saturated={mask_saturated!r} must be True or False")
     if isinstance(lights, bool) or lights not in (0, 1):
@@ -578,12 +578,18 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
         if px.shape[:2] != (fh, fw):
             raise InputError(f"{names[i]}: {px.shape[1]}x{px.shape[0]} is not the size of the "
                              f"scene's sensor {i} ({fw}x{fh})")
+    route = _basis_route(basis, sc, scene)
+    if spp is None:
+        spp = SPP_BATCHED if route == "batched" else SPP_MAPS
+        check_fit(l_max, spp, passes, regularize, rcond)
     parts = [(k, sign) for k in range(n) for sign in (1.0, -1.0) if (sign * ys[k] > 0).any()]
     fixed = len(sc.emitters()) > 1  # other emitters than the environment: render F
-    count = (len(parts) + fixed) * passes
+    count = ((1 if route == "batched" else len(parts)) + fixed) * passes
     check_seed(seed, count + (1 + passes) * bool(lights), "fit()")
-    check_pixels(sum(px.shape[0] * px.shape[1] for px in pix) * count,
-                 f"fit(): {count} renders of {len(pix)} view(s)")
+    check_pixels(sum(px.shape[0] * px.shape[1] for px in pix) * count
+                 * (n if route == "batched" else 1),
+                 f"fit(): {count} renders of {len(pix)} view(s)"
+                 + (f" with {n} basis images each" if route == "batched" else ""))
     per = spp // passes
     seeds = iter(range(seed, seed + count))
 
@@ -597,13 +603,27 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
 
     total = sum(px.shape[0] * px.shape[1] for px in pix)
     f_passes = flat(renders(np.zeros((h, w, 3)))) if fixed else np.zeros((passes, total, 3))
-    basis = np.zeros((passes, n, total, 3))
-    for k, sign in parts:
-        r = renders(np.repeat(np.maximum(0.0, sign * ys[k])[..., None], 3, -1))
-        # every render holds F too: R(Y⁺) - R(Y⁻) cancels it, a lone positive part does not
-        basis[:, k] += sign * (flat(r) - f_passes)
-    m_coeffs = project_latlong(np.repeat(ys[..., None], 3, -1).astype(np.float32), l_max)[:, :, 0]
-    # (N maps, N coefficients): the exact SH of what the interpolated basis map k is
+    basis_q = np.zeros((passes, n, total, 3))
+    if route == "batched":
+        from . import fitbasis
+
+        integrator = fitbasis.make_integrator(sc, l_max, scene)
+        for q in range(passes):
+            at = next(seeds)  # every view at one seed, as the maps route renders them
+            basis_q[q] = np.concatenate(
+                [fitbasis.render_basis_view(sc, l_max, per, at, sensor=i, integrator=integrator,
+                                            name=scene).reshape(n, -1, 3)
+                 for i in range(len(pix))], axis=1)
+        m_coeffs = np.eye(n)  # Y_k itself at every escape direction: no map to interpolate
+    else:
+        for k, sign in parts:
+            r = renders(np.repeat(np.maximum(0.0, sign * ys[k])[..., None], 3, -1))
+            # every render holds F too: R(Y⁺) - R(Y⁻) cancels it, a lone positive part does not
+            basis_q[:, k] += sign * (flat(r) - f_passes)
+        m_coeffs = project_latlong(np.repeat(ys[..., None], 3, -1).astype(np.float32),
+                                   l_max)[:, :, 0]
+        # (N maps, N coefficients): the exact SH of what the interpolated basis map k is
+    basis = basis_q
 
     y_all = np.concatenate([px.reshape(-1, 3) for px in pix])
     view_of_all = np.concatenate([np.full(px.shape[0] * px.shape[1], i)
@@ -623,10 +643,6 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
     y = (y_all - f_passes.mean(axis=0))[keep]  # (P, 3)
     bq, fq = basis[:, :, keep], f_passes[:, keep]
     p = int(keep.sum())
-    shapes = [px.shape[:2] for px in pix]
-
-    def neighbours(v):
-        return neighbour_mean(v, keep, shapes)
 
     a_hat = np.zeros((n, 3))
     cov_a = np.zeros((3, n, n))
@@ -637,12 +653,12 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
             if prior_sh is not None:
                 target = np.linalg.solve(m_coeffs.T, _prior_coeffs(prior_sh, l_max)[:, c])
             else:
-                plain = solve(bq[:, :, :, c], fq[:, :, c], y[:, c], neighbours)
+                plain = solve(bq[:, :, :, c], y[:, c])
                 flat_sky = np.zeros(n)
                 flat_sky[0] = (m_coeffs.T @ plain.a)[0]
                 target = np.linalg.solve(m_coeffs.T, flat_sky)
             lam = regularize
-        sol = solve(bq[:, :, :, c], fq[:, :, c], y[:, c], neighbours, lam, target)
+        sol = solve(bq[:, :, :, c], y[:, c], lam, target)
         a_hat[:, c], cov_a[c] = sol.a, sol.cov
         weak_noise.append(sol.dropped)
     radiance = m_coeffs.T @ a_hat  # L = Mᵀ a
@@ -675,7 +691,7 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int = 64, passes: int = 4
     if lights:
         light, se_light, radiance, cov, se, resid, weak_noise, pred = fit_light(
             mi, source, len(pix), per, passes, seed + count, keep, view_of, y, y_all, b_mean, bq,
-            fq, m_coeffs, neighbours)
+            fq, m_coeffs)
         found = (light,)
         light_se = (tuple(float(v) for v in se_light),)
     notes = [note for _, note in lin if note is not None]
@@ -760,7 +776,7 @@ def _light_scores(a_sh: np.ndarray, y: np.ndarray, cols: np.ndarray) -> np.ndarr
 
 
 def fit_light(mi, scene, views: int, per: int, passes: int, seed: int, keep, view_of, y, y_all,
-              b_mean, bq, fq, m_coeffs, neighbours):
+              b_mean, bq, fq, m_coeffs):
     """One directional light alongside the SH (``fit(lights=1)``).
 
     For a fixed direction s the images are linear in the light's E⊥, so the light is one more
@@ -771,8 +787,8 @@ def fit_light(mi, scene, views: int, per: int, passes: int, seed: int, keep, vie
     candidates' scores share their noise) and scored by the residual of [SH + that column]
     (:func:`_light_scores`); then a ring of 6 directions at half the spacing around the best,
     the ring's angle halving down to :data:`LIGHT_STEP_DEG`.  The best direction is rendered in
-    ``passes`` passes and the whole model refitted as :func:`fit` does (weights from the
-    passes, the sandwich covariance), the light's E⊥ its last coefficient per channel.
+    ``passes`` passes and the whole model refitted as :func:`fit` does (eq. (2'), the
+    sandwich covariance), the light's E⊥ its last coefficient per channel.
 
     Returns (Light, E⊥ standard errors (3,), radiance, covariance, std_error, residuals, the
     directions not solved per channel, the prediction (P, 3) of y: SH and light)."""
@@ -802,7 +818,7 @@ def fit_light(mi, scene, views: int, per: int, passes: int, seed: int, keep, vie
     cov_a = np.zeros((3, n + 1, n + 1))
     dropped = []
     for c in range(3):
-        sol = solve(full_q[:, :, :, c], fq[:, :, c], y[:, c], neighbours)
+        sol = solve(full_q[:, :, :, c], y[:, c])
         a_hat[:, c], cov_a[c] = sol.a, sol.cov
         dropped.append(sol.dropped)
     radiance = m_coeffs.T @ a_hat[:n]

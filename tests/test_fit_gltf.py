@@ -13,7 +13,8 @@ max_depth 2 (the convex sphere has no interreflection: 2 is every path there is)
 Tolerances are 4 of the fit's reported standard errors: with 27 coefficients a Gaussian error
 passes all of them with probability ~0.998 (the sandwich standard error is itself uncertain,
 which the 4σ bound absorbs; the seeds are fixed).  Over five sets of image and basis seeds the
-largest |z| was 1.5-3.1; the seeds used here give 2.07.  The environment is not hidden in a
+largest |z| was 1.5-3.1 (weighted least squares, which shbake.fit no longer uses); the seeds
+used here give 1.38.  The environment is not hidden in a
 glTF scene (fitscene's docstring): the corners of each image see the sky directly and are
 fitted too.
 """
@@ -180,12 +181,18 @@ def test_cameras_come_in_node_traversal_order(tmp_path):
 
 def test_fit_of_a_gltf_scene_matches_the_exact_bake(sphere):
     """Every radiance coefficient within 4 reported standard errors of shbake.bake(sky)
-    (measured: largest |z| 2.07, in L00 and L20, the direction two views along z constrain
-    least); every pixel of both views is fitted (the sphere and the sky around it)."""
+    (measured: largest |z| 1.38); the standard errors within 3% of L00 (measured: at most
+    2.3%, in L2,2, x² - y², which two views along z see least; ordinary least squares gives the
+    sky seen directly in the corners, noiseless in both the images and the basis, no more weight
+    than the sphere's pixels); every pixel of both views is fitted (the sphere and the sky
+    around it)."""
     _, _, _, result, ref, _ = sphere
     z = (result.sh.radiance - ref.radiance) / result.sh.std_error
     assert np.abs(z).max() < 4, z
-    assert (result.sh.std_error <= 0.003 * ref.radiance[0]).all()  # 0.2% measured
+    rel = result.sh.std_error / ref.radiance[0]
+    print(f"se/L00 max {rel.max():.4f} at {np.unravel_index(rel.argmax(), rel.shape)}; "
+          f"|z| max {np.abs(z).max():.2f}")
+    assert (rel <= 0.03).all(), rel
     assert result.pixels == (SIZE * SIZE,) * 2
     assert all(0 < r < 0.15 for r in result.residual), result.residual  # 0.076, 0.084
 
@@ -208,11 +215,11 @@ def test_the_same_scene_as_xml_gives_the_same_fit(sphere):
 
 def test_a_brighter_base_colour_is_far_outside_the_bound(sphere):
     """The control: the same images fitted with a glTF whose base colour is 10% brighter than
-    the one rendered.  On every pixel, the sky seen directly in the corners holds L00 near its
-    value (measured 0.972-0.981 of the bake) but 9-10 standard errors off: the 4σ bound of
+    the one rendered.  On every pixel L00 falls to 0.903-0.904 of the bake, 34 standard errors
+    off (the sky seen directly in the corners holds it back only a little): the 4σ bound of
     the test above fails.  On the pixels the sphere covers whole (``mask=``), L00 falls by the
-    10%: 0.9115 of the right scene's masked fit (1/1.1 = 0.909; the principled BSDF's
-    specular part does not scale with the base colour), 12.6 standard errors off the bake."""
+    10%: 0.911 of the bake (1/1.1 = 0.909; the principled BSDF's specular part does not scale
+    with the base colour), 11.5 standard errors off."""
     folder, gl, paths, _, ref, sphere_only = sphere
     bright = sphere_gltf(folder / "bright.gltf", base=tuple(1.1 * c for c in ALBEDO))
     fits = {(g, mask is None): shbake.fit(g, paths, l_max=2, spp=FIT_SPP, passes=4,
