@@ -90,9 +90,7 @@ def make_views(folder, views, spp: int = 64, seed: int = 1000, size: int = SIZE,
 @pytest.fixture(scope="module")
 def six(tmp_path_factory):
     scene, sky, paths = make_views(str(tmp_path_factory.mktemp("six")), list(VIEWS), spp=128)
-    # 256 basis spp: the basis's own noise biases least squares toward 0 by about its relative
-    # per-pixel variance (errors in the regressors), ~0.1% at 256 spp
-    result = shbake.fit(scene, paths, l_max=2, spp=256, passes=4, seed=0)
+    result = shbake.fit(scene, paths, l_max=2, passes=4, seed=0)  # the default basis spp
     return result, shbake.bake(sky, l_max=2)
 
 
@@ -104,8 +102,9 @@ def one(tmp_path_factory):
 
 def test_fit_matches_the_exact_bake_of_the_map(six):
     """Six views: every irradiance coefficient within 1% of |E00| of the exact bake.  The 1% is
-    over 3σ: the fit's own standard errors are at most 0.3% of |E00| (0.16-0.25% measured over
-    three sets of seeds, where the largest error was 0.23-0.44%)."""
+    over 3σ: the fit's own standard errors are at most 0.3% of |E00| (0.05% measured over
+    three sets of seeds with the default batched basis, where the largest error was
+    0.08-0.12%)."""
     result, ref = six
     e00 = np.abs(ref.irradiance[0])
     se = result.sh.std_error * a_hat_per_index(2)[:, None]
@@ -118,8 +117,8 @@ def test_covariance_is_consistent_with_the_errors(six):
     """The errors are those of the reported covariance (green; the grey sky makes the channels
     nearly equal): the 9 z-scores have no |z| over 4 and at most one over 3, and the
     Mahalanobis distance eᵀC⁻¹e, χ²_9 for errors of covariance C (the coefficients are
-    correlated, so Σz² is not), lies within χ²_9's 0.1%..99.9% quantiles (measured 10.1, 13.4,
-    13.8 over three sets of seeds)."""
+    correlated, so Σz² is not), lies within χ²_9's 0.1%..99.9% quantiles (measured 14.5, 6.4,
+    8.6 over three sets of seeds)."""
     result, ref = six
     e = result.sh.radiance[:, 1] - ref.radiance[:, 1]
     z = e / np.sqrt(result.covariance[1].diagonal())
@@ -145,9 +144,11 @@ def test_six_views_constrain_every_coefficient(six):
 
 def test_one_side_names_the_unconstrained_coefficients(one):
     """Seen from +z only, the normals facing away are never seen: the weakest direction mixes
-    L00, L1,0 and L2,0 (the coefficients along the view axis, z): 0.04 of the largest in the
-    noiseless design (a hemisphere of normals weighted by n_z), 6x below what six views give;
-    the basis renders' noise adds to it (0.08 at 16 spp), so they take 64 spp here."""
+    L00, L1,0 and L2,0 (the coefficients along the view axis, z): 0.011 of the largest in the
+    noiseless design (the SVD of Â_l Y_k at the normals this camera's pixels see, computed
+    analytically; the next two are 0.04), 20x below what six views give.  The fit estimates it
+    without the basis noise's bias (fit.corrected_gram): measured 0.000-0.012 over three sets
+    of seeds; the biased estimate read 0.08 from a 16-spp basis."""
     scene, _, paths = one
     result = shbake.fit(scene, paths, l_max=2, spp=64, passes=4, seed=0)
     assert result.unconstrained, result.singular_values

@@ -27,20 +27,21 @@ def sun(tmp_path_factory):
     return scene, sky, paths, s
 
 
-@pytest.mark.slow
-def test_the_sun_is_fitted_beside_the_sh(sun, tmp_path):
+@pytest.mark.parametrize("l_max", [1, 2])
+def test_the_sun_is_fitted_beside_the_sh(sun, tmp_path, l_max):
     """Six views of a diffuse sphere under tests.helpers.sunny: the fitted light's direction
     within 2° of the sun's, its E⊥ within 5% of the analytic (module docstring) per channel.
 
     l_max 1: the sky of sunny() is 0.3 + 0.2 y, bands 0-1, so the SH part is exact; the light's
-    band 2 (Â_2 = π/4 of Â_0) then identifies E⊥.  Measured over seeds 0, 1, 2: 0.17-0.18°,
-    E⊥ within 0.5-2.1% with standard errors 0.7-1.6%: 5% is over 3σ.  At l_max 2 the SH also
-    takes band 2, E⊥ rests on bands 4+ (Â_4 = π/24) and the terminator: measured 0.35-0.54°
-    but E⊥ 1-17% off (docs/validation.md), so that is not held to 5%."""
+    band 2 (Â_2 = π/4 of Â_0) then identifies E⊥: measured over seeds 0, 1, 2: 0.10-0.18°,
+    E⊥ within 0.1-0.3% (standard errors 0.4%).  l_max 2: the SH also take band 2, and E⊥
+    rests on bands 4+ (Â_4 = π/24) and the terminator: 0.17-0.40°, E⊥ within 0.6-2.9%
+    (standard errors 4-6%: the 5% holds for these seeds, and within 4 standard errors for
+    any).  With the signed-maps basis and weighted least squares l_max 2 gave 1-17%."""
     scene, sky, paths, s = sun
-    ref = shbake.bake(sky, l_max=1, lights=1)  # shbake's own extraction agrees with analytic
+    ref = shbake.bake(sky, l_max=l_max, lights=1)  # shbake's own extraction, against analytic
     assert np.allclose(ref.lights[0].irradiance, SUN_E * SUN_RGB, rtol=0.005)
-    r = shbake.fit(scene, paths, l_max=1, spp=64, passes=4, seed=0, lights=1)
+    r = shbake.fit(scene, paths, l_max=l_max, spp=64, passes=4, seed=0, lights=1)
     assert len(r.sh.lights) == 1
     light = r.sh.lights[0]
     angle = math.degrees(math.acos(min(1.0, float(light.direction @ s))))
@@ -48,7 +49,7 @@ def test_the_sun_is_fitted_beside_the_sh(sun, tmp_path):
     rel = light.irradiance / (SUN_E * SUN_RGB) - 1
     assert np.abs(rel).max() < 0.05, rel
     se = np.asarray(r.light_std_error[0])
-    assert ((se > 0) & (se < 0.03 * SUN_E)).all(), se
+    assert ((se > 0) & (se < (0.01 if l_max == 1 else 0.08) * SUN_E)).all(), se
     assert (np.abs(light.irradiance - SUN_E * SUN_RGB) < 4 * se).all(), (rel, se)
     # E(n) = SH + light against the exact irradiance of the map, over the sphere
     from shbake.conventions import latlong_directions
@@ -56,7 +57,7 @@ def test_the_sun_is_fitted_beside_the_sh(sun, tmp_path):
     n = latlong_directions(32, 16).reshape(-1, 3)
     exact = brute_force_irradiance(shbake.read_image(sky).pixels, n, n_theta=256)
     rms = np.sqrt(((r.sh.irradiance_at(n) - exact) ** 2).mean(0)) / exact.mean(0)
-    assert rms.max() < 0.05, rms  # measured 0.5-2.3% over the three seeds
+    assert rms.max() < 0.02, rms  # measured 0.2-0.7% over the three seeds
     # the coefficient file carries it as an ordinary light; an export reads it
     out = tmp_path / "fit.json"
     shbake.fit.write_fit(r, out)
@@ -114,7 +115,7 @@ def degree_two_sky(height: int = 32) -> np.ndarray:
 @pytest.fixture(scope="module")
 def on_plane(tmp_path_factory):
     views = ["+z", "+x", "-z", "-x", "+y"]  # -y would look at the plane's underside
-    scene, sky, paths = make_views(str(tmp_path_factory.mktemp("plane")), views,
+    scene, sky, paths = make_views(str(tmp_path_factory.mktemp("plane")), views, spp=256,
                                    env=degree_two_sky(), extra=PLANE)
     return scene, sky, paths
 
@@ -128,29 +129,33 @@ def _upper_rms(sh, ref, low: float = 0.0) -> np.ndarray:
     return np.sqrt(((e - exact) ** 2).mean(0)) / exact.mean(0)
 
 
-@pytest.mark.slow
 def test_a_sphere_on_a_plane_names_what_the_plane_hides(on_plane):
     """The plane hides the environment below about 14° under the horizon from everything the
     views see (from the sphere's equator, the plane's edge 4 away is atan(1/4) down).  The
-    three weakest directions (relative singular values 0.05-0.07, against 0.2 with no plane)
-    are unconstrained, and each is an irradiance that lives below: its RMS over the normals
-    n·y < 0 is more than twice that over n·y > 0.5.
+    three weakest directions (relative singular values 0.014-0.05 of the noiseless design,
+    against 0.2 with no plane) are unconstrained: the two that tilt the horizon (L1,0 with
+    L2,-1; L1,1 with L2,-2) and the nadir (L00 with L1,-1), and each is an irradiance that
+    lives below: its RMS over the normals n·y < 0 is more than twice that over n·y > 0.5.
 
-    E(n) over the upper hemisphere (n·y > 0, RMS relative to mean E) against the exact bake of
-    the map: measured 5.1-5.7% unregularised (seeds 0, 1; 256 basis spp and 256-spp images
-    change it little: 5.0-5.7%), a bias of -3% in mean, not the renders' noise (16 passes
-    and a 4x finer sky leave it), so the 2% target is NOT met without a prior; n·y > 0.5 is
-    1.5-1.9%.  regularize=0.03 toward a flat sky gives 2.2% (0.1: 2.1%)."""
+    E(n) over the upper hemisphere (n·y > 0, RMS relative to mean E) is within 2% of the exact
+    bake of the map, unregularised (images at 256 spp, the batched basis at 1024): measured
+    0.53-0.87% over four sets of seeds (0.13-0.24% over n·y > 0.5).  What is left is noise: the
+    hidden nadir's singular value is 0.014, so the images' and the basis's noise there is
+    amplified about 70 times, and 64-spp images give 1.2-2.9%.  Before the correction of
+    eq. (2') the fit was biased there (L00 20% low and 5.1-5.7% in the upper hemisphere, at any
+    basis spp)."""
     from shbake.irradiance import a_hat_per_index
     from shbake.reconstruct import basis_matrix
     from shbake.conventions import latlong_directions
 
     scene, sky, paths = on_plane
     ref = shbake.bake(sky, l_max=2)
-    r = shbake.fit(scene, paths, l_max=2, spp=64, passes=4, seed=0)
+    r = shbake.fit(scene, paths, l_max=2, spp=1024, passes=4, seed=0)
     assert len(r.unconstrained) == 3, r.singular_values
+    assert r.noise_limited == (0, 0, 0)
     named = [set(u.coefficients) for u in r.unconstrained]
-    assert {(1, 0), (2, -1)} in named and {(1, 1), (2, -2)} in named, named
+    for pair in ({(1, 0), (2, -1)}, {(1, 1), (2, -2)}, {(0, 0), (1, -1)}):
+        assert any(pair <= set_ for set_ in named), (pair, named)
     n = latlong_directions(64, 32).reshape(-1, 3)
     y = basis_matrix(n, 2) * a_hat_per_index(2)[None]
     for u in r.unconstrained:
@@ -159,23 +164,22 @@ def test_a_sphere_on_a_plane_names_what_the_plane_hides(on_plane):
         above = np.sqrt((e[n[:, 1] > 0.5] ** 2).mean())
         assert below > 2 * above, (u.coefficients, below, above)
     rms = _upper_rms(r.sh, ref)
-    assert rms.max() < 0.08, rms  # measured 5.1-5.7%: see the docstring
-    assert _upper_rms(r.sh, ref, 0.5).max() < 0.025
-    reg = shbake.fit(scene, paths, l_max=2, spp=64, passes=4, seed=0, regularize=0.03)
-    rms = _upper_rms(reg.sh, ref)
-    assert rms.max() < 0.03, rms  # measured 2.2%
+    print(f"upper-hemisphere E RMS {rms}; n.y > 0.5: {_upper_rms(r.sh, ref, 0.5)}")
+    assert rms.max() < 0.02, rms
+    # the hidden directions' errors are the reported noise: within 4 standard errors
+    z = (r.sh.radiance - ref.radiance) / r.sh.std_error
+    assert np.abs(z).max() < 4, z
 
 
-@pytest.mark.slow
 def test_the_95_percent_intervals_cover(tmp_path):
     """Over 50 seeds of tiny renders (six views, 16x16, images and basis at 16 spp in 4
     passes, the degree-2 sky), the share of the 27 radiance coefficients (9 x RGB) whose error
     against the exact bake is within 1.96 of their reported standard error: nominal 95%, at
     least 90% asked.  The grey sky moves the three channels together, so there are about 450
-    independent draws: binomial σ ≈ 1%, and 90% is 5σ below the nominal.  Measured: 93.9% over
-    the first 20 seeds, std(z) 1.02.  Without the correction of eq. (2') (plain weighted least
-    squares) it was 88.9%, with L00's mean z -1.44; with the correction but each pixel's own
-    variance as its weight, 88.9% and -1.19 (shbake.fit's module docstring).  And the z-scores'
+    independent draws: binomial σ ≈ 1%, and 90% is 5σ below the nominal.  Measured: 93.6%,
+    std(z) 1.11, L00's mean z 0.19 (the batched basis).  Before the correction of eq. (2'), by
+    weighted least squares over the maps basis, it was 88.9% over 20 seeds, L00's mean z
+    -1.44: the basis noise's pull toward 0 (shbake.fit's module docstring).  And the z-scores'
     mean is no bias: |mean z| of L00 within 3 of its σ = 1/√50."""
     ref = None
     covered, z00 = [], []
