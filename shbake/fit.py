@@ -152,6 +152,10 @@ LOBE_HEIGHT = 256
 LOBE_SIGMA = 0.015
 LIGHT_CANDIDATES = 48
 LIGHT_STEP_DEG = 0.5
+#: The half-width (degrees) of the central differences of the light's column (eq. (5)).
+LIGHT_DELTA_DEG = 1.0
+#: Gauss-Newton steps on the light's direction after the search (:func:`fit_light`).
+LIGHT_NEWTON_STEPS = 3
 #: The JSON key of the fit's own record in the coefficient file.
 FIT_KEY = "fit"
 #: A pixel of a display-referred image (8- or 16-bit PNG, JPEG) is saturated, and not fitted,
@@ -203,6 +207,8 @@ class Fit:
     ``prior`` (what it pulls toward, or None); ``saturated``: per image, the pixels the fit
     left out as saturated (:data:`SATURATED`; 0 for a linear image) of those it would
     otherwise fit; ``linearisation``: per image, how its values became linear radiance;
+    ``light_std_error``, ``light_direction_std_deg``: per light, E⊥'s RGB standard errors and
+    its direction's (:func:`fit_light`, eq. (5));
     ``noise_limited``: per channel, the directions not solved because the basis renders' noise
     hides them (eq. (2'), :data:`MU_MIN`; 0 unless ``spp`` is too low for what the views see);
     ``refit``: per image, its :class:`Refit` (the refit render; not in :meth:`to_dict`: the
@@ -225,6 +231,7 @@ class Fit:
     linearisation: tuple = ()
     light_std_error: tuple = ()
     light_step_deg: float = 0.0
+    light_direction_std_deg: tuple = ()
     noise_limited: tuple = (0, 0, 0)
     refit: tuple = ()
 
@@ -233,7 +240,8 @@ class Fit:
         extra = {}
         if self.light_std_error:
             extra = {"light_std_error": [list(v) for v in self.light_std_error],
-                     "light_step_deg": self.light_step_deg}
+                     "light_step_deg": self.light_step_deg,
+                     "light_direction_std_deg": list(self.light_direction_std_deg)}
         return jsonable({**extra,
             "covariance": self.covariance,
             "covariance_of": "radiance coefficients, per channel (R, G, B), each N x N",
@@ -687,13 +695,14 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
         prior_name = ("flat sky of the fitted mean (L_00)" if prior_sh is None else
                       (os.fspath(prior) if isinstance(prior, (str, os.PathLike))
                        else "given coefficients"))
-    found, light_se = (), ()
+    found, light_se, light_dir = (), (), ()
     if lights:
-        light, se_light, radiance, cov, se, resid, weak_noise, pred = fit_light(
+        light, se_light, radiance, cov, se, resid, weak_noise, pred, dir_cov = fit_light(
             mi, source, len(pix), per, passes, seed + count, keep, view_of, y, y_all, b_mean, bq,
             fq, m_coeffs)
         found = (light,)
         light_se = (tuple(float(v) for v in se_light),)
+        light_dir = (math.degrees(math.sqrt(max(0.0, float(np.linalg.eigvalsh(dir_cov).max())))),)
     notes = [note for _, note in lin if note is not None]
     source = Source(scene=scene, spp=spp, seed=seed,
                     projection=f"least-squares fit to {len(pix)} image(s) (shbake.fit)",
@@ -706,6 +715,7 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
                linearisation=tuple(text if mask_saturated else text.replace(
                    "left out as saturated", "kept (mask_saturated=False)") for text, _ in lin),
                light_std_error=light_se, light_step_deg=LIGHT_STEP_DEG if found else 0.0,
+               light_direction_std_deg=light_dir,
                noise_limited=tuple(weak_noise),
                refit=_refits(pix, names, keep, f_passes.mean(axis=0), pred))
 
@@ -790,8 +800,25 @@ def fit_light(mi, scene, views: int, per: int, passes: int, seed: int, keep, vie
     ``passes`` passes and the whole model refitted as :func:`fit` does (eq. (2'), the
     sandwich covariance), the light's E⊥ its last coefficient per channel.
 
+    Then the direction itself, below the search's step, with its uncertainty [1, §9.2 (Gauss-
+    Newton); 4]: in the tangent plane at the best direction s (axes u, v of
+    :func:`tangent_axes`) the light's column moves as C(s + θ_u u + θ_v v) ≈ C + θ_u ∂_u C +
+    θ_v ∂_v C, the derivatives by central differences over ±:data:`LIGHT_DELTA_DEG` (rendered
+    at the final passes' seeds), so every channel's image is, to first order,
+
+        y_c ≈ Σ_k a_kc B_kc + E_c C_c + E_c (θ_u ∂_u C_c + θ_v ∂_v C_c)                    (5)
+
+    one stacked linear problem in every channel's (a_c, E_c) and the shared (θ_u, θ_v).  Its
+    Gauss-Newton steps (:data:`LIGHT_NEWTON_STEPS`; measured: 0.13-0.16°, then 0.005-0.03°,
+    then < 0.004°) move s while each stays within two search steps, where the linearisation
+    holds, and the model is refitted there; at the final s the sandwich covariance of (5),
+    with each pixel's three channels one cluster (they share their samples), gives the 2 × 2
+    covariance of (θ_u, θ_v): ``Fit.light_direction_std_deg`` is the square root of its larger
+    eigenvalue, in degrees (the standard error along the worst-determined axis).
+
     Returns (Light, E⊥ standard errors (3,), radiance, covariance, std_error, residuals, the
-    directions not solved per channel, the prediction (P, 3) of y: SH and light)."""
+    directions not solved per channel, the prediction (P, 3) of y: SH and light, the
+    direction's covariance (2, 2) in radians²)."""
 
     def column(direction, seeds):
         _, r = _render(mi, scene, lobe_map(direction), views, per, seeds)
@@ -809,18 +836,36 @@ def fit_light(mi, scene, views: int, per: int, passes: int, seed: int, keep, vie
         sc = _light_scores(b_mean, y, np.stack([column(d, [seed])[0] for d in ring]))
         if sc.min() < best_score:
             best, best_score = ring[int(np.argmin(sc))], float(sc.min())
-    lq = column(best, list(range(seed + 1, seed + 1 + passes)))
+    final = list(range(seed + 1, seed + 1 + passes))
     n = b_mean.shape[0]
-    full_q = np.concatenate([bq, lq[:, None]], axis=1)  # (passes, N+1, P, 3)
-    full = full_q.mean(axis=0)
     p = y.shape[0]
-    a_hat = np.zeros((n + 1, 3))
-    cov_a = np.zeros((3, n + 1, n + 1))
-    dropped = []
-    for c in range(3):
-        sol = solve(full_q[:, :, :, c], y[:, c])
-        a_hat[:, c], cov_a[c] = sol.a, sol.cov
-        dropped.append(sol.dropped)
+
+    def refit(direction):
+        lq = column(direction, final)
+        full_q = np.concatenate([bq, lq[:, None]], axis=1)  # (passes, N+1, P, 3)
+        sols = [solve(full_q[:, :, :, c], y[:, c]) for c in range(3)]
+        return full_q, sols
+
+    # the direction to below the search's step: one Gauss-Newton step in the tangent plane
+    # (eq. (5)), from the light column's derivatives, then the whole model at the new direction
+    def mean_column(d):
+        return column(d, final).mean(axis=0)
+
+    full_q, sols = refit(best)
+    for _ in range(LIGHT_NEWTON_STEPS):
+        a_now = np.stack([s.a for s in sols], 1)
+        step, dir_cov = _direction_step(best, a_now, b_mean, y, full_q[:, n].mean(axis=0),
+                                        mean_column)
+        if np.linalg.norm(step) >= 2 * math.radians(LIGHT_STEP_DEG):
+            break  # beyond the search's last ring the linearisation is not trusted
+        best = best + step
+        best /= np.linalg.norm(best)
+        full_q, sols = refit(best)
+    a_hat = np.stack([s.a for s in sols], 1)
+    cov_a = np.stack([s.cov for s in sols])
+    dropped = [s.dropped for s in sols]
+    full = full_q.mean(axis=0)
+    _, dir_cov = _direction_step(best, a_hat, b_mean, y, full[n], mean_column)
     radiance = m_coeffs.T @ a_hat[:n]
     cov = np.einsum("ki,ckl,lj->cij", m_coeffs, cov_a[:, :n, :n], m_coeffs)
     se = np.sqrt(np.maximum(0.0, np.einsum("cii->ic", cov)))
@@ -840,7 +885,47 @@ def fit_light(mi, scene, views: int, per: int, passes: int, seed: int, keep, vie
                          f"show no sun to fit; fit them without lights")
     light = Light(direction=best / np.linalg.norm(best), irradiance=a_hat[n],
                   radius_deg=math.degrees(LOBE_SIGMA))
-    return light, se_light, radiance, cov, se, tuple(resid), dropped, pred
+    return light, se_light, radiance, cov, se, tuple(resid), dropped, pred, dir_cov
+
+
+def tangent_axes(center: np.ndarray) -> tuple:
+    """Two unit vectors (u, v) orthogonal to ``center`` and to each other (u × v = center)."""
+    helper = np.array([1.0, 0, 0]) if abs(center[0]) < 0.9 else np.array([0, 1.0, 0])
+    u = np.cross(center, helper)
+    u /= np.linalg.norm(u)
+    return u, np.cross(center, u)
+
+
+def _direction_step(center, a_hat, b_mean, y, col, light_column):
+    """Gauss-Newton on the light's direction (eq. (5) of :func:`fit_light`): the step (3,) in
+    the tangent plane at ``center`` that the linearised model asks for, and the covariance
+    (2, 2) of the direction's two tangent angles (radians², along :func:`tangent_axes`).
+
+    ``a_hat`` (N+1, 3): the SH weights and E⊥ per channel at ``center``; ``b_mean`` (N, P, 3);
+    ``col`` the light's column (P, 3) toward ``center`` and ``light_column(d)`` toward d
+    (E⊥ = 1)."""
+    n = b_mean.shape[0]
+    u, v = tangent_axes(center)
+    h = math.radians(LIGHT_DELTA_DEG)
+    derivs = [(light_column(math.cos(h) * center + math.sin(h) * t)
+               - light_column(math.cos(h) * center - math.sin(h) * t)) / (2 * math.sin(h))
+              for t in (u, v)]  # (P, 3) per radian, central differences
+    p = y.shape[0]
+    k = 3 * (n + 1) + 2
+    x = np.zeros((p, 3, k))  # rows (pixel, channel), the stacked parameters of eq. (5)
+    for c in range(3):
+        x[:, c, c * (n + 1):c * (n + 1) + n] = b_mean[:, :, c].T
+        x[:, c, c * (n + 1) + n] = col[:, c]
+        for j, dcol in enumerate(derivs):
+            x[:, c, 3 * (n + 1) + j] = a_hat[n, c] * dcol[:, c]
+    r = y - np.einsum("kc,kpc->pc", a_hat[:n], b_mean) - a_hat[n] * col  # (P, 3)
+    g = np.einsum("pci,pcj->ij", x, x)
+    gi = np.linalg.pinv(g, hermitian=True)
+    beta = gi @ np.einsum("pci,pc->i", x, r)
+    psi = np.einsum("pci,pc->pi", x, r - np.einsum("pci,i->pc", x, beta))  # per pixel: its
+    cov = gi @ (psi.T @ psi) @ gi * (p / max(p - k, 1))  # three channels share their samples
+    theta = beta[-2:]
+    return theta[0] * u + theta[1] * v, cov[-2:, -2:]
 
 
 def _prior_coeffs(prior: SH, l_max: int) -> np.ndarray:

@@ -46,6 +46,15 @@ def test_the_sun_is_fitted_beside_the_sh(sun, tmp_path, l_max):
     light = r.sh.lights[0]
     angle = math.degrees(math.acos(min(1.0, float(light.direction @ s))))
     assert angle < 2.0, angle
+    # the direction's standard error (fit_light's eq. (5), the worse of its two axes): measured
+    # 0.085-0.089° at l_max 1 and 0.134-0.138° at l_max 2 over four sets of seeds, where the
+    # angle was 0.06-0.20° and 0.11-0.43°: within 4σ plus a systematic 0.10-0.12° along the
+    # sun's elevation that 512-spp images show (σ 0.034°), whatever the sun's width (σ 0.015 or
+    # 0.02 rad) and the maps' rows (256 or 512 for the fit's lobe, 512 or 1024 for the sun);
+    # its source is not found, and it is 1/20 of the 2° asked
+    sd = r.light_direction_std_deg[0]
+    assert 0.02 < sd < 0.5, sd
+    assert angle < 4 * sd + 0.15, (angle, sd)
     rel = light.irradiance / (SUN_E * SUN_RGB) - 1
     assert np.abs(rel).max() < 0.05, rel
     se = np.asarray(r.light_std_error[0])

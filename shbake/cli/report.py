@@ -188,12 +188,13 @@ def fit_lines(result, output: str) -> list:
     for name, r, n, k in zip(result.images, result.residual, result.pixels, sat):
         clip = f"; {k} saturated pixels left out" if k else ""
         out.append(f"  {name}: residual {r:.3g} (relative RMS over {n} pixels{clip})")
-    for light, se in zip(result.sh.lights, result.light_std_error):
+    dirs = result.light_direction_std_deg or (None,) * len(result.sh.lights)
+    for light, se, sd in zip(result.sh.lights, result.light_std_error, dirs):
         d = ", ".join(f"{v:.4f}" for v in light.direction)
         e = ", ".join(f"{v:.4g}" for v in light.irradiance)
         s = ", ".join(f"{v:.2g}" for v in se)
-        out.append(f"  light: direction ({d}), E_perp ({e}) +- ({s}), direction searched to "
-                   f"{result.light_step_deg:g} deg")
+        where = f" +- {sd:.2g} deg" if sd is not None else ""
+        out.append(f"  light: direction ({d}){where}, E_perp ({e}) +- ({s})")
     for u in result.unconstrained:
         names = ", ".join(f"L{l},{m}" for l, m in u.coefficients) or "spread over many"
         out.append(f"  unconstrained: singular value {u.relative_singular_value:.2g} of the "
