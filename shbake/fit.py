@@ -77,6 +77,14 @@ never constrains the odd bands (Â_l = 0).  The singular values are those of the
 design, estimated without the basis noise's bias (:func:`corrected_gram`; noise would raise the
 small ones: a floor's hidden direction, 0.015, read 0.05 from a 64-spp basis).
 
+**The albedo up to one scale** (``free_scale=True``, :mod:`shbake.fitscale`): every albedo
+parameter of the scene times one unknown s > 0.  With the path integrator's finite max_depth
+D every B_k and F is a polynomial of degree <= D - 1 in s, rendered at s = 0 .. D - 1 with the
+same seeds and interpolated; ŝ minimises the profile residual of eq. (2') over s, and the
+covariance of (a, s) is the sandwich of the system with s's column.  Where the images cannot
+tell the albedo's scale from the lighting's (one bounce, the environment hidden) s = 1 is kept
+and said so.
+
 **Residual** per image: sqrt(mean over its masked pixels and channels of (I - F - Σ L B)²) /
 mean of I there.
 
@@ -205,7 +213,8 @@ class Fit:
     otherwise fit; ``linearisation``: per image, how its values became linear radiance;
     ``noise_limited``: per channel, the directions not solved because the basis renders' noise
     hides them (eq. (2'), :data:`MU_MIN`; 0 unless ``spp`` is too low for what the views see);
-    ``refit``: per image, its :class:`Refit` (the refit render; not in :meth:`to_dict`: the
+    ``scale``: with ``free_scale``, the :class:`shbake.fitscale.Scale` (ŝ, its standard error,
+    or why it is not constrained; None otherwise); ``refit``: per image, its :class:`Refit` (the refit render; not in :meth:`to_dict`: the
     coefficient file does not hold images; :func:`write_sheet` draws them)."""
 
     sh: SH
@@ -226,6 +235,7 @@ class Fit:
     light_std_error: tuple = ()
     light_step_deg: float = 0.0
     noise_limited: tuple = (0, 0, 0)
+    scale: object = None
     refit: tuple = ()
 
     def to_dict(self) -> dict:
@@ -234,6 +244,8 @@ class Fit:
         if self.light_std_error:
             extra = {"light_std_error": [list(v) for v in self.light_std_error],
                      "light_step_deg": self.light_step_deg}
+        if self.scale is not None:
+            extra["albedo_scale"] = self.scale.to_dict()
         return jsonable({**extra,
             "covariance": self.covariance,
             "covariance_of": "radiance coefficients, per channel (R, G, B), each N x N",
@@ -473,7 +485,8 @@ def corrected_gram(aq: np.ndarray) -> np.ndarray:
 def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes: int = 4,
         seed: int = 0,
         regularize: float = 0.0, prior=None, rcond: float = RCOND,
-        mask_saturated: bool = True, lights: int = 0, basis: str = "auto", max_depth=None) -> Fit:
+        mask_saturated: bool = True, lights: int = 0, basis: str = "auto", max_depth=None,
+        free_scale: bool = False) -> Fit:
     """Fit the environment lighting of ``scene`` to ``images`` of it (module docstring).
 
     Parameters
@@ -526,6 +539,12 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
         A glTF scene's path integrator ``max_depth`` (default
         :data:`shbake.gltfscene.DEFAULT_MAX_DEPTH`); not with an XML scene (its own
         ``<integrator>`` decides).
+    free_scale : bool
+        The scene's albedos are known up to one global factor s (:mod:`shbake.fitscale`):
+        fit s too where the images constrain it (``Fit.scale``; the coefficients are for ŝ
+        times the albedos as given), else keep s = 1 and say why (the coefficients then
+        carry the unknown factor: the lighting is L / s for albedos s times those given).
+        Needs the batched basis with max_depth <= 5; not with ``lights`` or ``regularize``.
 
     Returns
     -------
@@ -536,12 +555,14 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
     ------
     UsageError
         Bad settings, or a number of images that is not the scene's number of sensors
-        (cameras), ``max_depth`` with an XML scene.
+        (cameras), ``max_depth`` with an XML scene, ``free_scale`` with ``lights``,
+        ``regularize`` or ``basis='maps'``.
     InputError
         A missing or unreadable image, one not of its sensor's size (of its glTF camera's
         aspectRatio), a bad mask, a scene Mitsuba cannot load or whose environment is not its
         ``$envmap``, a glTF scene without a perspective camera or with an orthographic one,
-        fewer pixels than coefficients.
+        fewer pixels than coefficients; with ``free_scale``, a scene without albedo
+        parameters, not traced by the path integrator, or of unbounded or over 5 max_depth.
     """
     check_fit(l_max, SPP_BATCHED if spp is None else spp, passes, regularize, rcond)
     if basis not in BASIS_ROUTES:
@@ -556,6 +577,12 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
                          "pulled toward a prior)")
     if prior is not None and not regularize > 0:
         raise UsageError("fit(): prior= is used only with regularize= > 0 (the pull toward it)")
+    if not isinstance(free_scale, (bool, np.bool_)):
+        raise UsageError(f"fit(): free_scale={free_scale!r} must be True or False")
+    if free_scale:
+        from . import fitscale
+
+        fitscale.check_args(lights, basis, regularize)
     n = n_coeffs(l_max)
     seed = check_seed(seed, 1, "fit()")
     pix, masks, names, clipped, lin = _read_images(images, mask)
@@ -584,6 +611,13 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
         check_fit(l_max, spp, passes, regularize, rcond)
     parts = [(k, sign) for k in range(n) for sign in (1.0, -1.0) if (sign * ys[k] > 0).any()]
     fixed = len(sc.emitters()) > 1  # other emitters than the environment: render F
+    if free_scale:
+        from . import fitbasis
+
+        settings = fitbasis.integrator_settings(sc, scene)
+        depth = fitscale.depth_of(settings, route, scene)
+        albedo = fitscale.Albedo(mi, sc, scene)
+        nodes = fitscale.nodes_of(depth)
     count = ((1 if route == "batched" else len(parts)) + fixed) * passes
     check_seed(seed, count + (1 + passes) * bool(lights), "fit()")
     check_pixels(sum(px.shape[0] * px.shape[1] for px in pix) * count
@@ -602,9 +636,20 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
         return np.stack([np.concatenate([v[..., :3].reshape(-1, 3) for v in q]) for q in r])
 
     total = sum(px.shape[0] * px.shape[1] for px in pix)
-    f_passes = flat(renders(np.zeros((h, w, 3)))) if fixed else np.zeros((passes, total, 3))
-    basis_q = np.zeros((passes, n, total, 3))
-    if route == "batched":
+    if free_scale:  # the same seeds as below, at every node of the scale polynomial
+        f_seeds = [next(seeds) for _ in range(passes)] if fixed else []
+        bnodes, fnodes = fitscale.render_nodes(
+            mi, sc, albedo, nodes, len(pix), l_max, per, f_seeds,
+            [next(seeds) for _ in range(passes)], fitbasis.make_integrator(sc, l_max, scene),
+            scene)
+        w1 = fitscale.lagrange(nodes, 1.0)[0]
+        f_passes, basis_q = fitscale.at(fnodes, w1), fitscale.at(bnodes, w1)
+    else:
+        f_passes = flat(renders(np.zeros((h, w, 3)))) if fixed else np.zeros((passes, total, 3))
+        basis_q = np.zeros((passes, n, total, 3))
+    if free_scale:
+        m_coeffs = np.eye(n)
+    elif route == "batched":
         from . import fitbasis
 
         integrator = fitbasis.make_integrator(sc, l_max, scene)
@@ -643,6 +688,19 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
     y = (y_all - f_passes.mean(axis=0))[keep]  # (P, 3)
     bq, fq = basis[:, :, keep], f_passes[:, keep]
     p = int(keep.sum())
+    scale = None
+    if free_scale:
+        bnodes, fnodes = bnodes[:, :, :, keep], fnodes[:, :, keep]
+        one_bounce = depth == 2 and settings["hide_emitters"] and not fixed
+        scale, s_fit = fitscale.fit_scale(solve, bnodes, fnodes, y_all[keep], nodes, rcond,
+                                          albedo.keys, one_bounce)
+        if scale.value is not None:  # the basis and F at ŝ (all pixels: the refit renders)
+            ws = fitscale.lagrange(nodes, s_fit)[0]
+            bq, fq = fitscale.at(bnodes, ws), fitscale.at(fnodes, ws)
+            b_mean = bq.mean(axis=0)
+            y = y_all[keep] - fq.mean(axis=0)
+            f_passes = f_passes.copy()
+            f_passes[:, keep] = fq
 
     a_hat = np.zeros((n, 3))
     cov_a = np.zeros((3, n, n))
@@ -661,6 +719,10 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
         sol = solve(bq[:, :, :, c], y[:, c], lam, target)
         a_hat[:, c], cov_a[c] = sol.a, sol.cov
         weak_noise.append(sol.dropped)
+    if scale is not None and scale.value is not None:  # the joint covariance of (a, s)
+        joint = fitscale.covariance(bnodes, fnodes, y_all[keep], nodes, scale.value, a_hat)
+        cov_a = np.stack([joint[c * n:(c + 1) * n, c * n:(c + 1) * n] for c in range(3)])
+        scale = dataclasses.replace(scale, std_error=float(math.sqrt(max(joint[-1, -1], 0.0))))
     radiance = m_coeffs.T @ a_hat  # L = Mᵀ a
     cov = np.einsum("ki,ckl,lj->cij", m_coeffs, cov_a, m_coeffs)
     se = np.sqrt(np.maximum(0.0, np.einsum("cii->ic", cov)))
@@ -706,7 +768,7 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
                linearisation=tuple(text if mask_saturated else text.replace(
                    "left out as saturated", "kept (mask_saturated=False)") for text, _ in lin),
                light_std_error=light_se, light_step_deg=LIGHT_STEP_DEG if found else 0.0,
-               noise_limited=tuple(weak_noise),
+               noise_limited=tuple(weak_noise), scale=scale,
                refit=_refits(pix, names, keep, f_passes.mean(axis=0), pred))
 
 
