@@ -614,8 +614,7 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
     if free_scale:
         from . import fitbasis
 
-        settings = fitbasis.integrator_settings(sc, scene)
-        depth = fitscale.depth_of(settings, route, scene)
+        depth, settings = fitscale.depth_of(sc, route, scene)
         albedo = fitscale.Albedo(mi, sc, scene)
         nodes = fitscale.nodes_of(depth)
     count = ((1 if route == "batched" else len(parts)) + fixed) * passes

@@ -120,7 +120,7 @@ class Albedo:
         self.params = mi.traverse(scene)
         self.keys = tuple(albedo_keys(self.params))
         if not self.keys:
-            raise InputError(f"{name}: free_scale found no albedo parameter in the scene (a "
+            raise InputError(f"{name}: free_scale=True found no albedo parameter in the scene (a "
                              f"diffuse reflectance, principled base_color or plastic "
                              f"diffuse_reflectance) to scale")
         self.orig = {k: type(self.params[k])(self.params[k]) for k in self.keys}
@@ -134,27 +134,31 @@ class Albedo:
 def check_args(lights, basis, regularize) -> None:
     """free_scale's refusals that need no scene."""
     if lights:
-        raise UsageError("fit(): free_scale is not fitted with lights=1 (the light's column "
-                         "would be a polynomial in the scale too)")
+        raise UsageError("fit(): free_scale=True is fitted without a light (lights=0): the "
+                         "light's column would be a polynomial in the scale too")
     if basis == "maps":
-        raise UsageError("fit(): free_scale needs basis='batched' (one render per node of the "
+        raise UsageError("fit(): free_scale=True needs basis='batched' (one render per node of the "
                          "scale polynomial), not basis='maps'")
     if regularize > 0:
-        raise UsageError("fit(): free_scale is not fitted with regularize= (the prior would "
+        raise UsageError("fit(): free_scale=True is not fitted with regularize= (the prior would "
                          "pull the lighting, and so the scale)")
 
 
-def depth_of(settings: dict, route: str, name) -> int:
-    """The scene's path max_depth D, refused when free_scale cannot use it."""
+def depth_of(sc, route: str, name) -> tuple:
+    """The loaded scene's path max_depth D and its integrator's settings
+    (:func:`shbake.fitbasis.integrator_settings`), refused when free_scale cannot use them."""
+    from .fitbasis import integrator_settings
+
     if route != "batched":
-        raise InputError(f"{name}: free_scale needs the batched basis, so Mitsuba's path "
+        raise InputError(f"{name}: free_scale=True needs the batched basis, so Mitsuba's path "
                          f"integrator (<integrator type=\"path\">)")
+    settings = integrator_settings(sc, name)
     d = settings["max_depth"]
     if d < 0 or d > MAX_DEPTH:
         what = "unbounded (-1)" if d < 0 else str(d)
-        raise InputError(f"{name}: free_scale needs the path integrator's max_depth at most "
+        raise InputError(f"{name}: free_scale=True needs the path integrator's max_depth at most "
                          f"{MAX_DEPTH} (it renders the basis once per depth), not {what}")
-    return d
+    return d, settings
 
 
 def nodes_of(depth: int) -> np.ndarray:

@@ -51,6 +51,7 @@ PARAMETER_FLAGS = {
     "engines": "--for", "samples": "--samples", "env": "--env", "max_depth": "--max-depth",
     "cell_checks": "--cell-checks",
     "images": "--image", "mask": "--mask", "regularize": "--regularize", "prior": "--prior", "rcond": "--rcond",
+    "free_scale": "--free-scale",
 }
 _PARAMETER = re.compile(r"\b(" + "|".join(sorted(PARAMETER_FLAGS, key=len, reverse=True))
                         + r")=(True\b| ?)")
@@ -893,7 +894,7 @@ def cmd_fit(args) -> int:
     result = fit.fit(args.scene, args.image, l_max=args.lmax, mask=mask, spp=args.spp,
                      passes=args.passes, seed=args.seed, regularize=args.regularize,
                      prior=args.prior, rcond=args.rcond, lights=args.lights,
-                     max_depth=args.max_depth)
+                     max_depth=args.max_depth, free_scale=args.free_scale)
     fit.write_fit(result, args.output)
     if args.sheet is not None:
         fit.write_sheet(result, args.sheet)
@@ -953,6 +954,10 @@ def _fit_args(f) -> None:
     f.add_argument("--lights", type=_t(_fit_lights), default=0, metavar="N",
                    help="0, or 1: fit a directional light (a sun) alongside the SH; written as "
                         "the file's light, so exports carry it (default 0)")
+    f.add_argument("--free-scale", action="store_true",
+                   help="the scene's albedos are known up to one global factor: fit it too "
+                        "where the images constrain it (a path integrator of max_depth <= 5; "
+                        "not with --lights or --regularize)")
 
 
 _COMMANDS += (("fit", "environment lighting fitted to images of a known scene",

@@ -194,6 +194,12 @@ def fit_lines(result, output: str) -> list:
         s = ", ".join(f"{v:.2g}" for v in se)
         out.append(f"  light: direction ({d}), E_perp ({e}) +- ({s}), direction searched to "
                    f"{result.light_step_deg:g} deg")
+    scale = getattr(result, "scale", None)
+    if scale is not None and scale.value is not None:
+        out.append(f"  albedo scale: {scale.value:.4f} +- {scale.std_error:.2g} (fitted)")
+    elif scale is not None:
+        out.append(f"  albedo scale: not constrained by these images ({scale.reason}): the "
+                   f"coefficients are for the albedo as given, times 1/s")
     for u in result.unconstrained:
         names = ", ".join(f"L{l},{m}" for l, m in u.coefficients) or "spread over many"
         out.append(f"  unconstrained: singular value {u.relative_singular_value:.2g} of the "
