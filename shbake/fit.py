@@ -603,7 +603,7 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
     ys = basis_maps(l_max)
     h, w = ys.shape[1:]
     # the geometry once, with a black environment: sensors, film sizes, and F of eq. (1)
-    sc, _ = _render(mi, source, np.zeros((h, w, 3)), 0, spp, [])
+    sc, _ = _render(mi, source, np.zeros((h, w, 3)), 0, spp or SPP_MAPS, [])
     sensors = sc.sensors()
     if len(sensors) != len(pix):
         raise UsageError(f"{scene}: the scene has {len(sensors)} sensor(s) and images= has "
@@ -699,7 +699,7 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
     if free_scale:
         bnodes, fnodes = bnodes[:, :, :, keep], fnodes[:, :, keep]
         one_bounce = depth == 2 and settings["hide_emitters"] and not fixed
-        scale, s_fit = fitscale.fit_scale(solve, bnodes, fnodes, y_all[keep], nodes, rcond,
+        scale, s_fit = fitscale.fit_scale(solve, bnodes, fnodes, y_all[keep], nodes,
                                           albedo.keys, one_bounce)
         if scale.value is not None:  # the basis and F at ŝ (all pixels: the refit renders)
             ws = fitscale.lagrange(nodes, s_fit)[0]

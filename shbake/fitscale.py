@@ -38,9 +38,12 @@ the B_k (the Schur complement of the noise-corrected Gram matrix of [B, J], as
 :func:`shbake.fit.corrected_gram` estimates the basis's) divided by |a| (log s measured as a
 relative change of the lighting: J ≈ B a when the scale trades against the lighting's) and by
 the design's largest singular value, is :attr:`Scale.relative_singular_value`, the largest over
-the channels.  Below the fit's ``rcond`` the scale is unconstrained: s = 1 is kept, the
+the channels.  Below :data:`SCALE_RCOND` the scale is unconstrained: s = 1 is kept, the
 coefficients are the plain fit's, and, since only s·L was measured, they carry the unknown
-albedo factor (the lighting is L/s for albedo s times the given).
+albedo factor (the lighting is L/s for albedo s times the given).  SCALE_RCOND is not the fit's
+``rcond`` (0.1, for the SH directions): one bounce with the environment hidden gives exactly 0,
+while a sphere on a floor (the second bounce, s²) gives 0.032-0.034 and a sphere with the sky in
+its image's corners 0.079, and both fit s within their standard errors (3.5-4% and 2%).
 
 Estimation
 ----------
@@ -75,6 +78,10 @@ import math
 import numpy as np
 
 from .errors import InputError, UsageError
+
+#: Below this relative singular value of the scale's column the scale is unconstrained (module
+#: docstring, Identifiability).
+SCALE_RCOND = 0.01
 
 #: The albedo parameters: a ``mi.traverse`` key whose last two components are one of these.
 ALBEDO_KEYS = ("reflectance.value", "reflectance.data", "base_color.value", "base_color.data",
@@ -334,7 +341,7 @@ def render_nodes(mi, sc, albedo: Albedo, nodes, views: int, l_max: int, per: int
     return b, f
 
 
-def fit_scale(solve, bnodes, fnodes, y, nodes, rcond, keys, one_bounce: bool):
+def fit_scale(solve, bnodes, fnodes, y, nodes, keys, one_bounce: bool, rcond=SCALE_RCOND):
     """The :class:`Scale` and the s to fit at: ``bnodes``/``fnodes`` at the fitted pixels."""
     rel = relative_singular_value(solve, bnodes, fnodes, y, nodes)
     if rel < rcond or len(nodes) < 2:

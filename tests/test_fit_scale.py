@@ -138,17 +138,13 @@ def plane(tmp_path_factory):
 def test_interreflection_constrains_the_scale_weakly(plane):
     """With the environment hidden, only the second bounce (sphere <-> plane, degree 2 in s)
     tells the albedo's scale from the lighting's: the s column's part outside the basis's span
-    is 0.032-0.034 of the largest singular value (three basis seeds), below the default rcond
-    0.1, so the default fit reports it unconstrained and keeps s = 1.  Asked to trust it
-    (rcond=0.01), ŝ is within 4σ of 0.8 and σ is about 4%: measured 0.847 ± 0.035,
+    is 0.032-0.034 of the largest singular value (three basis seeds), over fitscale.SCALE_RCOND
+    (0.01), so s is fitted: ŝ is within 4σ of 0.8 and σ is about 4%: measured 0.847 ± 0.035,
     0.799 ± 0.036, 0.773 ± 0.031 at seeds 0, 100, 200 (largest coefficient |z| 1.2-2.1)."""
     given, paths, ref = plane
-    r = shbake.fit(given, paths, l_max=2, spp=128, passes=4, seed=0, free_scale=True)
-    assert r.scale.value is None and 0.01 < r.scale.relative_singular_value < 0.1, r.scale
-    assert "relative singular value" in r.scale.reason
-    assert len(r.scale.parameters) == 2  # the sphere's and the plane's reflectance
-    w = shbake.fit(given, paths, l_max=2, spp=128, passes=4, seed=0, free_scale=True,
-                   rcond=0.01)
+    w = shbake.fit(given, paths, l_max=2, spp=128, passes=4, seed=0, free_scale=True)
+    assert 0.01 < w.scale.relative_singular_value < 0.1, w.scale
+    assert len(w.scale.parameters) == 2  # the sphere's and the plane's reflectance
     assert abs(w.scale.value - S_TRUE) < 4 * w.scale.std_error, w.scale
     assert 0.01 < w.scale.std_error < 0.1, w.scale
     z = (w.sh.radiance - ref.radiance) / w.sh.std_error

@@ -51,26 +51,29 @@ PARAMETER_FLAGS = {
     "engines": "--for", "samples": "--samples", "env": "--env", "max_depth": "--max-depth",
     "cell_checks": "--cell-checks",
     "images": "--image", "mask": "--mask", "regularize": "--regularize", "prior": "--prior", "rcond": "--rcond",
-    "free_scale": "--free-scale",
+    "free_scale": "--free-scale", "basis": "--basis",
 }
 _PARAMETER = re.compile(r"\b(" + "|".join(sorted(PARAMETER_FLAGS, key=len, reverse=True))
                         + r")=(True\b| ?)")
 
 
-#: Values the command line has a flag of their own for (``--sun`` is ``--lights 1``).
+#: Values the command line has a flag of their own for (``--sun`` is ``--lights 1``), and the
+#: commands that do not have that flag.
 VALUE_FLAGS = {"lights=1": "--sun"}
+VALUE_FLAGS_NOT_IN = {"lights=1": ("fit",)}
 _VALUE = re.compile(r"\b(" + "|".join(re.escape(k) for k in VALUE_FLAGS) + r")(?![\w.])")
 
 
 _CALL = re.compile(r"^[A-Za-z_][\w.]*\(\): ")
 
 
-def flagged(message: str) -> str:
+def flagged(message: str, command: str | None = None) -> str:
     """A library message in the command line's terms: ``name=True`` becomes the flag alone,
     ``name=value`` the flag and the value (:data:`PARAMETER_FLAGS`), or a flag of its own
-    (:data:`VALUE_FLAGS`)."""
+    (:data:`VALUE_FLAGS`, where ``command`` has it)."""
     message = _CALL.sub("", message)  # "bake_probe(): ": the command line names its command
-    message = _VALUE.sub(lambda m: VALUE_FLAGS[m.group(1)], message)
+    message = _VALUE.sub(lambda m: m.group(1) if command in VALUE_FLAGS_NOT_IN.get(m.group(1), ())
+                         else VALUE_FLAGS[m.group(1)], message)
     flags = _PARAMETER.sub(lambda m: PARAMETER_FLAGS[m.group(1)]
                            + ("" if m.group(2) == "True" else " "), message)
     # "give map_path=" at the end, "(set specular_size=)": the flag alone, no space after it
@@ -894,7 +897,7 @@ def cmd_fit(args) -> int:
     result = fit.fit(args.scene, args.image, l_max=args.lmax, mask=mask, spp=args.spp,
                      passes=args.passes, seed=args.seed, regularize=args.regularize,
                      prior=args.prior, rcond=args.rcond, lights=args.lights,
-                     max_depth=args.max_depth, free_scale=args.free_scale)
+                     max_depth=args.max_depth, free_scale=args.free_scale, basis=args.basis)
     fit.write_fit(result, args.output)
     if args.sheet is not None:
         fit.write_sheet(result, args.sheet)
@@ -936,8 +939,15 @@ def _fit_args(f) -> None:
     f.add_argument("--sheet", metavar="PNG",
                    help="also write a sheet: one row per image, input | refit render (the "
                         "scene under the fitted lighting) | signed residual")
-    f.add_argument("--spp", type=_t(opt.count("--spp", 2)), default=64,
-                   help="samples per pixel of every basis render (default 64)")
+    f.add_argument("--spp", type=_t(opt.count("--spp", 2)), default=None,
+                   help=f"samples per pixel of every basis render (default {fit.SPP_BATCHED} "
+                        f"with the batched basis, {fit.SPP_MAPS} with --basis maps)")
+    f.add_argument("--basis", choices=fit.BASIS_ROUTES, default="auto",
+                   help="how the basis images are rendered: batched (one render per pass "
+                        "gives all, traced as Mitsuba's path integrator), maps (each basis "
+                        "function's positive and negative part as an envmap through the "
+                        "scene's own integrator), auto (batched with a path integrator; the "
+                        "default)")
     f.add_argument("--passes", type=_t(opt.count("--passes", 2)), default=4,
                    help="independent passes of the basis renders, for the noise (default 4)")
     f.add_argument("--seed", type=_t(opt.seed), default=0,
@@ -962,9 +972,10 @@ def _fit_args(f) -> None:
 
 _COMMANDS += (("fit", "environment lighting fitted to images of a known scene",
                "Fit SH environment lighting to images of a scene whose geometry and materials "
-               "are known: the scene is rendered under each basis function (its positive and "
-               "negative parts), and the images' pixels are a weighted linear least-squares "
-               "problem. Writes the coefficients with their covariance, each image's residual "
+               "are known (Mitsuba XML or glTF): the scene is rendered under every basis "
+               "function (in one batched render per pass with a path integrator), and the "
+               "images' pixels are a linear least-squares problem corrected for the basis "
+               "renders' noise. Writes the coefficients with their covariance, each image's residual "
                "and the design matrix's singular values (docs/guide.md).", cmd_fit, _fit_args),)
 NEEDS_DRJIT.add("fit")
 NEEDS_MITSUBA.add("fit")
@@ -1055,17 +1066,18 @@ def _main(argv=None) -> int:
         signals.commit()
         for w in caught:
             if not args.quiet:
-                print(f"shbake {args.command}: warning: {flagged(str(w.message))}", file=sys.stderr)
+                print(f"shbake {args.command}: warning: {flagged(str(w.message), args.command)}",
+                      file=sys.stderr)
         return rc
     except (InputError, UsageError, OutputError) as e:
         if args.debug:
             raise
-        print(f"shbake {args.command}: error: {flagged(str(e))}", file=sys.stderr)
+        print(f"shbake {args.command}: error: {flagged(str(e), args.command)}", file=sys.stderr)
         return EXIT_USAGE
     except BackendError as e:
         if args.debug:
             raise
-        print(f"shbake {args.command}: error: {flagged(str(e))}", file=sys.stderr)
+        print(f"shbake {args.command}: error: {flagged(str(e), args.command)}", file=sys.stderr)
         # The console script leaves without interpreter teardown (run()): once, a process
         # whose Dr.Jit had rejected its libLLVM hung at exit.  Outputs are atomic.
         return EXIT_BACKEND
