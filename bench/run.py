@@ -271,11 +271,12 @@ def fit_scene(path: str, size: int) -> str:
 
 
 def fit_rows(tmp: str, reps: int) -> list:
-    """A 9-coefficient fit (l_max 2) to 4 views at 128² with the default basis settings (64 spp
-    in 4 passes), against one 64-spp render of those 4 views (mi.render of each sensor, to
-    numpy so the kernel has finished).  The fit renders the views under 17 environments
-    (Y_00 has no negative part) and once to load the scene: its floor is 1/17 of the ratio's
-    ideal 1; target: the fit costs at most 20 such renders (ratio >= 0.05)."""
+    """A 9-coefficient fit (l_max 2) to 4 views at 128² with the default settings (the batched
+    basis, 256 spp in 4 passes), against one 64-spp render of those 4 views (mi.render of each
+    sensor, to numpy so the kernel has finished); target: the fit costs at most 20 such renders
+    (ratio >= 0.05).  Beside it, the same fit at l_max 4 (25 coefficients: the batch grows by
+    its output channels, not by renders) and with basis="maps" (the signed envmaps through
+    Mitsuba's own integrator, 17 renders per pass at its default 64 spp in all)."""
     from shbake.render import load_file
 
     mi = shbake.backend.mitsuba()
@@ -290,14 +291,22 @@ def fit_rows(tmp: str, reps: int) -> list:
         images.append(os.path.join(tmp, f"view{i}.exr"))
         shbake.write_exr(images[-1], np.asarray(mi.render(sc, sensor=i, spp=64, seed=100 + i),
                                                 dtype=np.float32)[..., :3])
-    t_fit, t_render = paired(lambda: shbake.fit(scene, images, l_max=2),
-                             lambda: [np.asarray(mi.render(sc, sensor=i, spp=64))
-                                      for i in range(4)], reps)
-    return [{"work": "fit: 9 coefficients from 4 views at 128^2 (basis 64 spp, 4 passes)",
-             "shbake_s": t_fit, "baseline": "one 64-spp render of the 4 views (mi.render)",
-             "baseline_s": t_render, "ratio": t_render / t_fit,
-             "note": f"the fit costs {t_fit / t_render:.1f} renders of the views (17 basis "
-                     f"environments); target <= 20 renders (ratio >= 0.05)"}]
+    rows = []
+    for work, kwargs in (
+            ("fit: 9 coefficients from 4 views at 128^2 (batched basis, 256 spp, 4 passes)",
+             {"l_max": 2}),
+            ("fit: 25 coefficients (l_max 4), the same views and basis", {"l_max": 4}),
+            ("fit: 9 coefficients, basis='maps' (17 signed envmaps, 64 spp, 4 passes)",
+             {"l_max": 2, "basis": "maps"})):
+        t_fit, t_render = paired(lambda: shbake.fit(scene, images, **kwargs),
+                                 lambda: [np.asarray(mi.render(sc, sensor=i, spp=64))
+                                          for i in range(4)], reps)
+        rows.append({"work": work, "shbake_s": t_fit,
+                     "baseline": "one 64-spp render of the 4 views (mi.render)",
+                     "baseline_s": t_render, "ratio": t_render / t_fit,
+                     "note": f"the fit costs {t_fit / t_render:.1f} renders of the views; "
+                             f"target <= 20 renders (ratio >= 0.05)"})
+    return rows
 
 
 def basis_rows(tmp: str, reps: int) -> list:
