@@ -118,12 +118,13 @@ import types
 
 import numpy as np
 
-from . import backend
+from . import backend, fitbasis, fitscale, fitsheet
 from .atomic import reason, write_text
 from .basis import sh_eval_np
 from .conventions import check_l_max, latlong_directions, n_coeffs, sh_lm
 from .errors import InputError, OutputError, UsageError
 from .exr import write_exr
+from .fitlsq import MU_MIN, Solution, corrected_gram, generalized_inverse, solve  # noqa: F401
 from .fitscene import scene_source
 from .imagediff import mask_from_image
 from .images import read_image
@@ -150,10 +151,6 @@ SHARE = 0.1
 BASIS_ROUTES = ("auto", "batched", "maps")
 SPP_BATCHED = 256
 SPP_MAPS = 64
-#: A direction of the coefficients is solved only where the basis renders' noise leaves at
-#: least this share of its observed signal (the generalized eigenvalue μ of eq. (2'); module
-#: docstring); below, the noise would be amplified more than 1/MU_MIN = 20 times.
-MU_MIN = 0.05
 #: ``lights=1``: rows of the lobe maps, the lobe's width (radians), the coarse candidates,
 #: and the finest ring angle of the direction search (degrees; :func:`fit_light`).
 LOBE_HEIGHT = 256
@@ -428,67 +425,6 @@ def _weak(sv_rel, vt, rcond) -> tuple:
     return tuple(out)
 
 
-@dataclasses.dataclass(frozen=True, eq=False)
-class Solution:
-    """One channel's solution of eq. (2'): the weights a (N,), their covariance (N, N) by eq.
-    (3'), and the number of directions dropped as below :data:`MU_MIN` (module docstring)."""
-
-    a: np.ndarray
-    cov: np.ndarray
-    dropped: int
-
-
-def solve(aq: np.ndarray, y: np.ndarray, regularize: float = 0.0,
-          target: np.ndarray | None = None) -> Solution:
-    """Eq. (2') and (3') for one channel (module docstring): ``aq`` (Q, N, P) the basis
-    renders of each pass, ``y`` (P,) the image with F removed, ``regularize`` λ' and
-    ``target`` a₀ (N,) for eq. (2')'s Tikhonov term."""
-    q, n, p = aq.shape
-    assert q >= 2 and y.shape == (p,), (aq.shape, y.shape)
-    a_mat = aq.mean(axis=0).T  # (P, N)
-    dev = aq - aq.mean(axis=0)  # (Q, N, P): each pass's deviation from the mean
-    g_obs = a_mat.T @ a_mat
-    noise = np.einsum("qkp,qjp->kj", dev, dev) / (q * (q - 1))  # S of eq. (2')
-    g = g_obs - noise
-    rhs = a_mat.T @ y
-    if regularize > 0:
-        lam = regularize * np.trace(g_obs) / n
-        g = g + lam * np.eye(n)
-        rhs = rhs + lam * target
-        g_obs = g_obs + lam * np.eye(n)
-    gi, dropped = _generalized_inverse(g, g_obs)
-    a = gi @ rhs
-    # the score of each pixel at the solution (3'): its data term and its correction term
-    psi = (y - a_mat @ a)[:, None] * a_mat \
-        + np.einsum("qkp,qp->pk", dev, np.einsum("qjp,j->qp", dev, a)) / (q * (q - 1))
-    cov = gi @ (psi.T @ psi) @ gi * (p / max(p - n, 1))
-    return Solution(a, 0.5 * (cov + cov.T), dropped)
-
-
-def _generalized_inverse(g: np.ndarray, g_obs: np.ndarray) -> tuple:
-    """The inverse of the corrected normal matrix ``g`` over the directions where it keeps at
-    least :data:`MU_MIN` of the observed ``g_obs`` (the generalized eigenvalues μ of
-    (g, g_obs), module docstring), and the number of directions left out.  A direction
-    ``g_obs`` itself does not see (a basis render that is exactly 0) is left out too: the
-    least-norm solution there, as a pseudo-inverse gives."""
-    ev, u = np.linalg.eigh(0.5 * (g_obs + g_obs.T))
-    ok = ev > 1e-12 * max(float(ev.max()), 1e-300)
-    t = u[:, ok] / np.sqrt(ev[ok])  # g_obs-whitening: tᵀ g_obs t = I
-    mu, v = np.linalg.eigh(t.T @ (0.5 * (g + g.T)) @ t)
-    keep = mu >= MU_MIN
-    w = t @ v[:, keep]
-    return (w / mu[keep]) @ w.T, int((~keep).sum() + (~ok).sum())
-
-
-def corrected_gram(aq: np.ndarray) -> np.ndarray:
-    """The unweighted Gram matrix of the noiseless basis, estimated without the basis noise's
-    bias: (Q² ĀᵀĀ - Σ_q A_qᵀ A_q) / (Q(Q - 1)), the mean of A_qᵀ A_q' over pairs of different
-    passes (independent, so their noise does not add): ``aq`` (Q, N, P) -> (N, N)."""
-    q = aq.shape[0]
-    tot = aq.sum(axis=0)
-    return (tot @ tot.T - np.einsum("qkp,qjp->kj", aq, aq)) / (q * (q - 1))
-
-
 @backend.serialized
 def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes: int = 4,
         seed: int = 0,
@@ -588,8 +524,6 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
     if not isinstance(free_scale, (bool, np.bool_)):
         raise UsageError(f"fit(): free_scale={free_scale!r} must be True or False")
     if free_scale:
-        from . import fitscale
-
         fitscale.check_args(lights, basis, regularize)
     n = n_coeffs(l_max)
     seed = check_seed(seed, 1, "fit()")
@@ -620,8 +554,6 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
     parts = [(k, sign) for k in range(n) for sign in (1.0, -1.0) if (sign * ys[k] > 0).any()]
     fixed = len(sc.emitters()) > 1  # other emitters than the environment: render F
     if free_scale:
-        from . import fitbasis
-
         depth, settings = fitscale.depth_of(sc, route, scene)
         albedo = fitscale.Albedo(mi, sc, scene)
         nodes = fitscale.nodes_of(depth)
@@ -657,8 +589,6 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
     if free_scale:
         m_coeffs = np.eye(n)
     elif route == "batched":
-        from . import fitbasis
-
         integrator = fitbasis.make_integrator(sc, l_max, scene)
         for q in range(passes):
             at = next(seeds)  # every view at one seed, as the maps route renders them
@@ -1027,8 +957,6 @@ def write_sheet(result: Fit, path) -> None:
     OutputError
         The file cannot be written (nothing is left behind).
     """
-    from . import fitsheet
-
     fitsheet.write(result, path)
 
 

@@ -35,7 +35,7 @@ images fix only s·L and the scale is not constrained.  In general the fit linea
 (the albedo as given) and the plain fit's coefficients a: the column of the image's Jacobian
 with respect to log s is J = s (Σ_k a_k ∂B_k/∂s + ∂F/∂s).  Its part orthogonal to the span of
 the B_k (the Schur complement of the noise-corrected Gram matrix of [B, J], as
-:func:`shbake.fit.corrected_gram` estimates the basis's) divided by |a| (log s measured as a
+:func:`shbake.fitlsq.corrected_gram` estimates the basis's) divided by |a| (log s measured as a
 relative change of the lighting: J ≈ B a when the scale trades against the lighting's) and by
 the design's largest singular value, is :attr:`Scale.relative_singular_value`, the largest over
 the channels.  Below :data:`SCALE_RCOND` the scale is unconstrained: s = 1 is kept, the
@@ -49,7 +49,7 @@ Estimation
 ----------
 When constrained, ŝ minimises the profile residual over log s in [log S_MIN, log S_MAX] (a
 grid of :data:`GRID` points, then golden-section search): at every s the coefficients are
-``shbake.fit.solve``'s corrected least squares of eq. (2') on the interpolated basis, and the
+``shbake.fitlsq.solve``'s corrected least squares of eq. (2') on the interpolated basis, and the
 residual is corrected as eq. (2') corrects the normal matrix::
 
     Q(s) = Σ_c [ |y_c - F̄_c(s) - B̄_c(s) â_c|² - â_cᵀ S_c(s) â_c - Σ_p V_Fc,p(s) ]
@@ -77,7 +77,9 @@ import math
 
 import numpy as np
 
+from . import fitbasis
 from .errors import InputError, UsageError
+from .fitlsq import corrected_gram, generalized_inverse
 
 #: Below this relative singular value of the scale's column the scale is unconstrained (module
 #: docstring, Identifiability).
@@ -154,12 +156,10 @@ def check_args(lights, basis, regularize) -> None:
 def depth_of(sc, route: str, name) -> tuple:
     """The loaded scene's path max_depth D and its integrator's settings
     (:func:`shbake.fitbasis.integrator_settings`), refused when free_scale cannot use them."""
-    from .fitbasis import integrator_settings
-
     if route != "batched":
         raise InputError(f"{name}: free_scale=True needs the batched basis, so Mitsuba's path "
                          f"integrator (<integrator type=\"path\">)")
-    settings = integrator_settings(sc, name)
+    settings = fitbasis.integrator_settings(sc, name)
     d = settings["max_depth"]
     if d < 0 or d > MAX_DEPTH:
         what = "unbounded (-1)" if d < 0 else str(d)
@@ -229,8 +229,6 @@ def _jacobian_passes(bnodes, fnodes, nodes, s, a):
 def relative_singular_value(solve, bnodes, fnodes, y, nodes, s: float = 1.0) -> float:
     """The s column's part the basis does not span, relative (module docstring): the largest
     over the channels, at ``s`` with the plain fit's coefficients there."""
-    from .fit import _generalized_inverse, corrected_gram
-
     _, sols = profile(solve, bnodes, fnodes, y, nodes, s)
     a = np.stack([sol.a for sol in sols], axis=-1)
     jq, bq, _, _, _ = _jacobian_passes(bnodes, fnodes, nodes, s, a)
@@ -243,7 +241,7 @@ def relative_singular_value(solve, bnodes, fnodes, y, nodes, s: float = 1.0) -> 
         g = corrected_gram(aug)  # (N+1, N+1)
         gb = bq[..., c].mean(axis=0)
         g_obs = gb @ gb.T
-        gi, _ = _generalized_inverse(g[:-1, :-1], g_obs)
+        gi, _ = generalized_inverse(g[:-1, :-1], g_obs)
         schur = float(g[-1, -1] - g[-1, :-1] @ gi @ g[:-1, -1])
         top = float(np.linalg.eigvalsh(0.5 * (g[:-1, :-1] + g[:-1, :-1].T)).max())
         if top > 0:
@@ -279,8 +277,6 @@ def search(solve, bnodes, fnodes, y, nodes) -> tuple:
 def covariance(bnodes, fnodes, y, nodes, s: float, a: np.ndarray) -> np.ndarray:
     """The joint sandwich covariance (HC1) of (a_R, a_G, a_B, s) at the estimate: (3N+1)²
     (module docstring).  ``a`` (N, 3) the coefficients at ``s``."""
-    from .fit import _generalized_inverse
-
     jq, bq, fq, dbq, dfq = _jacobian_passes(bnodes, fnodes, nodes, s, a)
     q, n, p = bq.shape[:3]
     k = q * (q - 1)
@@ -308,7 +304,7 @@ def covariance(bnodes, fnodes, y, nodes, s: float, a: np.ndarray) -> np.ndarray:
         de = np.einsum("qkp,k->qp", ddev, a[:, c])
         psi[:, sl] = r[:, None] * bm.T + np.einsum("qkp,qp->pk", dev, e) / k
         psi[:, -1] += jm * r + _noise(e, de) + _noise(fdev, dfdev)
-    hi, _ = _generalized_inverse(h, h_obs)
+    hi, _ = generalized_inverse(h, h_obs)
     cov = hi @ (psi.T @ psi) @ hi * (3 * p / max(3 * p - dim, 1))
     return 0.5 * (cov + cov.T)
 
@@ -318,8 +314,6 @@ def render_nodes(mi, sc, albedo: Albedo, nodes, views: int, l_max: int, per: int
     """The basis and F at every node: (D, Q, N, T, 3) and (D, Q, T, 3) float64 (T: every
     pixel of every view, concatenated; F zero without ``f_seeds``).  Every node at the same
     seeds; the albedo is left as given."""
-    from . import fitbasis
-
     n = (l_max + 1) ** 2
     b_out, f_out = [], []
     try:

@@ -147,7 +147,7 @@ def test_one_side_names_the_unconstrained_coefficients(one):
     L00, L1,0 and L2,0 (the coefficients along the view axis, z): 0.011 of the largest in the
     noiseless design (the SVD of Â_l Y_k at the normals this camera's pixels see, computed
     analytically; the next two are 0.04), 20x below what six views give.  The fit estimates it
-    without the basis noise's bias (fit.corrected_gram): measured 0.000-0.012 over three sets
+    without the basis noise's bias (fitlsq.corrected_gram): measured 0.000-0.012 over three sets
     of seeds; the biased estimate read 0.08 from a 16-spp basis."""
     scene, _, paths = one
     result = shbake.fit(scene, paths, l_max=2, spp=64, passes=4, seed=0)
