@@ -4,7 +4,7 @@
     python bench/run.py --quick    # 1024×512 and 2048×1024, 3 repeats (about 2 min)
     python bench/run.py --ibl      # only the image-based-lighting rows (printed; saved with --out)
     python bench/run.py --gltf     # only the glTF capture row (printed)
-    python bench/run.py --fit      # only the lighting-fit rows: the fit, the batched basis (printed)
+    python bench/run.py --fit      # only the lighting-fit rows: the fit, the batched basis
     python bench/run.py --grid     # only the 16x8x16 grid of the glTF room (printed, a progress bar)
 
 Prints one table (work, shbake time, baseline, baseline time, ratio) and saves the raw numbers
@@ -643,6 +643,8 @@ def main(argv=None) -> int:
                      "note": f"{grid_rays / t_grid / 1e6:.2f} M rays/s"})
         rows.extend(gltf_rows(tmp, reps))
         rows.extend(grid_rows(tmp, reps))
+        rows.extend(fit_rows(tmp, reps))
+        rows.extend(basis_rows(tmp, reps))
 
         n_maps = 12 if args.quick else 50
         mdir = os.path.join(tmp, "maps")

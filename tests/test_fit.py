@@ -244,3 +244,40 @@ def test_bad_input_is_one_line_and_exit_2(one, tmp_path, case):
     assert r.returncode == 2 and said in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not out.exists()
+
+
+def test_the_batched_and_the_maps_basis_give_the_same_fit(tmp_path):
+    """The two ways of rendering the basis (fit's module docstring) on the same images: the
+    batched basis (one render per pass, Y_k evaluated where each path leaves) and the signed
+    envmaps through Mitsuba's own path integrator agree per coefficient within
+    4·sqrt(se_batched² + se_maps²) (they share the images, so the bound overstates their
+    difference's spread); both are within 4 of their own standard errors of the exact bake."""
+    scene, sky, paths = make_views(str(tmp_path), ["+z", "-z"], spp=64, seed=3000)
+    ref = shbake.bake(sky, l_max=2)
+    batched = shbake.fit(scene, paths, l_max=2, spp=64, passes=4, seed=1, basis="batched")
+    maps = shbake.fit(scene, paths, l_max=2, spp=64, passes=4, seed=1, basis="maps")
+    bound = 4 * np.sqrt(batched.sh.std_error ** 2 + maps.sh.std_error ** 2)
+    diff = np.abs(batched.sh.radiance - maps.sh.radiance)
+    assert (diff <= bound).all(), (diff / bound).max()
+    for r in (batched, maps):
+        assert (np.abs(r.sh.radiance - ref.radiance) < 4 * r.sh.std_error).all()
+    with pytest.raises(shbake.UsageError, match="basis='pixels' must be one of"):
+        shbake.fit(scene, paths, basis="pixels")
+
+
+def test_a_scene_whose_integrator_is_not_path_falls_back_to_the_maps(tmp_path):
+    """basis="auto" with Mitsuba's `direct` integrator renders the signed envmaps through it
+    (the batched basis traces the path integrator only) and still finds the exact bake within
+    4 standard errors (direct = path at max_depth 2 for this convex sphere); basis="batched"
+    is refused in one line naming the scene and its integrator."""
+    scene, sky, paths = make_views(str(tmp_path), ["+z", "-z"], spp=64, seed=3100)
+    text = open(scene, encoding="utf-8").read()
+    direct = tmp_path / "direct.xml"
+    direct.write_text(text.replace('<integrator type="path">', '<integrator type="direct">')
+                      .replace('<integer name="max_depth" value="2"/>', ""), encoding="utf-8")
+    ref = shbake.bake(sky, l_max=2)
+    r = shbake.fit(direct, paths, l_max=2, spp=32, passes=4, seed=2)
+    assert (np.abs(r.sh.radiance - ref.radiance) < 4 * r.sh.std_error).all()
+    with pytest.raises(shbake.InputError, match=r"direct\.xml: the scene's integrator is "
+                                                r"DirectIntegrator; basis='batched'"):
+        shbake.fit(direct, paths, basis="batched")
