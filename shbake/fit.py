@@ -39,7 +39,9 @@ independent basis renders A_q (q = 1..Q)::
 (S is unbiased for E[(Ā - A)ᵀ(Ā - A)], so ĀᵀĀ - S is unbiased for the noiseless AᵀA: it equals
 the mean of A_qᵀA_q' over pairs of different passes), with Tikhonov regularisation [3] toward
 the prior a₀ when ``regularize`` = λ' > 0: λ = λ' · tr(ĀᵀĀ) / N (λ' is relative to the mean
-diagonal of the data term, so it does not depend on the images' units), Γ = I.  A direction
+diagonal of the data term, so it does not depend on the images' units), Γ = I; toward a flat
+sky (no ``prior``) Γ = diag(0, 1, ..., 1) and a₀ = 0: every coefficient but L00 is pulled
+toward 0 and L00 is the data's (a flat sky of the data's own mean).  A direction
 whose corrected signal ĀᵀĀ - S keeps less than :data:`MU_MIN` of its observed ĀᵀĀ (the
 generalized eigenvalue μ of the pair: the share of what the basis shows along it that is not
 its noise) is not solved: there the noise would be amplified over 1/MU_MIN times; the solution
@@ -115,6 +117,7 @@ import os
 import sys
 import tempfile
 import types
+import warnings
 
 import numpy as np
 
@@ -124,6 +127,7 @@ from .basis import sh_eval_np
 from .conventions import check_l_max, latlong_directions, n_coeffs, sh_lm
 from .errors import InputError, OutputError, UsageError
 from .exr import write_exr
+from .fitbasis import VIEW_STRIDE, view_seed
 from .fitlsq import MU_MIN, Solution, corrected_gram, generalized_inverse, solve  # noqa: F401
 from .fitscene import scene_source
 from .imagediff import mask_from_image
@@ -141,6 +145,9 @@ from .settings import check_pixels
 #: l_max 8 (measured; M is applied exactly, and what the interpolation adds above l_max is of
 #: that order too).
 BASIS_HEIGHT = 64
+#: The largest ``regularize`` (λ', relative to the data term's mean diagonal): far beyond
+#: any pull a fit can use, and below the overflow of λ' · tr(ĀᵀĀ).
+REGULARIZE_MAX = 1e12
 #: The highest l_max a fit renders the basis for: 2·(l_max+1)² renders of every view per pass.
 FIT_L_MAX = 8
 #: Default relative singular value below which a direction is unconstrained (module docstring).
@@ -168,6 +175,11 @@ FIT_KEY = "fit"
 #: channels stored as 255 (254 decodes to 0.991), in a 16-bit one the top 0.13% of its codes.
 #: A clipped pixel only says its radiance is at least 1.0, which the linear model cannot use.
 SATURATED = 254 / 255
+
+
+class NoSunWarning(UserWarning):
+    """``fit(lights=1)`` found no sun in the images (a negative E⊥): the result is the SH
+    alone."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -275,31 +287,49 @@ def basis_maps(l_max: int, height: int = BASIS_HEIGHT) -> np.ndarray:
     return np.moveaxis(sh_eval_np(d, l_max), -1, 0)
 
 
-def check_fit(l_max: int, spp: int, passes: int, regularize: float, rcond: float) -> None:
-    """Refuse settings :func:`fit` cannot use, before any work."""
+def check_fit(l_max: int, spp, passes: int, regularize: float, rcond: float) -> None:
+    """Refuse settings :func:`fit` cannot use, before any work (``spp`` None: its default,
+    checked once the route is known)."""
     check_l_max(l_max, "fit()")
     if l_max > FIT_L_MAX:
-        raise UsageError(f"fit(): l_max={l_max} is over {FIT_L_MAX}: the fit renders every view "
-                         f"2*(l_max+1)^2 times per pass")
+        raise UsageError(f"fit(): l_max={l_max} is over {FIT_L_MAX}: the basis holds "
+                         f"(l_max+1)^2 images of every view per pass")
     for name, v in (("spp", spp), ("passes", passes)):
+        if v is None and name == "spp":
+            continue
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
             raise UsageError(f"fit(): {name}={v!r} must be an integer")
-    if passes < 2 or spp < passes or spp % passes:
-        raise UsageError(f"fit(): spp={spp} must be a multiple of passes={passes} >= 2 (the "
-                         f"passes measure the noise)")
-    for name, v, lo in (("regularize", regularize, 0.0), ("rcond", rcond, 0.0)):
+    if passes < 2:
+        raise UsageError(f"fit(): passes={passes} must be at least 2 (the passes measure the "
+                         f"noise)")
+    if spp is not None and (spp < passes or spp % passes):
+        raise UsageError(f"fit(): spp={spp} must be a multiple of passes={passes}")
+    for name, v, lo, hi in (("regularize", regularize, 0.0, REGULARIZE_MAX),
+                            ("rcond", rcond, 0.0, 1.0)):
         if not isinstance(v, (int, float, np.floating)) or isinstance(v, bool) \
-                or not math.isfinite(v) or v < lo:
-            raise UsageError(f"fit(): {name}={v!r} must be a finite number >= {lo:g}")
-    if rcond >= 1:
-        raise UsageError(f"fit(): rcond={rcond!r} must be below 1 (relative to the largest "
-                         f"singular value)")
+                or not math.isfinite(v) or v < lo or (v >= hi if name == "rcond" else v > hi):
+            raise UsageError(f"fit(): {name}={v!r} must be a number in [{lo:g}, {hi:g}"
+                             f"{')' if name == 'rcond' else ']'}")
+
+
+def check_samples(pix, spp: int, passes: int) -> None:
+    """Refuse a pass whose one render would take more samples than Mitsuba launches at once
+    (2^32 lanes: it splits larger ones into passes it cannot make whole)."""
+    per = spp // passes
+    most = max(px.shape[0] * px.shape[1] for px in pix)
+    if most * per >= 1 << 32:
+        raise UsageError(f"fit(): spp={spp} in passes={passes} gives {per} samples per pixel "
+                         f"of a {most}-pixel view per render, over the 2^32 samples Mitsuba "
+                         f"launches at once: give fewer spp or more passes")
 
 
 def _read_images(images, mask):
     """The images' (H, W, 3) float64 pixels and their masks (None: every pixel)."""
     if isinstance(images, (str, os.PathLike, np.ndarray)):
         images = [images]
+    if isinstance(images, (bytes, dict)) or not hasattr(images, "__iter__"):
+        raise UsageError(f"fit(): images={images!r:.60} must be a sequence of image files or "
+                         f"(H, W, 3) arrays, one per sensor")
     images = list(images)
     if not images:
         raise UsageError("fit(): images= is empty: give one image per sensor of the scene")
@@ -315,7 +345,11 @@ def _read_images(images, mask):
             clipped.append(None)
             lin.append(("linear: the array as given", None))
             names.append(f"images[{i}]")
-            px = np.asarray(img, dtype=np.float64)
+            arr = np.asarray(img)
+            if arr.dtype.kind not in "fiu" or arr.dtype == np.bool_:
+                raise InputError(f"images[{i}]: an image array must hold real numbers (linear "
+                                 f"radiance), not {arr.dtype}")
+            px = arr.astype(np.float64)
             if px.ndim != 3 or px.shape[-1] not in (3, 4):
                 raise InputError(f"images[{i}]: an image must have shape (H, W, 3), got "
                                  f"{px.shape}")
@@ -392,25 +426,52 @@ def _render(mi, scene_path, image: np.ndarray, sensors: int, spp: int, seeds):
         raise InputError(f"{scene_path}: the scene {what}, so the fitted environment would not "
                          f"light it; fit puts each basis map into an envmap emitter whose "
                          f"filename is $envmap")
-    return sc, [[np.array(mi.render(sc, sensor=s, spp=spp, seed=seed), dtype=np.float64)
+    return sc, [[_rgb(mi.render(sc, sensor=s, spp=spp, seed=view_seed(seed, s)), scene_path)
                  for s in range(sensors)] for seed in seeds]
 
 
 def _basis_route(basis: str, sc, scene) -> str:
     """``basis`` ("auto", "batched" or "maps") as the route taken for the loaded scene ``sc``:
     "batched" (:mod:`shbake.fitbasis`: one render gives every basis image) needs Mitsuba's
-    ``path`` integrator, which "auto" takes when the scene has it."""
+    ``path`` integrator and no BSDF with a null component (``mask``, ``thindielectric``: the
+    batched paths disagree with Mitsuba's there, measured 11% on a half-opaque mask), which
+    "auto" takes when the scene has them."""
     if basis == "maps":
         return basis
     kind = sc.integrator().class_name() if sc.integrator() is not None else None
-    if kind == "PathIntegrator":
+    null = _null_bsdf(sc)
+    if kind == "PathIntegrator" and null is None:
         return "batched"
     if basis == "batched":
-        raise InputError(f"{scene}: the scene's integrator is {kind or 'missing'}; basis="
-                         f"'batched' traces Mitsuba's path integrator, so it needs "
-                         f"<integrator type=\"path\">; basis='maps' renders the basis through "
-                         f"the scene's own integrator")
+        why = (f"the scene's integrator is {kind or 'missing'}; basis='batched' traces "
+               f"Mitsuba's path integrator, so it needs <integrator type=\"path\">"
+               if kind != "PathIntegrator" else
+               f"the scene has a {null}, whose null component basis='batched' does not "
+               f"trace as Mitsuba does")
+        raise InputError(f"{scene}: {why}; basis='maps' renders the basis through the scene's "
+                         f"own integrator")
     return "maps"
+
+
+def _null_bsdf(sc) -> str | None:
+    """The class of the first BSDF of ``sc`` with a null (pass-through) component, or None."""
+    mi = backend.mitsuba()
+    for shape in sc.shapes():
+        bsdf = shape.bsdf()
+        if bsdf is not None and mi.has_flag(bsdf.flags(), mi.BSDFFlags.Null):
+            return bsdf.class_name()
+    return None
+
+
+def _rgb(img, scene) -> np.ndarray:
+    """A render as (H, W, C) float64, refused unless its channels are RGB or RGBA (an
+    integrator such as ``aov`` gives others, which the fit cannot read as radiance)."""
+    out = np.array(img, dtype=np.float64)
+    if out.ndim != 3 or out.shape[-1] not in (3, 4):
+        raise InputError(f"{scene}: the scene's integrator gives "
+                         f"{out.shape[-1] if out.ndim == 3 else 1} channel(s) per pixel, not "
+                         f"RGB or RGBA: fit needs radiance, as the path integrator renders it")
+    return out
 
 
 def _weak(sv_rel, vt, rcond) -> tuple:
@@ -463,8 +524,8 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
     regularize : float
         λ' >= 0 of eq. (2): Tikhonov regularisation toward ``prior`` (0: none).
     prior : str, os.PathLike, SH or None
-        With ``regularize``: a coefficient file (or SH) to pull toward; None: a flat sky of
-        the unregularised fit's mean (L_00 only).
+        With ``regularize``: a coefficient file (or SH) to pull toward; None: a flat sky
+        (every coefficient but L_00 toward 0, L_00 left free).
     rcond : float
         Relative singular value below which a direction is reported unconstrained.
     mask_saturated : bool
@@ -508,7 +569,7 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
         fewer pixels than coefficients; with ``free_scale``, a scene without albedo
         parameters, not traced by the path integrator, or of unbounded or over 5 max_depth.
     """
-    check_fit(l_max, SPP_BATCHED if spp is None else spp, passes, regularize, rcond)
+    check_fit(l_max, spp, passes, regularize, rcond)
     if basis not in BASIS_ROUTES:
         raise UsageError(f"fit(): basis={basis!r} must be one of "
                          f"{', '.join(repr(b) for b in BASIS_ROUTES)}")
@@ -527,12 +588,19 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
         fitscale.check_args(lights, basis, regularize)
     n = n_coeffs(l_max)
     seed = check_seed(seed, 1, "fit()")
+    if not isinstance(scene, (str, os.PathLike)) or isinstance(os.fspath(scene), bytes):
+        raise UsageError(f"fit(): scene={scene!r:.60} must be the path of a Mitsuba XML or "
+                         f"glTF file")
+    if prior is not None and not isinstance(prior, (SH, str, os.PathLike)):
+        raise UsageError(f"fit(): prior={prior!r:.60} must be a coefficient file or an SH")
     pix, masks, names, clipped, lin = _read_images(images, mask)
     scene = os.fspath(scene)
     source = scene_source(scene, pix, names, max_depth)  # an XML scene: its path
     prior_sh = None
     if regularize > 0 and prior is not None:
         prior_sh = prior if isinstance(prior, SH) else read_json(prior)
+        if not np.isfinite(prior_sh.radiance).all():
+            raise InputError("fit(): prior= holds non-finite (NaN or infinite) coefficients")
     mi = backend.mitsuba()
     ys = basis_maps(l_max)
     h, w = ys.shape[1:]
@@ -542,8 +610,16 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
     if len(sensors) != len(pix):
         raise UsageError(f"{scene}: the scene has {len(sensors)} sensor(s) and images= has "
                          f"{len(pix)}: give one image per sensor, in order")
+    if sc.integrator() is None:
+        raise InputError(f"{scene}: the scene has no <integrator>; fit renders through it: "
+                         f"<integrator type=\"path\"> (max_depth 2 for direct light)")
     for i, (s, px) in enumerate(zip(sensors, pix)):
         fw, fh = (int(v) for v in s.film().size())
+        cw, ch = (int(v) for v in s.film().crop_size())
+        if (cw, ch) != (fw, fh):
+            raise InputError(f"{scene}: sensor {i}'s film has a crop window ({cw}x{ch} of "
+                             f"{fw}x{fh}); fit takes whole films: leave out crop_width and "
+                             f"crop_height")
         if px.shape[:2] != (fh, fw):
             raise InputError(f"{names[i]}: {px.shape[1]}x{px.shape[0]} is not the size of the "
                              f"scene's sensor {i} ({fw}x{fh})")
@@ -551,18 +627,29 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
     if spp is None:
         spp = SPP_BATCHED if route == "batched" else SPP_MAPS
         check_fit(l_max, spp, passes, regularize, rcond)
+    check_samples(pix, spp, passes)
     parts = [(k, sign) for k in range(n) for sign in (1.0, -1.0) if (sign * ys[k] > 0).any()]
     fixed = len(sc.emitters()) > 1  # other emitters than the environment: render F
     if free_scale:
         depth, settings = fitscale.depth_of(sc, route, scene)
         albedo = fitscale.Albedo(mi, sc, scene)
         nodes = fitscale.nodes_of(depth)
-    count = ((1 if route == "batched" else len(parts)) + fixed) * passes
-    check_seed(seed, count + (1 + passes) * bool(lights), "fit()")
-    check_pixels(sum(px.shape[0] * px.shape[1] for px in pix) * count
-                 * (n if route == "batched" else 1),
+    lone = {k for k, _ in parts if sum(1 for j, _ in parts if j == k) == 1}
+    # the maps route subtracts F from a lone part (Y_00's) with F rendered again: the F in
+    # y = I - F must not share its noise with a regressor (a bias eq. (2') does not hold)
+    count = ((1 if route == "batched" else len(parts) + (fixed and bool(lone))) + fixed) * passes
+    if count + (1 + passes) * bool(lights) > VIEW_STRIDE:
+        raise UsageError(f"fit(): passes={passes} takes {count} renders per view, over "
+                         f"{VIEW_STRIDE}: give fewer passes")
+    check_seed(seed, (len(pix) - 1) * VIEW_STRIDE + count + (1 + passes) * bool(lights),
+               "fit()")
+    held = count * (n if route == "batched" else 1) * (len(nodes) if free_scale else 1)
+    light_renders = (LIGHT_CANDIDATES + 6 * 6 + 5 * passes * (LIGHT_NEWTON_STEPS + 2)) * lights
+    check_pixels(sum(px.shape[0] * px.shape[1] for px in pix) * (held + light_renders),
                  f"fit(): {count} renders of {len(pix)} view(s)"
-                 + (f" with {n} basis images each" if route == "batched" else ""))
+                 + (f" with {n} basis images each" if route == "batched" else "")
+                 + (f" at {len(nodes)} albedo scales" if free_scale else "")
+                 + (f" and about {light_renders} for the light" if lights else ""))
     per = spp // passes
     seeds = iter(range(seed, seed + count))
 
@@ -591,17 +678,20 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
     elif route == "batched":
         integrator = fitbasis.make_integrator(sc, l_max, scene)
         for q in range(passes):
-            at = next(seeds)  # every view at one seed, as the maps route renders them
+            at = next(seeds)  # every view at its own seed (view_seed)
             basis_q[q] = np.concatenate(
-                [fitbasis.render_basis_view(sc, l_max, per, at, sensor=i, integrator=integrator,
+                [fitbasis.render_basis_view(sc, l_max, per, view_seed(at, i),
+                                            sensor=i, integrator=integrator,
                                             name=scene).reshape(n, -1, 3)
                  for i in range(len(pix))], axis=1)
         m_coeffs = np.eye(n)  # Y_k itself at every escape direction: no map to interpolate
     else:
+        f_lone = flat(renders(np.zeros((h, w, 3)))) if fixed and lone else f_passes
         for k, sign in parts:
             r = renders(np.repeat(np.maximum(0.0, sign * ys[k])[..., None], 3, -1))
-            # every render holds F too: R(Y⁺) - R(Y⁻) cancels it, a lone positive part does not
-            basis_q[:, k] += sign * (flat(r) - f_passes)
+            # every render holds F too: R(Y⁺) - R(Y⁻) cancels it, a lone positive part does
+            # not, and takes its own renders of F
+            basis_q[:, k] += sign * (flat(r) - (f_lone if k in lone else f_passes))
         m_coeffs = project_latlong(np.repeat(ys[..., None], 3, -1).astype(np.float32),
                                    l_max)[:, :, 0]
         # (N maps, N coefficients): the exact SH of what the interpolated basis map k is
@@ -619,8 +709,15 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
     keep &= ~clip_all
     view_of = np.concatenate([np.full(px.shape[0] * px.shape[1], i) for i, px in enumerate(pix)])
     if keep.sum() <= n:
+        sat = f", {sum(saturated)} of them left out as saturated" if sum(saturated) else ""
         raise InputError(f"{scene}: the images have {int(keep.sum())} pixel(s) that the scene's "
-                         f"geometry and mask leave to fit, fewer than the {n} coefficients + 1")
+                         f"geometry and mask leave to fit{sat}, fewer than the {n} "
+                         f"coefficients + 1")
+    for i, name in enumerate(names):
+        if not keep[view_of == i].any():
+            warnings.warn(f"{name}: no pixel of this image is fitted (the mask, saturation or "
+                          f"the geometry leaves none): it adds nothing to the fit",
+                          stacklevel=3)
     b_mean = basis.mean(axis=0)[:, keep]  # (N, P, 3)
     y = (y_all - f_passes.mean(axis=0))[keep]  # (P, 3)
     bq, fq = basis[:, :, keep], f_passes[:, keep]
@@ -643,17 +740,16 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
     cov_a = np.zeros((3, n, n))
     weak_noise = []
     for c in range(3):
-        target, lam = None, 0.0
+        target, lam, gamma = None, 0.0, None
         if regularize > 0:
             if prior_sh is not None:
                 target = np.linalg.solve(m_coeffs.T, _prior_coeffs(prior_sh, l_max)[:, c])
-            else:
-                plain = solve(bq[:, :, :, c], y[:, c])
-                flat_sky = np.zeros(n)
-                flat_sky[0] = (m_coeffs.T @ plain.a)[0]
-                target = np.linalg.solve(m_coeffs.T, flat_sky)
+            else:  # a flat sky: every coefficient but L00 pulled toward 0, L00 left free (its
+                target = np.zeros(n)  # value is the data's, not a prior's)
+                gamma = np.ones(n)
+                gamma[0] = 0.0
             lam = regularize
-        sol = solve(bq[:, :, :, c], y[:, c], lam, target)
+        sol = solve(bq[:, :, :, c], y[:, c], lam, target, gamma)
         a_hat[:, c], cov_a[c] = sol.a, sol.cov
         weak_noise.append(sol.dropped)
     if scale is not None and scale.value is not None:  # the joint covariance of (a, s)
@@ -683,17 +779,19 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
     pixels = tuple(int((view_of[keep] == i).sum()) for i in range(len(pix)))
     prior_name = None
     if regularize > 0:
-        prior_name = ("flat sky of the fitted mean (L_00)" if prior_sh is None else
+        prior_name = ("flat sky (L_00 left free)" if prior_sh is None else
                       (os.fspath(prior) if isinstance(prior, (str, os.PathLike))
                        else "given coefficients"))
     found, light_se, light_dir = (), (), ()
     if lights:
-        light, se_light, radiance, cov, se, resid, weak_noise, pred, dir_cov = fit_light(
-            mi, source, len(pix), per, passes, seed + count, keep, view_of, y, y_all, b_mean, bq,
-            fq, m_coeffs)
-        found = (light,)
-        light_se = (tuple(float(v) for v in se_light),)
-        light_dir = (math.degrees(math.sqrt(max(0.0, float(np.linalg.eigvalsh(dir_cov).max())))),)
+        got = fit_light(mi, source, len(pix), per, passes, seed + count, keep, view_of, y,
+                        y_all, b_mean, bq, fq, m_coeffs)
+        if got is not None:  # None: no sun (warned), the SH fit stands
+            light, se_light, radiance, cov, se, resid, weak_noise, pred, dir_cov = got
+            found = (light,)
+            light_se = (tuple(float(v) for v in se_light),)
+            light_dir = (math.degrees(math.sqrt(max(0.0, float(
+                np.linalg.eigvalsh(dir_cov).max())))),)
     notes = [note for _, note in lin if note is not None]
     source = Source(scene=scene, spp=spp, seed=seed,
                     projection=f"least-squares fit to {len(pix)} image(s) (shbake.fit)",
@@ -807,9 +905,10 @@ def fit_light(mi, scene, views: int, per: int, passes: int, seed: int, keep, vie
     covariance of (θ_u, θ_v): ``Fit.light_direction_std_deg`` is the square root of its larger
     eigenvalue, in degrees (the standard error along the worst-determined axis).
 
-    Returns (Light, E⊥ standard errors (3,), radiance, covariance, std_error, residuals, the
-    directions not solved per channel, the prediction (P, 3) of y: SH and light, the
-    direction's covariance (2, 2) in radians²)."""
+    Returns None when the best light's E⊥ is negative in a channel (no sun: warned as
+    :class:`NoSunWarning`), else (Light, E⊥ standard errors (3,), radiance, covariance,
+    std_error, residuals, the directions not solved per channel, the prediction (P, 3) of y:
+    SH and light, the direction's covariance (2, 2) in radians²)."""
 
     def column(direction, seeds):
         _, r = _render(mi, scene, lobe_map(direction), views, per, seeds)
@@ -845,18 +944,21 @@ def fit_light(mi, scene, views: int, per: int, passes: int, seed: int, keep, vie
     full_q, sols = refit(best)
     for _ in range(LIGHT_NEWTON_STEPS):
         a_now = np.stack([s.a for s in sols], 1)
-        step, dir_cov = _direction_step(best, a_now, b_mean, y, full_q[:, n].mean(axis=0),
-                                        mean_column)
+        step, _ = _direction_step(best, a_now, full_q, y, mean_column)
         if np.linalg.norm(step) >= 2 * math.radians(LIGHT_STEP_DEG):
             break  # beyond the search's last ring the linearisation is not trusted
         best = best + step
         best /= np.linalg.norm(best)
         full_q, sols = refit(best)
     a_hat = np.stack([s.a for s in sols], 1)
-    cov_a = np.stack([s.cov for s in sols])
     dropped = [s.dropped for s in sols]
     full = full_q.mean(axis=0)
-    _, dir_cov = _direction_step(best, a_hat, b_mean, y, full[n], mean_column)
+    # the covariance of every channel's (a, E⊥) and the direction together (eq. (5)): the
+    # direction's uncertainty is in E⊥'s and the SH's standard errors too
+    _, joint = _direction_step(best, a_hat, full_q, y, mean_column)
+    cov_a = np.stack([joint[c * (n + 1):(c + 1) * (n + 1), c * (n + 1):(c + 1) * (n + 1)]
+                      for c in range(3)])
+    dir_cov = joint[-2:, -2:]
     radiance = m_coeffs.T @ a_hat[:n]
     cov = np.einsum("ki,ckl,lj->cij", m_coeffs, cov_a[:, :n, :n], m_coeffs)
     se = np.sqrt(np.maximum(0.0, np.einsum("cii->ic", cov)))
@@ -871,9 +973,16 @@ def fit_light(mi, scene, views: int, per: int, passes: int, seed: int, keep, vie
         err = float(np.sqrt(np.mean((y[sel] - pred[sel]) ** 2)))
         resid.append(err / max(float(np.abs(y_all[keep][sel]).mean()), 1e-300))
     if (a_hat[n] < 0).any():
-        raise InputError(f"{scene}: the best directional light's fitted E_perp is negative "
-                         f"({', '.join(f'{v:.3g}' for v in a_hat[n])}, R, G, B): the images "
-                         f"show no sun to fit; fit them without lights")
+        warnings.warn(f"{scene}: no sun: the best directional light's fitted E_perp is "
+                      f"negative ({', '.join(f'{v:.3g}' for v in a_hat[n])}, R, G, B, standard "
+                      f"errors {', '.join(f'{v:.2g}' for v in se_light)}), so the result has no "
+                      f"light: the SH alone", NoSunWarning, stacklevel=3)
+        return None
+    if (a_hat[n] < 2 * se_light).any():
+        warnings.warn(f"{scene}: the fitted light's E_perp "
+                      f"({', '.join(f'{v:.3g}' for v in a_hat[n])}, R, G, B) is within 2 "
+                      f"standard errors ({', '.join(f'{v:.2g}' for v in se_light)}) of 0: the "
+                      f"images may hold no sun", NoSunWarning, stacklevel=3)
     light = Light(direction=best / np.linalg.norm(best), irradiance=a_hat[n],
                   radius_deg=math.degrees(LOBE_SIGMA))
     return light, se_light, radiance, cov, se, tuple(resid), dropped, pred, dir_cov
@@ -887,36 +996,54 @@ def tangent_axes(center: np.ndarray) -> tuple:
     return u, np.cross(center, u)
 
 
-def _direction_step(center, a_hat, b_mean, y, col, light_column):
-    """Gauss-Newton on the light's direction (eq. (5) of :func:`fit_light`): the step (3,) in
-    the tangent plane at ``center`` that the linearised model asks for, and the covariance
-    (2, 2) of the direction's two tangent angles (radians², along :func:`tangent_axes`).
+def _direction_step(center, a_hat, full_q, y, light_column):
+    """Gauss-Newton on the light's direction, eq. (5) of :func:`fit_light` corrected for the
+    basis renders' noise as eq. (2') is: the step (3,) in the tangent plane at ``center`` that
+    the linearised model asks for, and the sandwich covariance of the stacked parameters
+    (every channel's N SH weights and E⊥, then the two tangent angles in radians, along
+    :func:`tangent_axes`), the pixel's three channels one cluster (they share their samples).
 
-    ``a_hat`` (N+1, 3): the SH weights and E⊥ per channel at ``center``; ``b_mean`` (N, P, 3);
-    ``col`` the light's column (P, 3) toward ``center`` and ``light_column(d)`` toward d
-    (E⊥ = 1)."""
-    n = b_mean.shape[0]
+    ``a_hat`` (N+1, 3): the SH weights and E⊥ per channel at ``center``; ``full_q`` (Q, N+1,
+    P, 3): the passes of the SH basis and of the light's column there; ``light_column(d)`` the
+    light's mean column (P, 3) toward d (E⊥ = 1).  The derivative columns are central
+    differences over ±:data:`LIGHT_DELTA_DEG` of mean columns; their own noise is not
+    corrected (it enters through E⊥, which is well determined)."""
+    q, n1, p, _ = full_q.shape
+    n = n1 - 1
     u, v = tangent_axes(center)
     h = math.radians(LIGHT_DELTA_DEG)
     derivs = [(light_column(math.cos(h) * center + math.sin(h) * t)
                - light_column(math.cos(h) * center - math.sin(h) * t)) / (2 * math.sin(h))
-              for t in (u, v)]  # (P, 3) per radian, central differences
-    p = y.shape[0]
-    k = 3 * (n + 1) + 2
+              for t in (u, v)]  # (P, 3) per radian
+    mean = full_q.mean(axis=0)  # (N+1, P, 3)
+    dev = full_q - mean  # (Q, N+1, P, 3)
+    k = 3 * n1 + 2
     x = np.zeros((p, 3, k))  # rows (pixel, channel), the stacked parameters of eq. (5)
     for c in range(3):
-        x[:, c, c * (n + 1):c * (n + 1) + n] = b_mean[:, :, c].T
-        x[:, c, c * (n + 1) + n] = col[:, c]
+        x[:, c, c * n1:(c + 1) * n1] = mean[:, :, c].T
         for j, dcol in enumerate(derivs):
-            x[:, c, 3 * (n + 1) + j] = a_hat[n, c] * dcol[:, c]
-    r = y - np.einsum("kc,kpc->pc", a_hat[:n], b_mean) - a_hat[n] * col  # (P, 3)
-    g = np.einsum("pci,pcj->ij", x, x)
+            x[:, c, 3 * n1 + j] = a_hat[n, c] * dcol[:, c]
+    beta0 = np.concatenate([a_hat[:, c] for c in range(3)] + [np.zeros(2)])
+    r = y - np.einsum("kc,kpc->pc", a_hat, mean)  # (P, 3) at the current parameters
+    # eq. (2')'s S per channel on the (a_c, E_c) block: the passes' noise Gram of the columns
+    s_mat = np.zeros((k, k))
+    for c in range(3):
+        blk = slice(c * n1, (c + 1) * n1)
+        s_mat[blk, blk] = np.einsum("qkp,qjp->kj", dev[..., c], dev[..., c]) / (q * (q - 1))
+    g = np.einsum("pci,pcj->ij", x, x) - s_mat
     gi = np.linalg.pinv(g, hermitian=True)
-    beta = gi @ np.einsum("pci,pc->i", x, r)
-    psi = np.einsum("pci,pc->pi", x, r - np.einsum("pci,i->pc", x, beta))  # per pixel: its
-    cov = gi @ (psi.T @ psi) @ gi * (p / max(p - k, 1))  # three channels share their samples
-    theta = beta[-2:]
-    return theta[0] * u + theta[1] * v, cov[-2:, -2:]
+    step = gi @ (np.einsum("pci,pc->i", x, r) + s_mat @ beta0)
+    beta = beta0 + step
+    # the corrected score per pixel: its data term and its noise-correction term, summed over
+    # the channels (one cluster)
+    psi = np.einsum("pci,pc->pi", x, y - np.einsum("pci,i->pc", x, beta))
+    for c in range(3):
+        blk = slice(c * n1, (c + 1) * n1)
+        psi[:, blk] += np.einsum("qkp,qp->pk", dev[..., c],
+                                 np.einsum("qjp,j->qp", dev[..., c], beta[blk])) / (q * (q - 1))
+    cov = gi @ (psi.T @ psi) @ gi * (p / max(p - k, 1))
+    theta = step[-2:]
+    return theta[0] * u + theta[1] * v, 0.5 * (cov + cov.T)
 
 
 def _prior_coeffs(prior: SH, l_max: int) -> np.ndarray:

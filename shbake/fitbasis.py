@@ -77,6 +77,9 @@ from .basis import sh_eval
 from .conventions import check_l_max, n_coeffs
 from .errors import InputError, UsageError
 
+#: The seeds of one view of the fit's renders lie VIEW_STRIDE apart from the next view's.
+VIEW_STRIDE = 1 << 16
+
 #: The plugin name under which the integrator is registered with Mitsuba.
 PLUGIN = "shbake_sh_basis"
 #: Sensors whose sampled rays have weight 1 (Mitsuba does not weight AOVs by the ray weight).
@@ -369,3 +372,12 @@ def render_basis(scene, l_max: int, spp: int, seed: int, sensors=None,
 
 __all__ = ["PLUGIN", "aov_names", "environment_frame", "integrator_class",
            "integrator_settings", "make_integrator", "render_basis", "render_basis_view"]
+
+
+def view_seed(seed: int, view: int) -> int:
+    """The sampler seed of view ``view`` in the render at ``seed``: every view its own (a
+    render's seed is the same for every pixel index, so two views at one seed would share
+    their sample patterns, and near-identical views their noise, which eq. (3') takes as
+    independent).  The fit's renders take seeds seed .. seed + count - 1 per view, count <
+    :data:`VIEW_STRIDE` (:func:`shbake.fit.fit` checks it)."""
+    return int(seed) + int(view) * VIEW_STRIDE

@@ -31,10 +31,16 @@ class Solution:
 
 
 def solve(aq: np.ndarray, y: np.ndarray, regularize: float = 0.0,
-          target: np.ndarray | None = None) -> Solution:
-    """Eq. (2') and (3') for one channel (:mod:`shbake.fit`'s module docstring): ``aq`` (Q, N, P) the basis
-    renders of each pass, ``y`` (P,) the image with F removed, ``regularize`` λ' and
-    ``target`` a₀ (N,) for eq. (2')'s Tikhonov term."""
+          target: np.ndarray | None = None, gamma: np.ndarray | None = None) -> Solution:
+    """Eq. (2') and (3') for one channel (:mod:`shbake.fit`'s module docstring): ``aq``
+    (Q, N, P) the basis renders of each pass, ``y`` (P,) the image with F removed,
+    ``regularize`` λ', ``target`` a₀ (N,) and ``gamma`` the diagonal of Γ (N,; default the
+    identity) for eq. (2')'s Tikhonov term.
+
+    A direction left unsolved (μ < :data:`MU_MIN`) is 0 in the solution, which is biased by
+    its whole true component; its variance is not the noise's but the square of what the
+    corrected equations would put there (its plain component over max(μ, MU_MIN)), so the
+    standard errors of the coefficients it involves are as large as the bias the 0 leaves."""
     q, n, p = aq.shape
     assert q >= 2 and y.shape == (p,), (aq.shape, y.shape)
     a_mat = aq.mean(axis=0).T  # (P, N)
@@ -45,24 +51,29 @@ def solve(aq: np.ndarray, y: np.ndarray, regularize: float = 0.0,
     rhs = a_mat.T @ y
     if regularize > 0:
         lam = regularize * np.trace(g_obs) / n
-        g = g + lam * np.eye(n)
-        rhs = rhs + lam * target
-        g_obs = g_obs + lam * np.eye(n)
+        pull = lam * (np.eye(n) if gamma is None else np.diag(gamma))
+        g = g + pull
+        rhs = rhs + pull @ target
+        g_obs = g_obs + pull
     gi, dropped = generalized_inverse(g, g_obs)
     a = gi @ rhs
     # the score of each pixel at the solution (3'): its data term and its correction term
     psi = (y - a_mat @ a)[:, None] * a_mat \
         + np.einsum("qkp,qp->pk", dev, np.einsum("qjp,j->qp", dev, a)) / (q * (q - 1))
     cov = gi @ (psi.T @ psi) @ gi * (p / max(p - n, 1))
+    w, mu = unsolved_directions(g, g_obs)
+    if mu.size:
+        size = (w.T @ rhs) / np.maximum(mu, MU_MIN)
+        cov = cov + (w * size ** 2) @ w.T
     return Solution(a, 0.5 * (cov + cov.T), dropped)
 
 
 def generalized_inverse(g: np.ndarray, g_obs: np.ndarray) -> tuple:
     """The inverse of the corrected normal matrix ``g`` over the directions where it keeps at
     least :data:`MU_MIN` of the observed ``g_obs`` (the generalized eigenvalues μ of
-    (g, g_obs), :mod:`shbake.fit`'s module docstring), and the number of directions left out.  A direction
-    ``g_obs`` itself does not see (a basis render that is exactly 0) is left out too: the
-    least-norm solution there, as a pseudo-inverse gives."""
+    (g, g_obs), :mod:`shbake.fit`'s module docstring), and the number of directions left
+    out: the solution is 0 along them (in the g_obs-whitened eigenbasis of g).  A direction
+    ``g_obs`` itself does not see (a basis render that is exactly 0) is left out too."""
     ev, u = np.linalg.eigh(0.5 * (g_obs + g_obs.T))
     ok = ev > 1e-12 * max(float(ev.max()), 1e-300)
     t = u[:, ok] / np.sqrt(ev[ok])  # g_obs-whitening: tᵀ g_obs t = I
@@ -70,6 +81,17 @@ def generalized_inverse(g: np.ndarray, g_obs: np.ndarray) -> tuple:
     keep = mu >= MU_MIN
     w = t @ v[:, keep]
     return (w / mu[keep]) @ w.T, int((~keep).sum() + (~ok).sum())
+
+
+def unsolved_directions(g: np.ndarray, g_obs: np.ndarray) -> tuple:
+    """The directions :func:`generalized_inverse` leaves out for μ < :data:`MU_MIN`: their
+    vectors in coefficient space (N, m), scaled so that wᵀ g_obs w = 1, and their μ (m,)."""
+    ev, u = np.linalg.eigh(0.5 * (g_obs + g_obs.T))
+    ok = ev > 1e-12 * max(float(ev.max()), 1e-300)
+    t = u[:, ok] / np.sqrt(ev[ok])
+    mu, v = np.linalg.eigh(t.T @ (0.5 * (g + g.T)) @ t)
+    low = mu < MU_MIN
+    return t @ v[:, low], mu[low]
 
 
 def corrected_gram(aq: np.ndarray) -> np.ndarray:

@@ -321,11 +321,12 @@ def render_nodes(mi, sc, albedo: Albedo, nodes, views: int, l_max: int, per: int
             albedo.set(s)
             if f_seeds:
                 f_out.append(np.stack([np.concatenate(
-                    [np.array(mi.render(sc, sensor=i, spp=per, seed=seed),
+                    [np.array(mi.render(sc, sensor=i, spp=per, seed=fitbasis.view_seed(seed, i)),
                               dtype=np.float64)[..., :3].reshape(-1, 3) for i in range(views)])
                     for seed in f_seeds]))
             b_out.append(np.stack([np.concatenate(
-                [fitbasis.render_basis_view(sc, l_max, per, seed, sensor=i,
+                [fitbasis.render_basis_view(sc, l_max, per, fitbasis.view_seed(seed, i),
+                                            sensor=i,
                                             integrator=integrator, name=name).reshape(n, -1, 3)
                  for i in range(views)], axis=1) for seed in b_seeds]))
     finally:

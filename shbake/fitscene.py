@@ -28,6 +28,7 @@ import warnings
 import numpy as np
 
 from . import backend, gltfscene
+from .fitbasis import view_seed
 from .errors import InputError, UsageError
 
 #: A glTF camera's aspectRatio and its image's width / height agree within this fraction.
@@ -60,7 +61,8 @@ class GltfScene:
         """(scene, [pass][sensor] (H, W, 4) float64 renders) as ``shbake.fit._render``."""
         mi = backend.mitsuba()
         sc = self.load(image, spp)
-        return sc, [[np.array(mi.render(sc, sensor=s, spp=spp, seed=seed), dtype=np.float64)
+        return sc, [[np.array(mi.render(sc, sensor=s, spp=spp, seed=view_seed(seed, s)),
+                              dtype=np.float64)
                      for s in range(sensors)] for seed in seeds]
 
 

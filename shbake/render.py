@@ -171,7 +171,7 @@ def _unused(msg: str) -> list:
 
 #: What a scene must do with each parameter :func:`load_scene` substitutes.
 _PARAMETERS = {
-    "envmap": ("compare puts the map into an envmap emitter whose filename is $envmap: "
+    "envmap": ("shbake puts the map into an envmap emitter whose filename is $envmap: "
                "<emitter type=\"envmap\"><string name=\"filename\" value=\"$envmap\"/>"
                "</emitter>, as shbake's scenes/sphere.xml has"),
     "spp": ("compare sets the samples per pixel with it: <integer name=\"sample_count\" "

@@ -9,6 +9,7 @@ against the noise the fit reports or derives from it.
 """
 
 import json
+import re
 import math
 import os
 
@@ -139,7 +140,9 @@ def test_six_views_constrain_every_coefficient(six):
     # each image's residual is the images' noise: 128 spp of a smooth sky on a diffuse sphere
     # leaves a few % per pixel; a wrong model would leave tens of %
     assert all(0 < r < 0.1 for r in result.residual), result.residual
-    assert result.pixels == (780,) * 6  # every pixel some basis render reaches
+    # every pixel some basis render reaches: the 780 the sphere covers, less an edge pixel
+    # that no basis sample happened to hit
+    assert all(775 <= k <= 780 for k in result.pixels), result.pixels
 
 
 def test_one_side_names_the_unconstrained_coefficients(one):
@@ -185,12 +188,17 @@ def test_the_command_line_writes_an_ordinary_coefficient_file(one, tmp_path):
 
 
 def test_regularize_pulls_toward_the_prior(one, tmp_path):
-    """A strong λ pulls the one-sided fit onto its prior: a flat sky of the fitted mean (only
-    L00 left), or a given coefficient file (the exact bake, reproduced)."""
+    """A strong λ pulls the one-sided fit onto its prior: a flat sky (only L00 left, and L00
+    the data's: its standard error stays that of a fit of L00 alone, l_max 0, within 10%, not
+    0), or a given coefficient file (the exact bake, reproduced)."""
     scene, sky, paths = one
     flat = shbake.fit(scene, paths, l_max=2, spp=8, passes=2, regularize=1e6)
     assert np.abs(flat.sh.radiance[1:]).max() < 1e-4 * np.abs(flat.sh.radiance[0]).max()
     assert flat.prior.startswith("flat sky")
+    alone = shbake.fit(scene, paths, l_max=0, spp=8, passes=2)
+    assert np.allclose(flat.sh.std_error[0], alone.sh.std_error[0], rtol=0.1), (
+        flat.sh.std_error[0], alone.sh.std_error[0])
+    assert np.allclose(flat.sh.radiance[0], alone.sh.radiance[0], rtol=0.01)
     ref = shbake.bake(sky, l_max=2)
     shbake.write_json(ref, tmp_path / "prior.json")
     pulled = shbake.fit(scene, paths, l_max=2, spp=8, passes=2, regularize=1e6,
@@ -281,3 +289,92 @@ def test_a_scene_whose_integrator_is_not_path_falls_back_to_the_maps(tmp_path):
     with pytest.raises(shbake.InputError, match=r"direct\.xml: the scene's integrator is "
                                                 r"DirectIntegrator; basis='batched'"):
         shbake.fit(direct, paths, basis="batched")
+
+
+def test_a_mask_bsdf_takes_the_maps_basis(tmp_path):
+    """A half-opaque `mask` BSDF has a null component, which the batched basis does not trace
+    as Mitsuba does: basis="auto" renders the signed envmaps instead (and finds the exact bake
+    within 4 standard errors), basis="batched" is refused naming the BSDF."""
+    masked = scene_xml(["+z", "-z"]).replace(
+        '<bsdf type="diffuse"><rgb name="reflectance" value="0.8, 0.7, 0.6"/></bsdf>',
+        '<bsdf type="mask"><float name="opacity" value="0.5"/><bsdf type="diffuse">'
+        '<rgb name="reflectance" value="0.8, 0.7, 0.6"/></bsdf></bsdf>')
+    scene, sky, paths = make_views(str(tmp_path), ["+z", "-z"], spp=64, seed=3200)
+    with open(scene, "w", encoding="utf-8") as f:
+        f.write(masked)
+    mi = backend.mitsuba()
+    sc = load_file(scene, envmap=sky)
+    for i, p in enumerate(paths):
+        shbake.write_exr(p, np.array(mi.render(sc, sensor=i, spp=64, seed=3200 + i),
+                                     dtype=np.float32)[..., :3])
+    ref = shbake.bake(sky, l_max=2)
+    r = shbake.fit(scene, paths, l_max=2, spp=32, passes=4, seed=3)
+    assert (np.abs(r.sh.radiance - ref.radiance) < 4 * r.sh.std_error).all()
+    with pytest.raises(shbake.InputError, match="the scene has a MaskBSDF, whose null component"):
+        shbake.fit(scene, paths, basis="batched")
+
+
+@pytest.mark.parametrize("case", ["spp-over-2^32", "aov-integrator", "no-integrator", "crop",
+                                  "regularize-huge", "nan-prior", "images-none", "scene-none",
+                                  "scene-bytes", "prior-number", "string-array",
+                                  "complex-array", "maps-default-spp"])
+def test_hostile_settings_are_refused_by_kind(one, tmp_path, case):
+    """Each is a UsageError or InputError naming what is wrong, before any basis render
+    (before: a Mitsuba RuntimeError, a numpy error, a NaN result or a raw TypeError)."""
+    scene, _, paths = one
+    text = open(scene, encoding="utf-8").read()
+
+    def variant(old, new):
+        path = tmp_path / f"{abs(hash((old, new)))}.xml"
+        path.write_text(text.replace(old, new), encoding="utf-8")
+        return path
+
+    nan_prior = shbake.SH(radiance=np.full((9, 3), np.nan))
+    call, kind, said = {
+        "spp-over-2^32": (dict(spp=2 ** 31, passes=2), shbake.UsageError, "over the 2^32"),
+        "aov-integrator": (dict(scene=variant(
+            '<integrator type="path">\n        <integer name="max_depth" value="2"/>'
+            '<boolean name="hide_emitters" value="true"/>\n    </integrator>',
+            '<integrator type="aov"><string name="aovs" value="dd:depth"/></integrator>'),
+            spp=8, passes=2), shbake.InputError, "not RGB or RGBA"),
+        "no-integrator": (dict(scene=variant(
+            '<integrator type="path">\n        <integer name="max_depth" value="2"/>'
+            '<boolean name="hide_emitters" value="true"/>\n    </integrator>', ""), spp=8,
+            passes=2), shbake.InputError, "has no <integrator>"),
+        "crop": (dict(scene=variant('<string name="pixel_format" value="rgba"/>',
+                                    '<string name="pixel_format" value="rgba"/><integer '
+                                    'name="crop_width" value="8"/><integer name="crop_height" '
+                                    'value="8"/>'), spp=8, passes=2),
+                 shbake.InputError, "has a crop window"),
+        "regularize-huge": (dict(regularize=1e308), shbake.UsageError, "regularize=1e+308"),
+        "nan-prior": (dict(regularize=1.0, prior=nan_prior, spp=8, passes=2), shbake.InputError,
+                      "non-finite"),
+        "images-none": (dict(images=None), shbake.UsageError, "images=None must be"),
+        "scene-none": (dict(scene=None), shbake.UsageError, "scene=None must be"),
+        "scene-bytes": (dict(scene=os.fsencode(scene)), shbake.UsageError, "must be the path"),
+        "prior-number": (dict(regularize=1.0, prior=42), shbake.UsageError, "prior=42 must be"),
+        "string-array": (dict(images=[np.full((32, 32, 3), "x")]), shbake.InputError,
+                         "must hold real numbers"),
+        "complex-array": (dict(images=[np.ones((32, 32, 3), complex)]), shbake.InputError,
+                          "must hold real numbers"),
+        "maps-default-spp": (dict(basis="maps", passes=3), shbake.UsageError,
+                             "spp=64 must be a multiple of passes=3"),
+    }[case]
+    kwargs = {"scene": scene, "images": paths, "l_max": 2, **call}
+    with pytest.raises(kind, match=re.escape(said)):
+        shbake.fit(kwargs.pop("scene"), kwargs.pop("images"), **kwargs)
+
+
+def test_the_output_follows_the_one_rule(one, tmp_path):
+    """-o as every command takes it: a folder (existing, or named with a trailing /) receives
+    <scene stem>.json; a text file under an image's extension is refused before any render."""
+    scene, _, paths = one
+    base = ("fit", scene, "--image", paths[0], "--lmax", "0", "--spp", "4", "--passes", "2")
+    (tmp_path / "there").mkdir()
+    for o, made in ((tmp_path / "there", tmp_path / "there" / "scene.json"),
+                    (f"{tmp_path / 'new'}/", tmp_path / "new" / "scene.json")):
+        r = run_cli(*base, "-o", o)
+        assert r.returncode == 0 and made.is_file(), r.stderr
+    r = run_cli(*base, "-o", tmp_path / "fit.exr")
+    assert r.returncode == 2 and "-o ends in .exr, but the file is text (.json)" in r.stderr
+    assert not (tmp_path / "fit.exr").exists()

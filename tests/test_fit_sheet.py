@@ -140,7 +140,8 @@ def test_the_command_line_writes_the_sheet(sphere, tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("x")
     fresh = tmp_path / "never.json"
-    for o, sheet, says in ((tmp_path / "s.png", tmp_path / "s.png", "-o and --sheet name one"),
+    for o, sheet, says in ((tmp_path / "s.png", tmp_path / "s.png",
+                            "-o ends in .png, but the file is text (.json)"),
                            (fresh, tmp_path / "s.jpg", "*.png"),
                            (fresh, blocker / "s.png", "s.png"),
                            (fresh, tmp_path / "view0.png", "--sheet is also an input")):

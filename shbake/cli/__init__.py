@@ -891,17 +891,18 @@ def cmd_fit(args) -> int:
     if args.sheet is not None and (args.sheet == STDOUT
                                    or not args.sheet.lower().endswith(".png")):
         raise UsageError(f"--sheet {args.sheet}: the sheet is a PNG file; name it *.png")
-    _check_output(args.output, args.sheet, inputs=[args.scene, *args.image, *(args.mask or [])]
+    out = _output(args, [args.scene], ".json")  # a folder receives <scene stem>.json
+    _check_output(out, args.sheet, inputs=[args.scene, *args.image, *(args.mask or [])]
                   + ([args.prior] if args.prior else []), names=["-o", "--sheet"])
     mask = args.mask[0] if args.mask and len(args.mask) == 1 else args.mask
     result = fit.fit(args.scene, args.image, l_max=args.lmax, mask=mask, spp=args.spp,
                      passes=args.passes, seed=args.seed, regularize=args.regularize,
                      prior=args.prior, rcond=args.rcond, lights=args.lights,
                      max_depth=args.max_depth, free_scale=args.free_scale, basis=args.basis)
-    fit.write_fit(result, args.output)
+    fit.write_fit(result, out)
     if args.sheet is not None:
         fit.write_sheet(result, args.sheet)
-    for line in report.fit_lines(result, args.output):
+    for line in report.fit_lines(result, out):
         _say(args, line)
     if args.sheet is not None:
         _say(args, f"shbake: wrote {args.sheet} (input | refit | residual, one row per image)")
@@ -952,7 +953,7 @@ def _fit_args(f) -> None:
                    help="independent passes of the basis renders, for the noise (default 4)")
     f.add_argument("--seed", type=_t(opt.seed), default=0,
                    help=f"seed of the first basis render, 0 to {opt.SEED_MAX} (default 0)")
-    f.add_argument("--regularize", type=_t(opt.positive("--regularize")), default=0.0,
+    f.add_argument("--regularize", type=_t(opt.non_negative("--regularize")), default=0.0,
                    metavar="LAMBDA",
                    help="Tikhonov regularisation toward --prior (default: a flat sky of the "
                         "fitted mean), relative to the data term's mean diagonal (default: none)")
@@ -1088,6 +1089,8 @@ def _main(argv=None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_FAIL
     except Exception:  # a broken internal contract: a bug, never the user's input
+        if signals.current.interrupted:  # an interrupt inside a kernel surfaces as another
+            return EXIT_INTERRUPT  # exception (Dr.Jit's RuntimeError): the flag decides
         traceback.print_exc()
         print(f"shbake {args.command}: internal error: {BUG_REPORT}", file=sys.stderr)
         return EXIT_FAIL

@@ -116,6 +116,19 @@ def l_max(text: str) -> int:
     return value
 
 
+def non_negative(name: str, most: float = 1e12):
+    """A parser of a finite number in [0, ``most``] for option ``name``."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = float("nan")
+        if not (0 <= value <= most):
+            raise UsageError(f"{name} must be a number in [0, {most:g}], got {text!r}")
+        return value
+    return parse
+
+
 def positive(name: str):
     """A parser of a positive finite number for option ``name``."""
     def parse(text: str) -> float:

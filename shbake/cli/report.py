@@ -177,6 +177,10 @@ def probe_messages(probe, output: str | None) -> list:
     return out
 
 
+#: The unconstrained directions ``fit_lines`` prints, weakest first (the file holds them all).
+UNCONSTRAINED_SHOWN = 6
+
+
 def fit_lines(result, output: str) -> list:
     """(stdout lines) after ``shbake fit``: what was written, each image's residual, and the
     directions of the coefficients the images do not constrain."""
@@ -201,14 +205,19 @@ def fit_lines(result, output: str) -> list:
     elif scale is not None:
         out.append(f"  albedo scale: not constrained by these images ({scale.reason}): the "
                    f"coefficients are for the albedo as given, times 1/s")
-    for u in result.unconstrained:
+    shown = sorted(result.unconstrained, key=lambda u: u.relative_singular_value)
+    for u in shown[:UNCONSTRAINED_SHOWN]:
         names = ", ".join(f"L{l},{m}" for l, m in u.coefficients) or "spread over many"
-        out.append(f"  unconstrained: singular value {u.relative_singular_value:.2g} of the "
+        out.append(f"  unconstrained: singular value {u.relative_singular_value:.3g} of the "
                    f"largest (below {result.rcond:g}), mostly {names}")
+    if len(shown) > UNCONSTRAINED_SHOWN:
+        out.append(f"  ... and {len(shown) - UNCONSTRAINED_SHOWN} more unconstrained "
+                   f"directions (all {len(shown)} in the file's fit.unconstrained; a diffuse "
+                   f"object never sees the odd bands above 1)")
     if any(result.noise_limited):
         out.append(f"  not solved: {max(result.noise_limited)} direction(s) whose signal the "
-                   f"basis renders' noise hides (the least-norm value there); more --spp "
-                   f"solves them")
+                   f"basis renders' noise hides (0 there, with a standard error as large as "
+                   f"what that leaves out); more --spp solves them")
     if result.regularize:
         out.append(f"  regularized toward {result.prior} (lambda {result.regularize:g})")
     elif result.unconstrained:
