@@ -121,7 +121,7 @@ import warnings
 
 import numpy as np
 
-from . import backend, fitbasis, fitscale, fitsheet
+from . import backend, fitbasis, fitscale, fitsheet, png
 from .atomic import reason, write_text
 from .basis import sh_eval_np
 from .conventions import check_l_max, latlong_directions, n_coeffs, sh_lm
@@ -338,6 +338,12 @@ def _read_images(images, mask):
         if isinstance(img, (str, os.PathLike)):
             names.append(os.fspath(img))
             read = read_image(img)
+            note = png.preview_note(img) if read.source.format == "png" else None
+            if note is not None:
+                k = note.rsplit("k = ", 1)[-1]
+                raise InputError(f"{os.fspath(img)}: a preview shbake wrote (tone-mapped, "
+                                 f"exposure k = {k}): its pixels are that picture, not the "
+                                 f"radiance; fit the EXR it was made from")
             px = read.pixels
             clipped.append(_saturated(px) if read.source.dynamic_range is not None else None)
             lin.append((_linearisation(read.source), read.source.dynamic_range))
@@ -613,6 +619,12 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
     if sc.integrator() is None:
         raise InputError(f"{scene}: the scene has no <integrator>; fit renders through it: "
                          f"<integrator type=\"path\"> (max_depth 2 for direct light)")
+    soft = sorted({s.film().rfilter().class_name() for s in sensors} - {"BoxFilter"})
+    if soft:
+        warnings.warn(f"{scene}: a sensor's film has a {soft[0]}, which spreads each sample "
+                      f"over neighbouring pixels: their noise is then correlated and the "
+                      f"standard errors come out too small; <rfilter type=\"box\"/> keeps "
+                      f"pixels independent", stacklevel=2)
     for i, (s, px) in enumerate(zip(sensors, pix)):
         fw, fh = (int(v) for v in s.film().size())
         cw, ch = (int(v) for v in s.film().crop_size())

@@ -163,8 +163,10 @@ def depth_of(sc, route: str, name) -> tuple:
     d = settings["max_depth"]
     if d < 0 or d > MAX_DEPTH:
         what = "unbounded (-1)" if d < 0 else str(d)
+        hint = (f"; a glTF scene takes max_depth= (at most {MAX_DEPTH})"
+                if str(name).lower().endswith((".gltf", ".glb")) else "")
         raise InputError(f"{name}: free_scale=True needs the path integrator's max_depth at most "
-                         f"{MAX_DEPTH} (it renders the basis once per depth), not {what}")
+                         f"{MAX_DEPTH} (it renders the basis once per depth), not {what}{hint}")
     return d, settings
 
 

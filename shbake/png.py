@@ -348,3 +348,15 @@ def _decoded(path: str, data: bytes, header: Header) -> Image:
                  compression="deflate, Adam7" if a["interlace"] == "adam7" else "deflate",
                  dynamic_range=ldr.note(bits, "PNG"), width=header.width, height=header.height)
     return Image(pixels=pixels, source=src, header=header)
+
+
+def preview_note(path) -> str | None:
+    """The tone map note of a PNG that shbake wrote as a preview (its :data:`TEXT_KEY` text
+    chunk), or None for any other file: a preview's pixels are that picture, not radiance."""
+    from PIL import Image
+
+    try:
+        with Image.open(path) as im:
+            return (getattr(im, "text", None) or {}).get(TEXT_KEY)
+    except Exception:  # not a PNG Pillow reads: not a preview (the reader says what it is)
+        return None

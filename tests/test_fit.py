@@ -378,3 +378,21 @@ def test_the_output_follows_the_one_rule(one, tmp_path):
     r = run_cli(*base, "-o", tmp_path / "fit.exr")
     assert r.returncode == 2 and "-o ends in .exr, but the file is text (.json)" in r.stderr
     assert not (tmp_path / "fit.exr").exists()
+
+
+def test_a_preview_png_a_soft_filter_and_an_abbreviated_flag(one, tmp_path):
+    """A PNG shbake wrote as a preview (tone-mapped) is refused as a photo; a film with a
+    Gaussian filter is fitted with a warning that its standard errors come out too small
+    (neighbouring pixels share samples); an abbreviated flag is not taken for the long one."""
+    scene, _, paths = one
+    preview = tmp_path / "view.png"
+    shbake.write_image(preview, shbake.read_image(paths[0]).pixels)
+    with pytest.raises(shbake.InputError, match="a preview shbake wrote"):
+        shbake.fit(scene, [preview], l_max=0, spp=4, passes=2)
+    soft = tmp_path / "soft.xml"
+    soft.write_text(open(scene, encoding="utf-8").read().replace(
+        '<rfilter type="box"/>', '<rfilter type="gaussian"/>'), encoding="utf-8")
+    with pytest.warns(UserWarning, match="GaussianFilter, which spreads each sample"):
+        shbake.fit(soft, paths, l_max=0, spp=4, passes=2)
+    r = run_cli("fit", scene, "--image", paths[0], "--light", "1", "-o", tmp_path / "x.json")
+    assert r.returncode == 2 and "unrecognized arguments: --light 1" in r.stderr, r.stderr

@@ -81,7 +81,12 @@ def flagged(message: str, command: str | None = None) -> str:
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse that reports a usage error in one line."""
+    """argparse that reports a usage error in one line, and takes no abbreviated option (a
+    typo such as --light must not run as --lights)."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
@@ -932,7 +937,7 @@ def _fit_args(f) -> None:
     f.add_argument("--mask", action="append", metavar="IMAGE",
                    help="an image whose pixels with luminance > 0.5 are fitted (as diff "
                         "--mask): once for every image, or once per --image, in order")
-    f.add_argument("--lmax", type=_t(opt.l_max), default=2,
+    f.add_argument("--lmax", type=_t(opt.l_max_upto(fit.FIT_L_MAX)), default=2,
                    help=f"SH order fitted, at most {fit.FIT_L_MAX} (default 2)")
     f.add_argument("-o", "--output", required=True,
                    help="coefficient JSON (shbake.sh/1, with the fit's covariance, residuals "

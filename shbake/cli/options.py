@@ -103,6 +103,19 @@ def window_help() -> str:
     return help_text()
 
 
+def l_max_upto(most: int):
+    """``--lmax`` for a command whose own limit is ``most`` (below L_MAX_LIMIT)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise UsageError(f"--lmax must be an integer in [0, {most}], got {text!r}") from None
+        if not 0 <= value <= most:
+            raise UsageError(f"--lmax must be in [0, {most}], got {value}")
+        return value
+    return parse
+
+
 def l_max(text: str) -> int:
     """``--lmax``: an integer in [0, L_MAX_LIMIT]."""
     from ..conventions import L_MAX_LIMIT
