@@ -389,6 +389,9 @@ def _read_masks(mask, pix, names):
     luminance > 0.5 count (as ``shbake diff --mask``)."""
     if mask is None:
         return [None] * len(pix)
+    if isinstance(mask, np.ndarray) and mask.ndim not in (2, 3):
+        raise InputError(f"mask=: an array of shape {mask.shape}; a mask is an (H, W) array "
+                         f"of booleans (or a sequence of them, one per image)")
     single = isinstance(mask, (str, os.PathLike)) or (isinstance(mask, np.ndarray)
                                                       and mask.ndim == 2)
     masks = [mask] * len(pix) if single else list(mask)
@@ -405,8 +408,11 @@ def _read_masks(mask, pix, names):
             m = mask_from_image(read_image(m).pixels)
         m = np.asarray(m)
         if m.shape != px.shape[:2]:
-            raise InputError(f"{label}: shape {m.shape} is not that of {names[i]} "
-                             f"{px.shape[:2]}")
+            raise InputError(f"{label}: shape {m.shape} (H, W) is not that of {names[i]} "
+                             f"{px.shape[:2]} (H, W)")
+        if m.dtype != np.bool_ and not (m.dtype.kind in "iuf" and np.isin(m, (0, 1)).all()):
+            raise InputError(f"{label}: a mask array holds booleans (or 0 and 1), not "
+                             f"{m.dtype} values such as {m.flat[0].item()!r}")
         out.append(np.asarray(m, dtype=bool))
     return out
 

@@ -144,7 +144,7 @@ def test_malformed_coefficient_json_names_file_and_field(tmp_path, case):
     edit(data)
     path = tmp_path / "bad.json"
     path.write_text(json.dumps(data))
-    r = run_cli("rotate", str(path), "--euler", "0,90,0", "-o", str(tmp_path / "r.json"))
+    r = run_cli("rotate", str(path), "--euler-zyz", "0,90,0", "-o", str(tmp_path / "r.json"))
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
     assert f"{path}: " in r.stderr and message in r.stderr, r.stderr
     assert not (tmp_path / "r.json").exists()

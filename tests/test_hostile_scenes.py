@@ -171,7 +171,7 @@ def test_compare_says_why_the_map_does_not_light_the_scene(tmp_path, case):
     scene = _scene(tmp_path / "s", body)
     r, out = _run(tmp_path, "compare", scene)
     _one_clean_line(r, out)
-    assert f"error: {scene}: {says}compare puts the map into an envmap emitter whose filename " \
+    assert f"error: {scene}: {says}shbake puts the map into an envmap emitter whose filename " \
            f"is $envmap: <emitter type=\"envmap\">" in r.stderr, r.stderr
 
 
