@@ -307,7 +307,7 @@ def covariance(bnodes, fnodes, y, nodes, s: float, a: np.ndarray) -> np.ndarray:
         psi[:, sl] = r[:, None] * bm.T + np.einsum("qkp,qp->pk", dev, e) / k
         psi[:, -1] += jm * r + _noise(e, de) + _noise(fdev, dfdev)
     hi, _ = generalized_inverse(h, h_obs)
-    cov = hi @ (psi.T @ psi) @ hi * (3 * p / max(3 * p - dim, 1))
+    cov = hi @ (psi.T @ psi) @ hi * (p / max(p - dim, 1))  # HC1 over the P pixel clusters
     return 0.5 * (cov + cov.T)
 
 
