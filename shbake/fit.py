@@ -445,21 +445,27 @@ def _render(mi, scene_path, image: np.ndarray, sensors: int, spp: int, seeds):
 def _basis_route(basis: str, sc, scene) -> str:
     """``basis`` ("auto", "batched" or "maps") as the route taken for the loaded scene ``sc``:
     "batched" (:mod:`shbake.fitbasis`: one render gives every basis image) needs Mitsuba's
-    ``path`` integrator and no BSDF with a null component (``mask``, ``thindielectric``: the
-    batched paths disagree with Mitsuba's there, measured 11% on a half-opaque mask), which
-    "auto" takes when the scene has them."""
+    ``path`` integrator, no BSDF with a null component (``mask``, ``thindielectric``: the
+    batched paths disagree with Mitsuba's there, measured 11% on a half-opaque mask), and no
+    area emitter under ``hide_emitters`` (where the camera sees one, Mitsuba 3.9.1's pixels
+    behind it are not the batch's: measured 0.57 of 0.8 darker), which "auto" takes when the
+    scene has them."""
     if basis == "maps":
         return basis
     kind = sc.integrator().class_name() if sc.integrator() is not None else None
     null = _null_bsdf(sc)
-    if kind == "PathIntegrator" and null is None:
+    hidden_area = (kind == "PathIntegrator" and bool(sc.integrator().hide_emitters)
+                   and any(e.class_name() == "AreaLight" for e in sc.emitters()))
+    if kind == "PathIntegrator" and null is None and not hidden_area:
         return "batched"
     if basis == "batched":
         why = (f"the scene's integrator is {kind or 'missing'}; basis='batched' traces "
                f"Mitsuba's path integrator, so it needs <integrator type=\"path\">"
                if kind != "PathIntegrator" else
                f"the scene has a {null}, whose null component basis='batched' does not "
-               f"trace as Mitsuba does")
+               f"trace as Mitsuba does" if null is not None else
+               "the scene has an area emitter under hide_emitters, which basis='batched' "
+               "does not hide as Mitsuba does where the camera sees it")
         raise InputError(f"{scene}: {why}; basis='maps' renders the basis through the scene's "
                          f"own integrator")
     return "maps"

@@ -43,9 +43,12 @@ Max depth is Mitsuba's (``max_depth`` = 1: only what the camera sees directly; 2
 -1: unbounded, ended by Russian roulette), and so is the Russian roulette: from depth
 ``rr_depth`` on a path continues with probability min(0.95, max(throughput)·η²) and its
 throughput is divided by it (unbiased).  ``hide_emitters``: a camera ray that leaves the scene
-adds nothing, and a camera ray that meets an area emitter's shape passes through it (Mitsuba
-skips area emitters along the camera ray then); the pixel's alpha is Mitsuba's too (valid: the
-camera saw something, or the environment is shown).  Other emitters (area, point, ...) are
+adds nothing, and a camera ray that meets an area emitter's shape passes through it (as
+``PathIntegrator.skip_area_emitters`` describes); the pixel's alpha is Mitsuba's too (valid: the
+camera saw something, or the environment is shown).  Measured against Mitsuba 3.9.1's own
+renders, the pixels behind such an emitter do not agree (0.57 darker of 0.8 under a constant
+sky), so :func:`shbake.fit.fit` renders a scene with an area emitter under ``hide_emitters``
+through its maps route instead.  Other emitters (area, point, ...) are
 never added.  Every sample is one path, so every Y_k gets all ``spp`` samples: the B_k are
 correlated (the same paths), each as noisy as one render of the scene under L_k.
 

@@ -396,3 +396,25 @@ def test_a_preview_png_a_soft_filter_and_an_abbreviated_flag(one, tmp_path):
         shbake.fit(soft, paths, l_max=0, spp=4, passes=2)
     r = run_cli("fit", scene, "--image", paths[0], "--light", "1", "-o", tmp_path / "x.json")
     assert r.returncode == 2 and "unrecognized arguments: --light 1" in r.stderr, r.stderr
+
+
+def test_an_area_light_in_view_under_hide_emitters_takes_the_maps(tmp_path):
+    """A small area light between the camera and the sphere, under hide_emitters: Mitsuba
+    3.9.1's pixels behind it are not what the batched basis traces (measured: 0.57 darker of
+    0.8 under a constant sky, where the batch passes the camera ray through), so
+    basis="auto" renders the signed envmaps through Mitsuba's own integrator and finds the
+    exact bake within 4 standard errors; basis="batched" is refused in one line (before that
+    refusal, the batch was 6-9 standard errors off here)."""
+    lamp = """
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="0.2"/><translate x="0.5" z="2.2"/>
+        </transform>
+        <emitter type="area"><rgb name="radiance" value="20"/></emitter>
+    </shape>"""
+    scene, sky, paths = make_views(str(tmp_path), ["+z", "-z"], spp=128, seed=3300, extra=lamp)
+    ref = shbake.bake(sky, l_max=2)
+    r = shbake.fit(scene, paths, l_max=2, spp=64, passes=4, seed=4)
+    assert (np.abs(r.sh.radiance - ref.radiance) < 4 * r.sh.std_error).all(), (
+        (r.sh.radiance - ref.radiance) / r.sh.std_error)
+    with pytest.raises(shbake.InputError, match="an area emitter under hide_emitters"):
+        shbake.fit(scene, paths, basis="batched")
