@@ -103,30 +103,25 @@ def window_help() -> str:
     return help_text()
 
 
-def l_max_upto(most: int):
-    """``--lmax`` for a command whose own limit is ``most`` (below L_MAX_LIMIT)."""
+def l_max_upto(most: int | None = None):
+    """A parser of ``--lmax``: an integer in [0, ``most``] (default L_MAX_LIMIT), for a command
+    whose own limit is ``most``."""
     def parse(text: str) -> int:
+        from ..conventions import L_MAX_LIMIT
+
+        top = L_MAX_LIMIT if most is None else most
         try:
             value = int(text)
         except ValueError:
-            raise UsageError(f"--lmax must be an integer in [0, {most}], got {text!r}") from None
-        if not 0 <= value <= most:
-            raise UsageError(f"--lmax must be in [0, {most}], got {value}")
+            raise UsageError(f"--lmax must be an integer in [0, {top}], got {text!r}") from None
+        if not 0 <= value <= top:
+            raise UsageError(f"--lmax must be in [0, {top}], got {value}")
         return value
     return parse
 
 
-def l_max(text: str) -> int:
-    """``--lmax``: an integer in [0, L_MAX_LIMIT]."""
-    from ..conventions import L_MAX_LIMIT
-
-    try:
-        value = int(text)
-    except ValueError:
-        raise UsageError(f"--lmax must be an integer in [0, {L_MAX_LIMIT}], got {text!r}") from None
-    if not 0 <= value <= L_MAX_LIMIT:
-        raise UsageError(f"--lmax must be in [0, {L_MAX_LIMIT}], got {value}")
-    return value
+#: ``--lmax``: an integer in [0, L_MAX_LIMIT].
+l_max = l_max_upto()
 
 
 def non_negative(name: str, most: float = 1e12):
