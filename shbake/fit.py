@@ -420,9 +420,16 @@ def _read_masks(mask, pix, names):
 def _render(mi, scene_path, image: np.ndarray, sensors: int, spp: int, seeds):
     """The scene lit by ``image`` (H, W, 3): every sensor in ``spp`` samples, once per seed in
     ``seeds``; (passes, sensors) list of (H, W, C) float64 renders.  ``scene_path``: an XML
-    scene's path, or a :class:`shbake.fitscene.GltfScene`, which renders itself."""
-    if not isinstance(scene_path, str):
-        return scene_path.render(image, sensors, spp, seeds)
+    scene's path, or a :class:`shbake.fitscene.GltfScene`, which loads itself."""
+    sc = _load_lit(scene_path, image) if isinstance(scene_path, str) else \
+        scene_path.load(image, spp)
+    return sc, [[_rgb(mi.render(sc, sensor=s, spp=spp, seed=view_seed(seed, s)), scene_path)
+                 for s in range(sensors)] for seed in seeds]
+
+
+def _load_lit(scene_path: str, image: np.ndarray):
+    """The XML scene loaded with ``image`` as its ``$envmap`` (a temporary EXR), refused when
+    that map would not light it."""
     with tempfile.TemporaryDirectory(prefix="shbake-fit-") as tmp:
         env = os.path.join(tmp, os.path.basename(tmp) + ".exr")
         try:
@@ -438,8 +445,7 @@ def _render(mi, scene_path, image: np.ndarray, sensors: int, spp: int, seeds):
         raise InputError(f"{scene_path}: the scene {what}, so the fitted environment would not "
                          f"light it; fit puts each basis map into an envmap emitter whose "
                          f"filename is $envmap")
-    return sc, [[_rgb(mi.render(sc, sensor=s, spp=spp, seed=view_seed(seed, s)), scene_path)
-                 for s in range(sensors)] for seed in seeds]
+    return sc
 
 
 def _basis_route(basis: str, sc, scene) -> str:
@@ -490,6 +496,27 @@ def _rgb(img, scene) -> np.ndarray:
                          f"{out.shape[-1] if out.ndim == 3 else 1} channel(s) per pixel, not "
                          f"RGB or RGBA: fit needs radiance, as the path integrator renders it")
     return out
+
+
+def _lighting(m_coeffs, a, cov_a) -> tuple:
+    """The radiance coefficients L = Mᵀ a (N, 3), their covariance Mᵀ Cov(a) M (3, N, N) and
+    standard errors (N, 3), from the basis maps' weights ``a`` and their covariance ``cov_a``."""
+    cov = np.einsum("ki,ckl,lj->cij", m_coeffs, cov_a, m_coeffs)
+    return m_coeffs.T @ a, cov, np.sqrt(np.maximum(0.0, np.einsum("cii->ic", cov)))
+
+
+def _residuals(y, pred, image, view, views: int) -> tuple:
+    """Per image, the RMS of y - pred over its fitted pixels relative to the mean of the image
+    there (NaN for an image with none): ``view`` (P,) says each fitted pixel's image."""
+    out = []
+    for i in range(views):
+        sel = view == i
+        if not sel.any():
+            out.append(float("nan"))
+            continue
+        err = float(np.sqrt(np.mean((y[sel] - pred[sel]) ** 2)))
+        out.append(err / max(float(np.abs(image[sel]).mean()), 1e-300))
+    return tuple(out)
 
 
 def _weak(sv_rel, vt, rcond) -> tuple:
@@ -668,6 +695,8 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
     check_seed(seed, (len(pix) - 1) * VIEW_STRIDE + count + (1 + passes) * bool(lights),
                "fit()")
     held = count * (n if route == "batched" else 1) * (len(nodes) if free_scale else 1)
+    # the light's renders: the candidates, rings of 6 at about 6 halvings, and each Gauss-
+    # Newton step's refit and 4 derivative columns in every pass (fit_light)
     light_renders = (LIGHT_CANDIDATES + 6 * 6 + 5 * passes * (LIGHT_NEWTON_STEPS + 2)) * lights
     check_pixels(sum(px.shape[0] * px.shape[1] for px in pix) * (held + light_renders),
                  f"fit(): {count} renders of {len(pix)} view(s)"
@@ -681,7 +710,7 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
         _, r = _render(mi, source, image, len(pix), per, [next(seeds) for _ in range(passes)])
         return r  # [pass][view] (H, W, C)
 
-    # basis[q, k, pixel, c] over the concatenated pixels of every view
+    # basis_q[q, k, pixel, c] over the concatenated pixels of every view
     def flat(r):
         return np.stack([np.concatenate([v[..., :3].reshape(-1, 3) for v in q]) for q in r])
 
@@ -719,19 +748,16 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
         m_coeffs = project_latlong(np.repeat(ys[..., None], 3, -1).astype(np.float32),
                                    l_max)[:, :, 0]
         # (N maps, N coefficients): the exact SH of what the interpolated basis map k is
-    basis = basis_q
 
     y_all = np.concatenate([px.reshape(-1, 3) for px in pix])
-    view_of_all = np.concatenate([np.full(px.shape[0] * px.shape[1], i)
-                                  for i, px in enumerate(pix)])
-    keep = np.abs(basis).sum(axis=(0, 1, 3)) > 0  # pixels some basis render reaches
+    view_of = np.concatenate([np.full(px.shape[0] * px.shape[1], i) for i, px in enumerate(pix)])
+    keep = np.abs(basis_q).sum(axis=(0, 1, 3)) > 0  # pixels some basis render reaches
     if masks[0] is not None:
         keep &= np.concatenate([m.reshape(-1) for m in masks])
     clip_all = np.concatenate([np.zeros(px.shape[:2], bool).reshape(-1) if c is None or not
                                mask_saturated else c.reshape(-1) for c, px in zip(clipped, pix)])
-    saturated = tuple(int((clip_all & keep)[view_of_all == i].sum()) for i in range(len(pix)))
+    saturated = tuple(int((clip_all & keep)[view_of == i].sum()) for i in range(len(pix)))
     keep &= ~clip_all
-    view_of = np.concatenate([np.full(px.shape[0] * px.shape[1], i) for i, px in enumerate(pix)])
     if keep.sum() <= n:
         sat = f", {sum(saturated)} of them left out as saturated" if sum(saturated) else ""
         raise InputError(f"{scene}: the images have {int(keep.sum())} pixel(s) that the scene's "
@@ -742,9 +768,9 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
             warnings.warn(f"{name}: no pixel of this image is fitted (the mask, saturation or "
                           f"the geometry leaves none): it adds nothing to the fit",
                           stacklevel=3)
-    b_mean = basis.mean(axis=0)[:, keep]  # (N, P, 3)
+    bq, fq = basis_q[:, :, keep], f_passes[:, keep]
+    b_mean = bq.mean(axis=0)  # (N, P, 3)
     y = (y_all - f_passes.mean(axis=0))[keep]  # (P, 3)
-    bq, fq = basis[:, :, keep], f_passes[:, keep]
     p = int(keep.sum())
     scale = None
     if free_scale:
@@ -780,19 +806,9 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
         joint = fitscale.covariance(bnodes, fnodes, y_all[keep], nodes, scale.value, a_hat)
         cov_a = np.stack([joint[c * n:(c + 1) * n, c * n:(c + 1) * n] for c in range(3)])
         scale = dataclasses.replace(scale, std_error=float(math.sqrt(max(joint[-1, -1], 0.0))))
-    radiance = m_coeffs.T @ a_hat  # L = Mᵀ a
-    cov = np.einsum("ki,ckl,lj->cij", m_coeffs, cov_a, m_coeffs)
-    se = np.sqrt(np.maximum(0.0, np.einsum("cii->ic", cov)))
-
+    radiance, cov, se = _lighting(m_coeffs, a_hat, cov_a)
     pred = np.einsum("kc,kpc->pc", a_hat, b_mean)
-    resid = []
-    for i in range(len(pix)):
-        sel = view_of[keep] == i
-        if not sel.any():
-            resid.append(float("nan"))
-            continue
-        err = float(np.sqrt(np.mean((y[sel] - pred[sel]) ** 2)))
-        resid.append(err / max(float(np.abs(y_all[keep][sel]).mean()), 1e-300))
+    resid = _residuals(y, pred, y_all[keep], view_of[keep], len(pix))
     ev, vecs = np.linalg.eigh(corrected_gram(bq.mean(axis=3)))  # grey: the channels' mean
     order = np.argsort(-ev)
     sv = np.sqrt(np.maximum(ev[order], 0.0))
@@ -821,7 +837,7 @@ def fit(scene, images, l_max: int = 2, mask=None, spp: int | None = None, passes
                     projection=f"least-squares fit to {len(pix)} image(s) (shbake.fit)",
                     dynamic_range=notes[0] if notes else None)
     sh = SH(radiance=radiance, source=source, std_error=se, lights=found)
-    return Fit(sh=sh, covariance=cov, residual=tuple(resid), pixels=pixels,
+    return Fit(sh=sh, covariance=cov, residual=resid, pixels=pixels,
                singular_values=tuple(float(v) for v in rel), unconstrained=weak,
                rcond=float(rcond), regularize=float(regularize), prior=prior_name,
                images=tuple(names), spp=spp, passes=passes, seed=seed, saturated=saturated,
@@ -983,19 +999,10 @@ def fit_light(mi, scene, views: int, per: int, passes: int, seed: int, keep, vie
     cov_a = np.stack([joint[c * (n + 1):(c + 1) * (n + 1), c * (n + 1):(c + 1) * (n + 1)]
                       for c in range(3)])
     dir_cov = joint[-2:, -2:]
-    radiance = m_coeffs.T @ a_hat[:n]
-    cov = np.einsum("ki,ckl,lj->cij", m_coeffs, cov_a[:, :n, :n], m_coeffs)
-    se = np.sqrt(np.maximum(0.0, np.einsum("cii->ic", cov)))
+    radiance, cov, se = _lighting(m_coeffs, a_hat[:n], cov_a[:, :n, :n])
     se_light = np.sqrt(np.maximum(0.0, cov_a[:, n, n]))
     pred = np.einsum("kc,kpc->pc", a_hat, full)
-    resid = []
-    for i in range(views):
-        sel = view_of[keep] == i
-        if not sel.any():
-            resid.append(float("nan"))
-            continue
-        err = float(np.sqrt(np.mean((y[sel] - pred[sel]) ** 2)))
-        resid.append(err / max(float(np.abs(y_all[keep][sel]).mean()), 1e-300))
+    resid = _residuals(y, pred, y_all[keep], view_of[keep], views)
     if (a_hat[n] < 0).any():
         warnings.warn(f"{scene}: no sun: the best directional light's fitted E_perp is "
                       f"negative ({', '.join(f'{v:.3g}' for v in a_hat[n])}, R, G, B, standard "
@@ -1009,7 +1016,7 @@ def fit_light(mi, scene, views: int, per: int, passes: int, seed: int, keep, vie
                       f"images may hold no sun", NoSunWarning, stacklevel=3)
     light = Light(direction=best / np.linalg.norm(best), irradiance=a_hat[n],
                   radius_deg=math.degrees(LOBE_SIGMA))
-    return light, se_light, radiance, cov, se, tuple(resid), dropped, pred, dir_cov
+    return light, se_light, radiance, cov, se, resid, dropped, pred, dir_cov
 
 
 def tangent_axes(center: np.ndarray) -> tuple:

@@ -27,8 +27,7 @@ import warnings
 
 import numpy as np
 
-from . import backend, gltfscene
-from .fitbasis import view_seed
+from . import gltfscene
 from .errors import InputError, UsageError
 
 #: A glTF camera's aspectRatio and its image's width / height agree within this fraction.
@@ -36,8 +35,8 @@ ASPECT_TOLERANCE = 0.01
 
 
 class GltfScene:
-    """A glTF file as the fit's scene: :meth:`render` is ``shbake.fit._render``'s contract;
-    ``str()`` is the file's path (what messages name)."""
+    """A glTF file as the fit's scene: :meth:`load` gives it lit by a map, for
+    ``shbake.fit._render`` to render; ``str()`` is the file's path (what messages name)."""
 
     def __init__(self, path: str, films, max_depth: int):
         self.path, self.films, self.max_depth = path, [tuple(f) for f in films], max_depth
@@ -56,14 +55,6 @@ class GltfScene:
                                      spp=max(1, int(spp)), films=self.films)
         self._loaded += 1
         return sc
-
-    def render(self, image: np.ndarray, sensors: int, spp: int, seeds):
-        """(scene, [pass][sensor] (H, W, 4) float64 renders) as ``shbake.fit._render``."""
-        mi = backend.mitsuba()
-        sc = self.load(image, spp)
-        return sc, [[np.array(mi.render(sc, sensor=s, spp=spp, seed=view_seed(seed, s)),
-                              dtype=np.float64)
-                     for s in range(sensors)] for seed in seeds]
 
 
 def scene_source(scene: str, pix, names, max_depth=None):
