@@ -55,14 +55,13 @@ def solve(aq: np.ndarray, y: np.ndarray, regularize: float = 0.0,
         g = g + pull
         rhs = rhs + pull @ target
         g_obs = g_obs + pull
-    gi, dropped = generalized_inverse(g, g_obs)
+    gi, dropped, w, mu = generalized_inverse(g, g_obs)
     a = gi @ rhs
     # the score of each pixel at the solution (3'): its data term and its correction term
     psi = (y - a_mat @ a)[:, None] * a_mat \
         + np.einsum("qkp,qp->pk", dev, np.einsum("qjp,j->qp", dev, a)) / (q * (q - 1))
     cov = gi @ (psi.T @ psi) @ gi * (p / max(p - n, 1))
-    w, mu = unsolved_directions(g, g_obs)
-    if mu.size:
+    if mu.size:  # the directions left out
         size = (w.T @ rhs) / np.maximum(mu, MU_MIN)
         cov = cov + (w * size ** 2) @ w.T
     return Solution(a, 0.5 * (cov + cov.T), dropped)
@@ -71,27 +70,19 @@ def solve(aq: np.ndarray, y: np.ndarray, regularize: float = 0.0,
 def generalized_inverse(g: np.ndarray, g_obs: np.ndarray) -> tuple:
     """The inverse of the corrected normal matrix ``g`` over the directions where it keeps at
     least :data:`MU_MIN` of the observed ``g_obs`` (the generalized eigenvalues μ of
-    (g, g_obs), :mod:`shbake.fit`'s module docstring), and the number of directions left
-    out: the solution is 0 along them (in the g_obs-whitened eigenbasis of g).  A direction
-    ``g_obs`` itself does not see (a basis render that is exactly 0) is left out too."""
+    (g, g_obs), :mod:`shbake.fit`'s module docstring); the number of directions left out,
+    along which the solution is 0 (in the g_obs-whitened eigenbasis of g); and those of them
+    ``g_obs`` sees, as their vectors in coefficient space (N, m), scaled so that
+    wᵀ g_obs w = 1, and their μ (m,).  A direction ``g_obs`` itself does not see (a basis
+    render that is exactly 0) is counted as left out, with no vector."""
     ev, u = np.linalg.eigh(0.5 * (g_obs + g_obs.T))
     ok = ev > 1e-12 * max(float(ev.max()), 1e-300)
     t = u[:, ok] / np.sqrt(ev[ok])  # g_obs-whitening: tᵀ g_obs t = I
     mu, v = np.linalg.eigh(t.T @ (0.5 * (g + g.T)) @ t)
+    w = t @ v
     keep = mu >= MU_MIN
-    w = t @ v[:, keep]
-    return (w / mu[keep]) @ w.T, int((~keep).sum() + (~ok).sum())
-
-
-def unsolved_directions(g: np.ndarray, g_obs: np.ndarray) -> tuple:
-    """The directions :func:`generalized_inverse` leaves out for μ < :data:`MU_MIN`: their
-    vectors in coefficient space (N, m), scaled so that wᵀ g_obs w = 1, and their μ (m,)."""
-    ev, u = np.linalg.eigh(0.5 * (g_obs + g_obs.T))
-    ok = ev > 1e-12 * max(float(ev.max()), 1e-300)
-    t = u[:, ok] / np.sqrt(ev[ok])
-    mu, v = np.linalg.eigh(t.T @ (0.5 * (g + g.T)) @ t)
-    low = mu < MU_MIN
-    return t @ v[:, low], mu[low]
+    inverse = (w[:, keep] / mu[keep]) @ w[:, keep].T
+    return inverse, int((~keep).sum() + (~ok).sum()), w[:, ~keep], mu[~keep]
 
 
 def corrected_gram(aq: np.ndarray) -> np.ndarray:

@@ -243,7 +243,7 @@ def relative_singular_value(solve, bnodes, fnodes, y, nodes, s: float = 1.0) -> 
         g = corrected_gram(aug)  # (N+1, N+1)
         gb = bq[..., c].mean(axis=0)
         g_obs = gb @ gb.T
-        gi, _ = generalized_inverse(g[:-1, :-1], g_obs)
+        gi = generalized_inverse(g[:-1, :-1], g_obs)[0]
         schur = float(g[-1, -1] - g[-1, :-1] @ gi @ g[:-1, -1])
         top = float(np.linalg.eigvalsh(0.5 * (g[:-1, :-1] + g[:-1, :-1].T)).max())
         if top > 0:
@@ -306,7 +306,7 @@ def covariance(bnodes, fnodes, y, nodes, s: float, a: np.ndarray) -> np.ndarray:
         de = np.einsum("qkp,k->qp", ddev, a[:, c])
         psi[:, sl] = r[:, None] * bm.T + np.einsum("qkp,qp->pk", dev, e) / k
         psi[:, -1] += jm * r + _noise(e, de) + _noise(fdev, dfdev)
-    hi, _ = generalized_inverse(h, h_obs)
+    hi = generalized_inverse(h, h_obs)[0]
     cov = hi @ (psi.T @ psi) @ hi * (p / max(p - dim, 1))  # HC1 over the P pixel clusters
     return 0.5 * (cov + cov.T)
 
